@@ -1,0 +1,48 @@
+# p3d-tools: build, test, demo, bench, lint. The README and .ci/run use these targets.
+# One release profile serves tests, benchmarks and the binary, and one target
+# directory outside the clone lets repeated CI runs on a machine reuse the
+# compiled dependencies.
+export CARGO_TARGET_DIR ?= /var/tmp/p3d-target
+BIN := $(CARGO_TARGET_DIR)/release/p3d-tools
+CARGO := cargo
+
+.PHONY: deps build test demo bench lint fmt clean
+
+# System packages the build needs (Debian). Safe to rerun.
+deps:
+	@if ! command -v cc > /dev/null || ! command -v pkg-config > /dev/null; then \
+	  apt-get update -qq && apt-get install -y -qq build-essential pkg-config; \
+	fi
+	@command -v cargo > /dev/null || { echo "cargo not found: install Rust (rustup) first" >&2; exit 1; }
+
+build: deps
+	$(CARGO) build --release
+
+test: deps
+	$(CARGO) test --release --workspace
+
+# A real job on data the repo ships: the golden NYU and KITTI frames under
+# every protocol, with JSON, per-image CSV and a per-scene Parquet summary.
+demo: build
+	@mkdir -p demo-out
+	$(BIN) eval --dataset nyu --protocol all \
+	  --gt fixtures/eval/nyu/gt --pred fixtures/eval/nyu/pred \
+	  --json demo-out/nyu.json --per-image demo-out/nyu.csv --summary demo-out/nyu.parquet
+	$(BIN) eval --dataset kitti --split garg --protocol all \
+	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_kb --json demo-out/kitti-garg.json
+	$(BIN) eval --dataset kitti --split eigen --protocol bts \
+	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_kb
+	@echo "demo outputs in demo-out/"
+
+bench: build
+	bench/bench_eval.sh
+
+lint:
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
+
+fmt:
+	$(CARGO) fmt --all
+
+clean:
+	rm -rf demo-out bench/out

@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Benchmark: `p3d-tools eval --protocol bts` vs a straightforward numpy/OpenCV
+# implementation of BTS's eval_with_pngs.py on 654 NYU-sized pairs (the golden
+# frame repeated, as the NYU Eigen test split has 654 images). Both read the
+# same PNGs from disk, in one run on the same machine. Results go to stdout;
+# copy them into BENCHMARKS.md.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TARGET="${CARGO_TARGET_DIR:-/var/tmp/p3d-target}"
+BIN="$TARGET/release/p3d-tools"
+N="${N:-654}"
+OUT=bench/out/nyu$N
+VENV=bench/.venv
+
+[ -x "$BIN" ] || cargo build --release
+if [ ! -x "$VENV/bin/python" ]; then
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install -q numpy opencv-python-headless
+fi
+if [ ! -d "$OUT/gt" ] || [ "$(ls "$OUT/gt" | wc -l)" -ne "$N" ]; then
+  rm -rf "$OUT"; mkdir -p "$OUT/gt" "$OUT/pred"
+  for i in $(seq 0 $((N - 1))); do
+    id=$(printf %05d "$i")
+    cp fixtures/eval/nyu/gt/sync_depth_00000.png "$OUT/gt/sync_depth_$id.png"
+    cp fixtures/eval/nyu/pred/rgb_00000.png "$OUT/pred/rgb_$id.png"
+  done
+fi
+# Same numbers from both first (the numpy script checks itself against the golden).
+"$VENV/bin/python" bench/eval_bts_numpy.py fixtures/eval/nyu/gt fixtures/eval/nyu/pred --check fixtures/eval/expected.json
+"$BIN" eval --quiet --dataset nyu --protocol bts --gt "$OUT/gt" --pred "$OUT/pred" --json - | head -c 300; echo
+
+echo "machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p')"
+# Warm the page cache so both read from memory; unset the OpenBLAS overrides
+# for numpy (see the env notes), which this script does not otherwise use.
+cat "$OUT"/gt/* "$OUT"/pred/* > /dev/null
+run_numpy="env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE $VENV/bin/python bench/eval_bts_numpy.py $OUT/gt $OUT/pred"
+run_rust="$BIN eval --quiet --dataset nyu --protocol bts --gt $OUT/gt --pred $OUT/pred"
+run_decode="$BIN eval --quiet --dataset nyu --protocol bts -j 1 --gt $OUT/gt --pred $OUT/pred"
+if command -v hyperfine > /dev/null; then
+  hyperfine --warmup 1 --runs "${RUNS:-5}" -N --export-markdown bench/out/eval.md \
+    -n numpy-bts "$run_numpy" -n p3d-tools "$run_rust" -n "p3d-tools -j1" "$run_decode"
+  cat bench/out/eval.md
+else
+  for cmd in "$run_numpy" "$run_rust" "$run_decode"; do
+    /usr/bin/time -f "%e s  $cmd" $cmd > /dev/null
+  done
+fi

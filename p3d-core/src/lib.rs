@@ -1,0 +1,1 @@
+//! The P3Depth network on candle (in progress).

@@ -1,0 +1,42 @@
+//! The `p3d-tools` binary: parse the command line, dispatch to `cmd/`, map the
+//! outcome to an exit status (0 ok, 1 some items failed, 2 error).
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[path = "../cmd/mod.rs"]
+mod cmd;
+
+/// Data preparation, evaluation and inference for monocular depth estimation
+/// (P3Depth, CVPR 2022): numbers that match the published code bases.
+#[derive(Parser, Debug)]
+#[command(
+    name = "p3d-tools",
+    version,
+    propagate_version = true,
+    args_override_self = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Score predictions against ground truth (metrics under a named protocol).
+    Eval(cmd::eval::EvalArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let outcome = match cli.command {
+        Command::Eval(args) => cmd::eval::run(args),
+    };
+    match outcome {
+        Ok(cmd::Outcome::Success) => ExitCode::SUCCESS,
+        Ok(cmd::Outcome::SomeFailed) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,11 @@
+//! One module per subcommand: its arguments (with the `--help` text) and `run`.
+pub mod eval;
+
+/// Exit status of a command that ran to its end.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// Everything succeeded (exit 0).
+    Success,
+    /// Results were written but some items failed (exit 1).
+    SomeFailed,
+}

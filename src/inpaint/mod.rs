@@ -1,0 +1,1 @@
+//! NYU toolbox colorization fill (`fill_depth_colorization.m`), in progress.

@@ -1,0 +1,86 @@
+//! NumPy `.npy`: float32 or float64, H x W (or H x W x 1), C or Fortran order.
+use crate::depth::DepthMap;
+use crate::error::{Error, Result};
+use npyz::WriterBuilder;
+use std::io::Write;
+use std::path::Path;
+
+/// A 2-D float array as f64 (the golden answers are float64), with its shape.
+pub fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let npy = npyz::NpyFile::new(&bytes[..])
+        .map_err(|e| Error::format(path, format!("not a readable .npy: {e}")))?;
+    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
+    let fortran = npy.order() == npyz::Order::Fortran;
+    let descr = npy.dtype().descr();
+    let values: Vec<f64> = match descr.as_str() {
+        "'<f4'" | "'>f4'" => npy
+            .into_vec::<f32>()
+            .map_err(|e| Error::format(path, format!("bad float32 data: {e}")))?
+            .into_iter()
+            .map(f64::from)
+            .collect(),
+        "'<f8'" | "'>f8'" => npy
+            .into_vec::<f64>()
+            .map_err(|e| Error::format(path, format!("bad float64 data: {e}")))?,
+        other => {
+            return Err(Error::format(
+                path,
+                format!("unsupported .npy dtype {other}: depth must be float32 or float64"),
+            ))
+        }
+    };
+    let values = if fortran && shape.len() >= 2 {
+        // Fortran order: the first axis varies fastest. Transpose to row-major.
+        let (h, w) = (shape[0], shape[1..].iter().product::<usize>());
+        let mut out = vec![0.0; values.len()];
+        for c in 0..w {
+            for r in 0..h {
+                out[r * w + c] = values[c * h + r];
+            }
+        }
+        out
+    } else {
+        values
+    };
+    Ok((shape, values))
+}
+
+pub fn read_depth(path: &Path) -> Result<DepthMap> {
+    let (shape, values) = read_npy_f64(path)?;
+    let (height, width) = match shape.as_slice() {
+        [h, w] | [h, w, 1] | [1, h, w] => (*h, *w),
+        _ => {
+            return Err(Error::format(
+                path,
+                format!("a depth .npy must be H x W or H x W x 1, this one is {shape:?}"),
+            ))
+        }
+    };
+    let data = values.into_iter().map(|v| v as f32).collect();
+    DepthMap::new(width, height, data).map_err(|e| Error::format(path, e.to_string()))
+}
+
+pub fn write_depth<W: Write>(out: W, map: &DepthMap, scale: f32) -> std::io::Result<()> {
+    write_npy_f32(
+        out,
+        &[map.height(), map.width()],
+        map.data().iter().map(|v| v * scale),
+    )
+}
+
+/// Writes float32 values of any shape in C order.
+pub fn write_npy_f32<W: Write>(
+    out: W,
+    shape: &[usize],
+    values: impl IntoIterator<Item = f32>,
+) -> std::io::Result<()> {
+    let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
+    let mut writer = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(&shape)
+        .writer(out)
+        .begin_nd()?;
+    writer.extend(values)?;
+    writer.finish()
+}

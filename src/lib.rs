@@ -1,0 +1,20 @@
+//! p3d-tools: data preparation, evaluation and inference for supervised
+//! monocular depth estimation in the setting of P3Depth (CVPR 2022).
+//!
+//! Data flows one way: files -> [`io`] decoders -> [`DepthMap`] in memory ->
+//! an operation ([`crop`], [`inpaint`], [`eval`]) -> [`report`] / [`io`] encoders.
+pub mod crop;
+pub mod depth;
+pub mod error;
+pub mod eval;
+pub mod inpaint;
+pub mod io;
+pub mod metrics;
+pub mod pairs;
+pub mod progress;
+pub mod protocol;
+pub mod report;
+pub mod scaling;
+
+pub use depth::{DepthMap, Rect};
+pub use error::{Error, Result};

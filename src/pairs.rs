@@ -1,0 +1,337 @@
+//! Which ground-truth file goes with which prediction.
+//!
+//! Sources, in the order `eval` tries them:
+//! - two single files;
+//! - two directories: pairs by relative path (extension ignored), then by
+//!   folder + the last run of digits in the file stem (so BTS's
+//!   `rgb_00012.png` meets `sync_depth_00012.png`), then by the digits alone
+//!   where they are unique on both sides;
+//! - a pairs CSV with columns `id,gt,pred` (paths relative to the CSV's folder
+//!   or absolute), or a BTS split file (`rgb depth focal` per line, paths
+//!   relative to the --gt and --pred roots).
+use crate::error::{Error, Result};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct Pair {
+    pub id: String,
+    pub gt: PathBuf,
+    pub pred: PathBuf,
+}
+
+/// An item that could not be paired, with the reason.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct Unpaired {
+    pub id: String,
+    pub path: PathBuf,
+    pub reason: String,
+}
+
+#[derive(Debug, Default)]
+pub struct Pairing {
+    pub pairs: Vec<Pair>,
+    /// Ground truths with no prediction: failures.
+    pub missing: Vec<Unpaired>,
+    /// Predictions with no ground truth: reported, not failures.
+    pub extra: Vec<Unpaired>,
+}
+
+pub const DEPTH_EXTENSIONS: [&str; 4] = ["png", "exr", "npy", "pfm"];
+
+fn is_depth_file(path: &Path) -> bool {
+    let hidden = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.starts_with('.'));
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    !hidden && ext.is_some_and(|e| DEPTH_EXTENSIONS.contains(&e.as_str()))
+}
+
+/// All depth files under `root`, as paths relative to it, sorted.
+pub fn list_depth_files(root: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    let mut stack = vec![PathBuf::new()];
+    while let Some(rel) = stack.pop() {
+        let dir = root.join(&rel);
+        let entries = std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))?;
+        for entry in entries {
+            let entry = entry.map_err(|e| Error::io(&dir, e))?;
+            let rel_child = rel.join(entry.file_name());
+            let ty = entry.file_type().map_err(|e| Error::io(entry.path(), e))?;
+            if ty.is_dir() || (ty.is_symlink() && entry.path().is_dir()) {
+                stack.push(rel_child);
+            } else if is_depth_file(&rel_child) {
+                out.push(rel_child);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// `a/b/rgb_00012.png` -> `a/b/rgb_00012` (the id of a path match).
+fn stem_path(rel: &Path) -> String {
+    rel.with_extension("").to_string_lossy().replace('\\', "/")
+}
+
+/// The last run of ASCII digits in the file stem, if any.
+pub fn last_digits(rel: &Path) -> Option<String> {
+    let stem = rel.file_stem()?.to_str()?;
+    let bytes = stem.as_bytes();
+    let end = bytes.iter().rposition(|b| b.is_ascii_digit())? + 1;
+    let start = bytes[..end]
+        .iter()
+        .rposition(|b| !b.is_ascii_digit())
+        .map_or(0, |i| i + 1);
+    Some(stem[start..end].to_string())
+}
+
+fn parent_string(rel: &Path) -> String {
+    rel.parent()
+        .map(|p| p.to_string_lossy().replace('\\', "/"))
+        .unwrap_or_default()
+}
+
+/// Pairs the files of two directory trees.
+pub fn pair_directories(gt_root: &Path, pred_root: &Path) -> Result<Pairing> {
+    let gts = list_depth_files(gt_root)?;
+    let preds = list_depth_files(pred_root)?;
+    if gts.is_empty() {
+        return Err(Error::format(
+            gt_root,
+            "no depth files (.png, .exr, .npy, .pfm) in this directory",
+        ));
+    }
+    let mut gt_left: BTreeMap<String, PathBuf> = gts.into_iter().map(|p| (stem_path(&p), p)).collect();
+    let mut pred_left: BTreeMap<String, PathBuf> = preds.into_iter().map(|p| (stem_path(&p), p)).collect();
+    let mut pairs = Vec::new();
+
+    // 1. Same relative path, any extension.
+    let common: Vec<String> = gt_left
+        .keys()
+        .filter(|k| pred_left.contains_key(*k))
+        .cloned()
+        .collect();
+    for id in common {
+        let (g, p) = (gt_left.remove(&id).unwrap(), pred_left.remove(&id).unwrap());
+        pairs.push(Pair {
+            id,
+            gt: gt_root.join(g),
+            pred: pred_root.join(p),
+        });
+    }
+    // 2. Same folder and digits; 3. digits alone. A key must be unique on both
+    // sides, or it is ambiguous and left unpaired.
+    type KeyFn = fn(&Path) -> Option<String>;
+    let by_folder: KeyFn = |p| last_digits(p).map(|d| join_id(&parent_string(p), &d));
+    let by_digits: KeyFn = last_digits;
+    for key_of in [by_folder, by_digits] {
+        let index = |m: &BTreeMap<String, PathBuf>| {
+            let mut idx: HashMap<String, Vec<String>> = HashMap::new();
+            for (k, p) in m {
+                if let Some(key) = key_of(p) {
+                    idx.entry(key).or_default().push(k.clone());
+                }
+            }
+            idx
+        };
+        let (gi, pi) = (index(&gt_left), index(&pred_left));
+        let mut matched: Vec<(String, String, String)> = gi
+            .iter()
+            .filter_map(
+                |(key, gs)| match (gs.as_slice(), pi.get(key).map(|v| v.as_slice())) {
+                    ([g], Some([p])) => Some((key.clone(), g.clone(), p.clone())),
+                    _ => None,
+                },
+            )
+            .collect();
+        matched.sort();
+        for (key, g, p) in matched {
+            let (g, p) = (gt_left.remove(&g).unwrap(), pred_left.remove(&p).unwrap());
+            let digits = last_digits(&g).unwrap_or(key);
+            let id = join_id(&parent_string(&g), &digits);
+            pairs.push(Pair {
+                id,
+                gt: gt_root.join(g),
+                pred: pred_root.join(p),
+            });
+        }
+    }
+    pairs.sort_by(|a, b| a.id.cmp(&b.id));
+    let missing = gt_left
+        .into_iter()
+        .map(|(id, p)| Unpaired {
+            id,
+            path: gt_root.join(p),
+            reason: format!(
+                "no prediction in {} matches this ground truth",
+                pred_root.display()
+            ),
+        })
+        .collect();
+    let extra = pred_left
+        .into_iter()
+        .map(|(id, p)| Unpaired {
+            id,
+            path: pred_root.join(p),
+            reason: format!("no ground truth in {} matches this prediction", gt_root.display()),
+        })
+        .collect();
+    Ok(Pairing {
+        pairs,
+        missing,
+        extra,
+    })
+}
+
+fn join_id(folder: &str, name: &str) -> String {
+    if folder.is_empty() {
+        name.to_string()
+    } else {
+        format!("{folder}/{name}")
+    }
+}
+
+/// Reads a pairs CSV (`id,gt,pred` header) or a BTS split file.
+/// `gt_root`/`pred_root` resolve the relative paths of a split file; CSV
+/// paths are relative to the CSV's own folder.
+pub fn pair_from_list(list: &Path, gt_root: Option<&Path>, pred_root: Option<&Path>) -> Result<Pairing> {
+    let text = std::fs::read_to_string(list).map_err(|e| Error::io(list, e))?;
+    let first = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
+    if first.trim_start().starts_with("id,") || first.contains(",gt") {
+        pair_from_csv(list, &text)
+    } else {
+        let (Some(gt_root), Some(pred_root)) = (gt_root, pred_root) else {
+            return Err(Error::format(
+                list,
+                "a BTS split file needs --gt and --pred directories to resolve its relative paths",
+            ));
+        };
+        pair_from_split(list, &text, gt_root, pred_root)
+    }
+}
+
+fn pair_from_csv(list: &Path, text: &str) -> Result<Pairing> {
+    let base = list.parent().unwrap_or(Path::new("."));
+    let mut rdr = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let headers = rdr
+        .headers()
+        .map_err(|e| Error::format(list, e.to_string()))?
+        .clone();
+    let col = |name: &str| {
+        headers.iter().position(|h| h == name).ok_or_else(|| {
+            Error::format(
+                list,
+                format!("pairs CSV needs columns id,gt,pred; column {name:?} is missing"),
+            )
+        })
+    };
+    let (ci, cg, cp) = (col("id")?, col("gt")?, col("pred")?);
+    let mut out = Pairing::default();
+    for (n, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| Error::format(list, format!("line {}: {e}", n + 2)))?;
+        let field = |i: usize| rec.get(i).unwrap_or("").to_string();
+        let (id, gt, pred) = (field(ci), field(cg), field(cp));
+        if id.is_empty() || gt.is_empty() || pred.is_empty() {
+            return Err(Error::format(
+                list,
+                format!("line {}: empty id, gt or pred", n + 2),
+            ));
+        }
+        out.pairs.push(Pair {
+            id,
+            gt: base.join(gt),
+            pred: base.join(pred),
+        });
+    }
+    Ok(out)
+}
+
+fn pair_from_split(list: &Path, text: &str, gt_root: &Path, pred_root: &Path) -> Result<Pairing> {
+    let mut out = Pairing::default();
+    for (n, line) in text.lines().enumerate() {
+        let cols: Vec<&str> = line.split_whitespace().collect();
+        if cols.is_empty() {
+            continue;
+        }
+        if cols.len() < 2 {
+            return Err(Error::format(
+                list,
+                format!("line {}: expected `rgb depth [focal]`, got {line:?}", n + 1),
+            ));
+        }
+        let (rgb, depth) = (Path::new(cols[0]), cols[1]);
+        let id = stem_path(rgb);
+        if depth == "None" {
+            out.missing.push(Unpaired {
+                id,
+                path: PathBuf::from(cols[0]),
+                reason: "the split file lists no ground truth for this image".into(),
+            });
+            continue;
+        }
+        match find_prediction(pred_root, rgb, Path::new(depth)) {
+            Some(pred) => out.pairs.push(Pair {
+                id,
+                gt: gt_root.join(depth),
+                pred,
+            }),
+            None => out.missing.push(Unpaired {
+                id,
+                path: gt_root.join(depth),
+                reason: format!(
+                    "no prediction for {} in {} (tried its path, the ground truth's path and BTS's flat names)",
+                    cols[0],
+                    pred_root.display()
+                ),
+            }),
+        }
+    }
+    Ok(out)
+}
+
+/// Where a prediction for a split line may be: the rgb path mirrored (what
+/// `p3d-tools infer` writes), the gt path mirrored, or BTS's flat names
+/// (`rgb_00012.png`, `<drive>_<frame>.png`), each with any depth extension.
+fn find_prediction(pred_root: &Path, rgb: &Path, depth: &Path) -> Option<PathBuf> {
+    let mut bases = vec![rgb.with_extension(""), depth.with_extension("")];
+    if let Some(name) = rgb.file_stem() {
+        bases.push(PathBuf::from(name));
+        let comps: Vec<_> = rgb.components().collect();
+        if comps.len() > 1 {
+            let drive = comps[1].as_os_str().to_string_lossy();
+            bases.push(PathBuf::from(format!("{drive}_{}", name.to_string_lossy())));
+        }
+    }
+    bases.iter().find_map(|b| {
+        DEPTH_EXTENSIONS
+            .iter()
+            .map(|e| pred_root.join(b).with_extension(e))
+            .find(|p| p.is_file())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn digits_in_stem() {
+        assert_eq!(
+            last_digits(Path::new("a/rgb_00012.png")).as_deref(),
+            Some("00012")
+        );
+        assert_eq!(
+            last_digits(Path::new("sync_depth_00012.png")).as_deref(),
+            Some("00012")
+        );
+        assert_eq!(last_digits(Path::new("x2/frame.png")), None);
+        assert_eq!(last_digits(Path::new("d0_v12b.npy")).as_deref(), Some("12"));
+    }
+}

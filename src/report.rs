@@ -1,0 +1,276 @@
+//! Evaluation results and their renderings: an aligned table for people,
+//! JSON and per-image CSV for machines, and a per-scene summary (CSV or
+//! Parquet through polars).
+use crate::error::{Error, Result};
+use crate::eval::ImageScore;
+use crate::io::write_atomically;
+use crate::metrics::{Metrics, METRIC_NAMES};
+use crate::protocol::EvalConfig;
+use serde::Serialize;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// An item left out of the mean, with the reason.
+#[derive(Clone, Debug, Serialize)]
+pub struct Failure {
+    pub id: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<String>,
+    pub gt: Option<PathBuf>,
+    pub pred: Option<PathBuf>,
+    pub reason: String,
+}
+
+/// One protocol's scores over the dataset.
+#[derive(Clone, Debug)]
+pub struct ProtocolResult {
+    pub config: EvalConfig,
+    /// (image id, score), sorted by id.
+    pub images: Vec<(String, ImageScore)>,
+}
+
+impl ProtocolResult {
+    pub fn mean(&self) -> Option<Metrics> {
+        Metrics::mean(self.images.iter().map(|(_, s)| &s.metrics))
+    }
+    pub fn valid_pixels(&self) -> usize {
+        self.images.iter().map(|(_, s)| s.valid_pixels).sum()
+    }
+
+    /// The JSON object of one protocol (the schema of `--json`).
+    pub fn to_json(&self, failed: &[Failure]) -> Value {
+        let c = &self.config;
+        let failed: Vec<&Failure> = failed
+            .iter()
+            .filter(|f| f.protocol.as_deref().is_none_or(|p| p == c.protocol.name))
+            .collect();
+        json!({
+            "protocol": c.protocol.name,
+            "reference": c.protocol.reference,
+            "dataset": c.dataset.name(),
+            "split": c.split.name(),
+            "min_depth": c.min_depth,
+            "max_depth": finite_or_null(c.max_depth),
+            "scale": c.protocol.scaling.name(),
+            "crop": c.crop.name(),
+            "images": self.images.len(),
+            "valid_pixels": self.valid_pixels(),
+            "metrics": self.mean(),
+            "failed": failed,
+        })
+    }
+}
+
+fn finite_or_null(v: f64) -> Value {
+    if v.is_finite() {
+        json!(v)
+    } else {
+        Value::Null
+    }
+}
+
+/// The `--json` document: one protocol's object, or for several
+/// `{"protocol": "all", ..., "results": [...], "failed": [...]}`.
+pub fn json_document(results: &[ProtocolResult], failed: &[Failure]) -> Value {
+    if let [only] = results {
+        return only.to_json(failed);
+    }
+    let first = &results[0].config;
+    json!({
+        "protocol": "all",
+        "dataset": first.dataset.name(),
+        "split": first.split.name(),
+        "results": results.iter().map(|r| r.to_json(failed)).collect::<Vec<_>>(),
+        "failed": failed,
+    })
+}
+
+/// Human table: one row per protocol, metrics to 4 decimals.
+pub fn table(results: &[ProtocolResult]) -> String {
+    let mut header = vec!["protocol", "scale", "crop", "cap_m", "images", "valid_px"];
+    header.extend(METRIC_NAMES);
+    let mut rows: Vec<Vec<String>> = vec![header.iter().map(|s| s.to_string()).collect()];
+    for r in results {
+        let c = &r.config;
+        let mut row = vec![
+            c.protocol.name.to_string(),
+            c.protocol.scaling.name().to_string(),
+            c.crop.name().to_string(),
+            format!("{}-{}", c.min_depth, c.max_depth),
+            r.images.len().to_string(),
+            r.valid_pixels().to_string(),
+        ];
+        match r.mean() {
+            Some(m) => row.extend(m.values().iter().map(|v| format!("{v:.4}"))),
+            None => row.extend(std::iter::repeat_n("-".to_string(), METRIC_NAMES.len())),
+        }
+        rows.push(row);
+    }
+    align(&rows)
+}
+
+fn align(rows: &[Vec<String>]) -> String {
+    let ncol = rows[0].len();
+    let width: Vec<usize> = (0..ncol)
+        .map(|i| rows.iter().map(|r| r[i].len()).max().unwrap_or(0))
+        .collect();
+    let mut out = String::new();
+    for row in rows {
+        let cells: Vec<String> = row
+            .iter()
+            .enumerate()
+            .map(|(i, cell)| {
+                if i < 3 {
+                    format!("{cell:<w$}", w = width[i])
+                } else {
+                    format!("{cell:>w$}", w = width[i])
+                }
+            })
+            .collect();
+        out.push_str(cells.join("  ").trim_end());
+        out.push('\n');
+    }
+    out
+}
+
+/// One CSV row per (protocol, image), full precision.
+pub fn write_per_image_csv(path: &Path, results: &[ProtocolResult]) -> Result<()> {
+    write_atomically(path, |out| {
+        let mut w = csv::Writer::from_writer(out);
+        let mut header = vec!["id", "protocol", "valid_pixels"];
+        header.extend(METRIC_NAMES);
+        w.write_record(&header)?;
+        for r in results {
+            for (id, s) in &r.images {
+                let mut rec = vec![
+                    id.clone(),
+                    r.config.protocol.name.to_string(),
+                    s.valid_pixels.to_string(),
+                ];
+                rec.extend(s.metrics.values().iter().map(|v| v.to_string()));
+                w.write_record(&rec)?;
+            }
+        }
+        w.flush()
+    })
+}
+
+/// Per-scene means (scene = first path component of the id), per protocol.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneRow {
+    pub protocol: String,
+    pub scene: String,
+    pub images: usize,
+    pub valid_pixels: usize,
+    pub metrics: Metrics,
+}
+
+pub fn scene_summary(results: &[ProtocolResult]) -> Vec<SceneRow> {
+    let mut rows = Vec::new();
+    for r in results {
+        let mut groups: BTreeMap<&str, Vec<&ImageScore>> = BTreeMap::new();
+        for (id, s) in &r.images {
+            let scene = id.split_once('/').map_or("", |(scene, _)| scene);
+            groups.entry(scene).or_default().push(s);
+        }
+        for (scene, scores) in groups {
+            rows.push(SceneRow {
+                protocol: r.config.protocol.name.to_string(),
+                scene: if scene.is_empty() {
+                    "(root)".into()
+                } else {
+                    scene.to_string()
+                },
+                images: scores.len(),
+                valid_pixels: scores.iter().map(|s| s.valid_pixels).sum(),
+                metrics: Metrics::mean(scores.iter().map(|s| &s.metrics)).unwrap_or_default(),
+            });
+        }
+    }
+    rows
+}
+
+/// Writes the per-scene summary as `.csv` or `.parquet` (by extension).
+pub fn write_summary(path: &Path, results: &[ProtocolResult]) -> Result<()> {
+    let rows = scene_summary(results);
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("csv") => write_atomically(path, |out| {
+            let mut w = csv::Writer::from_writer(out);
+            let mut header = vec!["protocol", "scene", "images", "valid_pixels"];
+            header.extend(METRIC_NAMES);
+            w.write_record(&header)?;
+            for r in &rows {
+                let mut rec = vec![
+                    r.protocol.clone(),
+                    r.scene.clone(),
+                    r.images.to_string(),
+                    r.valid_pixels.to_string(),
+                ];
+                rec.extend(r.metrics.values().iter().map(|v| v.to_string()));
+                w.write_record(&rec)?;
+            }
+            w.flush()
+        }),
+        Some("parquet") => write_parquet(path, &rows),
+        _ => Err(Error::format(
+            path,
+            "--summary needs a .csv or .parquet file name",
+        )),
+    }
+}
+
+fn write_parquet(path: &Path, rows: &[SceneRow]) -> Result<()> {
+    use polars::prelude::*;
+    let mut columns: Vec<Column> = vec![
+        Column::new(
+            "protocol".into(),
+            rows.iter().map(|r| r.protocol.as_str()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "scene".into(),
+            rows.iter().map(|r| r.scene.as_str()).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "images".into(),
+            rows.iter().map(|r| r.images as u64).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "valid_pixels".into(),
+            rows.iter().map(|r| r.valid_pixels as u64).collect::<Vec<_>>(),
+        ),
+    ];
+    for (i, name) in METRIC_NAMES.iter().enumerate() {
+        let v: Vec<f64> = rows.iter().map(|r| r.metrics.values()[i]).collect();
+        columns.push(Column::new((*name).into(), v));
+    }
+    let mut df =
+        DataFrame::new(rows.len(), columns).map_err(|e| Error::Invalid(format!("summary table: {e}")))?;
+    let mut err = None;
+    write_atomically(path, |out| {
+        ParquetWriter::new(out).finish(&mut df).map(|_| ()).map_err(|e| {
+            err = Some(e.to_string());
+            std::io::Error::other("parquet")
+        })
+    })
+    .map_err(|e| match err {
+        Some(msg) => Error::format(path, format!("writing Parquet: {msg}")),
+        None => e,
+    })
+}
+
+/// Writes `--json` to a file (atomically) or to stdout for `-`.
+pub fn write_json(target: &str, doc: &Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(doc).expect("JSON of plain values");
+    if target == "-" {
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "{text}").map_err(|e| Error::io("<stdout>", e))
+    } else {
+        write_atomically(Path::new(target), |f| writeln!(f, "{text}"))
+    }
+}

@@ -1,0 +1,96 @@
+//! Per-image alignment of a prediction to the ground truth before scoring.
+use serde::Serialize;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scaling {
+    /// Metric depth: the prediction is scored as it is.
+    None,
+    /// pred *= median(gt) / median(pred) over the valid pixels.
+    Median,
+    /// pred *= mean(gt) / mean(pred) over the valid pixels.
+    Mean,
+    /// Least-squares scale and shift: argmin_{s,t} sum (s*pred + t - gt)^2.
+    Lstsq,
+}
+
+impl Scaling {
+    pub fn name(self) -> &'static str {
+        match self {
+            Scaling::None => "none",
+            Scaling::Median => "median",
+            Scaling::Mean => "mean",
+            Scaling::Lstsq => "lstsq",
+        }
+    }
+
+    /// The affine map (scale, shift) this scaling fits on the valid pixels.
+    /// `None` is returned when the fit is undefined (e.g. a zero median).
+    pub fn fit(self, gt: &[f64], pred: &[f64]) -> Option<(f64, f64)> {
+        let (scale, shift) = match self {
+            Scaling::None => (1.0, 0.0),
+            Scaling::Median => (median(gt)? / median(pred)?, 0.0),
+            Scaling::Mean => (mean(gt)? / mean(pred)?, 0.0),
+            Scaling::Lstsq => lstsq(gt, pred)?,
+        };
+        (scale.is_finite() && shift.is_finite()).then_some((scale, shift))
+    }
+}
+
+/// numpy's median: the middle value, or the mean of the two middle values.
+pub fn median(values: &[f64]) -> Option<f64> {
+    if values.is_empty() || values.iter().any(|v| v.is_nan()) {
+        return None;
+    }
+    let mut v = values.to_vec();
+    let n = v.len();
+    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
+    if n % 2 == 1 {
+        Some(hi)
+    } else {
+        let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Some((lo + hi) / 2.0)
+    }
+}
+
+pub fn mean(values: &[f64]) -> Option<f64> {
+    (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
+}
+
+/// Scale and shift by least squares, solved on centred data (the normal
+/// equations on raw sums lose digits when depths are large).
+fn lstsq(gt: &[f64], pred: &[f64]) -> Option<(f64, f64)> {
+    let (mg, mp) = (mean(gt)?, mean(pred)?);
+    let (mut spp, mut spg) = (0.0, 0.0);
+    for (&g, &p) in gt.iter().zip(pred) {
+        spp += (p - mp) * (p - mp);
+        spg += (p - mp) * (g - mg);
+    }
+    if spp == 0.0 {
+        return None;
+    }
+    let scale = spg / spp;
+    Some((scale, mg - scale * mp))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_matches_numpy() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&[]), None);
+        assert_eq!(median(&[1.0, f64::NAN]), None);
+    }
+
+    #[test]
+    fn lstsq_recovers_an_affine_map() {
+        let pred = [1.0, 2.0, 3.0, 5.0];
+        let gt: Vec<f64> = pred.iter().map(|p| 2.5 * p - 0.75).collect();
+        let (s, t) = Scaling::Lstsq.fit(&gt, &pred).unwrap();
+        assert!((s - 2.5).abs() < 1e-12 && (t + 0.75).abs() < 1e-12);
+        assert_eq!(Scaling::Lstsq.fit(&[1.0, 2.0], &[3.0, 3.0]), None);
+    }
+}

@@ -1,0 +1,175 @@
+//! Golden parity: `p3d-tools eval` reproduces every key of
+//! fixtures/eval/expected.json (a copy of shared/golden/eval, computed by the
+//! reference code bases) to a relative error of 1e-5 on every metric, with the
+//! caps the protocol's defaults choose.
+mod common;
+use common::*;
+use serde_json::Value;
+
+const METRICS: [&str; 9] = [
+    "silog", "log10", "abs_rel", "sq_rel", "rmse", "rmse_log", "d1", "d2", "d3",
+];
+const REL_TOL: f64 = 1e-5;
+
+fn expected() -> serde_json::Map<String, Value> {
+    let text = std::fs::read_to_string(fixtures().join("eval/expected.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+/// The command line for a golden key: dataset/split from the key, the
+/// prediction folder the golden README names for the protocol.
+fn args_for(key: &str) -> Vec<String> {
+    let (split_part, protocol) = key.split_once('/').unwrap();
+    let root = fixtures().join("eval");
+    let mut args = vec!["eval".to_string(), "--quiet".into(), "--json".into(), "-".into()];
+    let (gt, pred) = match split_part {
+        "nyu" => {
+            args.extend(["--dataset".into(), "nyu".into()]);
+            (root.join("nyu/gt"), root.join("nyu/pred"))
+        }
+        kitti => {
+            let split = kitti.strip_prefix("kitti-").unwrap();
+            args.extend(["--dataset".into(), "kitti".into(), "--split".into(), split.into()]);
+            let pred = if protocol == "monodepth2" {
+                "kitti/pred_full"
+            } else {
+                "kitti/pred_kb"
+            };
+            (root.join("kitti/gt"), root.join(pred))
+        }
+    };
+    args.extend(["--protocol".into(), protocol.into()]);
+    args.extend([
+        "--gt".into(),
+        gt.display().to_string(),
+        "--pred".into(),
+        pred.display().to_string(),
+    ]);
+    args
+}
+
+fn assert_close(what: &str, got: f64, want: f64) {
+    let rel = (got - want).abs() / want.abs().max(1e-12);
+    assert!(
+        rel <= REL_TOL,
+        "{what}: got {got}, want {want} (relative error {rel:.2e})"
+    );
+}
+
+#[test]
+fn every_golden_key_matches() {
+    let expected = expected();
+    assert!(expected.len() >= 13, "the golden file lists every protocol");
+    for (key, want) in &expected {
+        let args = args_for(key);
+        let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+        let got = run_json(&argv, 0);
+        assert_eq!(
+            got["min_depth"].as_f64(),
+            want["min_depth"].as_f64(),
+            "{key}: default min depth"
+        );
+        assert_eq!(
+            got["max_depth"].as_f64(),
+            want["max_depth"].as_f64(),
+            "{key}: default max depth"
+        );
+        assert_eq!(got["images"], 1, "{key}");
+        for m in METRICS {
+            assert_close(
+                &format!("{key} mean {m}"),
+                got["metrics"][m].as_f64().unwrap(),
+                want["mean"][m].as_f64().unwrap(),
+            );
+        }
+    }
+}
+
+#[test]
+fn per_image_csv_matches_the_golden_per_image_values() {
+    let expected = expected();
+    let dir = tempfile::tempdir().unwrap();
+    for (key, want) in &expected {
+        let csv_path = dir.path().join(format!("{}.csv", key.replace('/', "_")));
+        let mut args = args_for(key);
+        args.extend(["--per-image".into(), csv_path.display().to_string()]);
+        let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+        run_json(&argv, 0);
+        let mut rdr = csv::Reader::from_path(&csv_path).unwrap();
+        let headers = rdr.headers().unwrap().clone();
+        let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
+        let per_image = want["per_image"].as_object().unwrap();
+        assert_eq!(rows.len(), per_image.len(), "{key}");
+        for row in &rows {
+            let id = &row[0];
+            let want_img = per_image
+                .get(id)
+                .unwrap_or_else(|| panic!("{key}: unexpected id {id}"));
+            for m in METRICS {
+                let col = headers.iter().position(|h| h == m).unwrap();
+                assert_close(
+                    &format!("{key} {id} {m}"),
+                    row[col].parse().unwrap(),
+                    want_img[m].as_f64().unwrap(),
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn protocol_all_equals_the_single_runs() {
+    let root = fixtures().join("eval");
+    let (gt, pred) = (root.join("nyu/gt"), root.join("nyu/pred"));
+    let (gt, pred) = (gt.to_str().unwrap(), pred.to_str().unwrap());
+    let all = run_json(
+        &[
+            "eval",
+            "--quiet",
+            "--dataset",
+            "nyu",
+            "--protocol",
+            "all",
+            "--gt",
+            gt,
+            "--pred",
+            pred,
+            "--json",
+            "-",
+        ],
+        0,
+    );
+    let results = all["results"].as_array().unwrap();
+    assert_eq!(results.len(), 6);
+    for r in results {
+        let name = r["protocol"].as_str().unwrap();
+        let single = run_json(
+            &[
+                "eval",
+                "--quiet",
+                "--dataset",
+                "nyu",
+                "--protocol",
+                name,
+                "--gt",
+                gt,
+                "--pred",
+                pred,
+                "--json",
+                "-",
+            ],
+            0,
+        );
+        assert_eq!(r["metrics"], single["metrics"], "{name}");
+    }
+    let expected = expected();
+    for key in ["nyu/bts", "nyu/p3depth", "nyu/marigold"] {
+        let name = key.split_once('/').unwrap().1;
+        let r = results.iter().find(|r| r["protocol"] == name).unwrap();
+        assert_close(
+            key,
+            r["metrics"]["abs_rel"].as_f64().unwrap(),
+            expected[key]["mean"]["abs_rel"].as_f64().unwrap(),
+        );
+    }
+}
