@@ -1,1 +1,31 @@
-//! The P3Depth network on candle (in progress).
+//! `p3d-core`: the P3Depth network (Patil et al., CVPR 2022) on candle.
+//!
+//! * [`P3DepthConfig`] mirrors the official yaml (`MODEL.*`, `DATA.MAX_DEPTH`).
+//! * [`P3Depth`] is the network; [`P3Depth::forward`] returns a [`P3DepthOutput`] with every
+//!   intermediate (planes, offsets, seed/confidence map, initial/offset/final depth).
+//! * [`weights`] reads `.safetensors`, `.pth` and Lightning `.ckpt` files, checks them
+//!   strictly, converts them, and generates the deterministic test weights
+//!   `p3d-testweights-v1`.
+//! * [`ops`] holds `grid_sample` and the PyTorch-exact resizes.
+//! * [`preprocess`] turns RGB pixels into the normalised input tensor.
+//!
+//! The port is faithful to the official code, quirks included (in-place ELU in the FTB
+//! block, legacy nearest resizes, the `get_coords` pixel coordinates); see the comments at
+//! each quirk.
+
+pub mod config;
+pub mod error;
+pub mod model;
+pub mod ops;
+pub mod preprocess;
+pub mod weights;
+
+pub use candle_core::{DType, Device, Tensor};
+pub use candle_nn::VarBuilder;
+pub use config::{Backbone, Confidence, P3DepthConfig};
+pub use error::{P3dError, Result};
+pub use model::{ModelOptions, P3Depth, P3DepthOutput, MIN_INPUT_SIZE};
+pub use preprocess::{preprocess_rgb8, preprocess_rgb_f32, IMAGENET_MEAN, IMAGENET_STD};
+pub use weights::{
+    convert_checkpoint, load_model, read_state_dict, testweights_from_file, testweights_v1, StateDict,
+};

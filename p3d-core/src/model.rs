@@ -1,0 +1,720 @@
+//! The P3Depth network (`StructRankNetPQRS` with PQRS and OFFSET on), as the official
+//! code computes it in eval mode. BatchNorm layers are folded into the preceding
+//! convolution at load time.
+//!
+//! Module and key names follow the official checkpoint (without the Lightning `net.`
+//! prefix): `encoder.layer3.22.conv2.weight`, `decoder.ffm0_depth.ftb1.conv_branch.2.bias`,
+//! `decoder.lpg5.reduce_feat.weight`, ...
+
+use candle_core::{DType, Device, Module, Tensor, D};
+use candle_nn::{Conv2dConfig, VarBuilder};
+
+/// A 2-D convolution with an optional per-channel bias (added after the convolution).
+struct Conv2d {
+    w: Tensor,
+    b: Option<Tensor>,
+    cfg: Conv2dConfig,
+}
+
+impl Conv2d {
+    fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig) -> Self {
+        Self { w, b, cfg }
+    }
+}
+
+impl Module for Conv2d {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let y = crate::ops::conv2d(x, &self.w, self.cfg.stride, self.cfg.padding)?;
+        match &self.b {
+            Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?),
+            None => Ok(y),
+        }
+    }
+}
+
+use crate::config::{Confidence, P3DepthConfig};
+use crate::error::{P3dError, Result};
+use crate::ops::{grid_sample, repeat_interleave2d, resize_nearest, upsample_bilinear2x, Padding};
+
+/// `EPSILON` of the official `plane_param_layers.py`.
+pub const PLANE_EPS: f64 = 1e-6;
+/// PyTorch's BatchNorm2d default eps.
+pub const BN_EPS: f64 = 1e-5;
+/// Smallest input height/width the network accepts (the encoder's stride).
+pub const MIN_INPUT_SIZE: usize = 32;
+
+fn conv_cfg(stride: usize, padding: usize) -> Conv2dConfig {
+    Conv2dConfig {
+        padding,
+        stride,
+        ..Default::default()
+    }
+}
+
+/// A convolution followed by an eval-mode BatchNorm: either folded into the convolution
+/// (`w' = w * g/sqrt(var+eps)`, `b' = (b - mean) * g/sqrt(var+eps) + beta`, computed in
+/// f64), or kept as PyTorch evaluates it (`conv(x) * alpha + beta'`, alpha and beta' in the
+/// model dtype).
+struct ConvBn {
+    conv: Conv2d,
+    post: Option<(Tensor, Tensor)>,
+}
+
+impl Module for ConvBn {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let y = self.conv.forward(x)?;
+        match &self.post {
+            None => Ok(y),
+            Some((a, b)) => y.broadcast_mul(a)?.broadcast_add(b),
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn conv_bn(
+    fold: bool,
+    conv: VarBuilder,
+    bn: VarBuilder,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    padding: usize,
+    bias: bool,
+) -> Result<ConvBn> {
+    let w = conv.get((cout, cin, k, k), "weight")?;
+    let b = if bias { Some(conv.get(cout, "bias")?) } else { None };
+    let gamma = bn.get(cout, "weight")?;
+    let beta = bn.get(cout, "bias")?;
+    let mean = bn.get(cout, "running_mean")?;
+    let var = bn.get(cout, "running_var")?;
+    if !fold {
+        // PyTorch's eval BatchNorm on CPU: invstd = 1/sqrt(var + eps), alpha = invstd * w,
+        // beta' = b - mean * alpha, y = x * alpha + beta', all in the tensor dtype.
+        let f = |t: &Tensor| t.to_dtype(DType::F32);
+        let invstd = (f(&var)? + BN_EPS)?.sqrt()?.recip()?;
+        let alpha = invstd.mul(&f(&gamma)?)?;
+        let shift = (f(&beta)? - f(&mean)?.mul(&alpha)?)?;
+        let (alpha, shift) = (alpha.to_dtype(w.dtype())?, shift.to_dtype(w.dtype())?);
+        return Ok(ConvBn {
+            conv: Conv2d::new(w, b, conv_cfg(stride, padding)),
+            post: Some((alpha.reshape((1, cout, 1, 1))?, shift.reshape((1, cout, 1, 1))?)),
+        });
+    }
+    let f64v = |t: &Tensor| -> Result<Tensor> { Ok(t.to_dtype(DType::F64)?) };
+    let scale = f64v(&gamma)?.div(&(f64v(&var)? + BN_EPS)?.sqrt()?)?;
+    let wf = f64v(&w)?
+        .broadcast_mul(&scale.reshape((cout, 1, 1, 1))?)?
+        .to_dtype(w.dtype())?;
+    let b0 = match &b {
+        Some(b) => f64v(b)?,
+        None => Tensor::zeros(cout, DType::F64, w.device())?,
+    };
+    let bf = ((b0 - f64v(&mean)?)?.mul(&scale)? + f64v(&beta)?)?.to_dtype(w.dtype())?;
+    Ok(ConvBn {
+        conv: Conv2d::new(wf, Some(bf), conv_cfg(stride, padding)),
+        post: None,
+    })
+}
+
+fn conv(vb: VarBuilder, cin: usize, cout: usize, k: usize, padding: usize, bias: bool) -> Result<Conv2d> {
+    let w = vb.get((cout, cin, k, k), "weight")?;
+    let b = if bias { Some(vb.get(cout, "bias")?) } else { None };
+    Ok(Conv2d::new(w, b, conv_cfg(1, padding)))
+}
+
+fn elu(x: &Tensor) -> Result<Tensor> {
+    Ok(crate::ops::elu(x)?)
+}
+
+// ---------------------------------------------------------------------------------------
+// Encoder
+
+struct Bottleneck {
+    conv1: ConvBn,
+    conv2: ConvBn,
+    conv3: ConvBn,
+    downsample: Option<ConvBn>,
+}
+
+impl Bottleneck {
+    fn new(
+        fold: bool,
+        vb: VarBuilder,
+        inplanes: usize,
+        planes: usize,
+        stride: usize,
+        down: bool,
+    ) -> Result<Self> {
+        let out = planes * 4;
+        let conv1 = conv_bn(
+            fold,
+            vb.pp("conv1"),
+            vb.pp("bn1"),
+            inplanes,
+            planes,
+            1,
+            1,
+            0,
+            false,
+        )?;
+        // torchvision "v1.5": the stride sits on the 3x3 convolution.
+        let conv2 = conv_bn(
+            fold,
+            vb.pp("conv2"),
+            vb.pp("bn2"),
+            planes,
+            planes,
+            3,
+            stride,
+            1,
+            false,
+        )?;
+        let conv3 = conv_bn(fold, vb.pp("conv3"), vb.pp("bn3"), planes, out, 1, 1, 0, false)?;
+        let downsample = if down {
+            let d = vb.pp("downsample");
+            Some(conv_bn(
+                fold,
+                d.pp("0"),
+                d.pp("1"),
+                inplanes,
+                out,
+                1,
+                stride,
+                0,
+                false,
+            )?)
+        } else {
+            None
+        };
+        Ok(Self {
+            conv1,
+            conv2,
+            conv3,
+            downsample,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.conv1.forward(x)?.relu()?;
+        let y = self.conv2.forward(&y)?.relu()?;
+        let y = self.conv3.forward(&y)?;
+        let skip = match &self.downsample {
+            Some(d) => d.forward(x)?,
+            None => x.clone(),
+        };
+        Ok((y + skip)?.relu()?)
+    }
+}
+
+/// The official Bottleneck ResNet encoder (`StructRank_utils/resnet.py`) returning the
+/// outputs of layer1..layer4 (strides 4, 8, 16, 32; 256, 512, 1024, 2048 channels).
+pub struct ResNetEncoder {
+    conv1: ConvBn,
+    layers: Vec<Vec<Bottleneck>>,
+}
+
+impl ResNetEncoder {
+    /// `fold`: fold the BatchNorms into the convolutions (see [`ModelOptions`]).
+    pub fn new(vb: VarBuilder, blocks: [usize; 4], fold: bool) -> Result<Self> {
+        let conv1 = conv_bn(fold, vb.pp("conv1"), vb.pp("bn1"), 3, 64, 7, 2, 3, false)?;
+        let mut inplanes = 64;
+        let mut layers = Vec::with_capacity(4);
+        for (li, (&n, planes)) in blocks.iter().zip([64, 128, 256, 512]).enumerate() {
+            let stride = if li == 0 { 1 } else { 2 };
+            let lvb = vb.pp(format!("layer{}", li + 1));
+            let mut layer = Vec::with_capacity(n);
+            for i in 0..n {
+                let (s, down) = if i == 0 { (stride, true) } else { (1, false) };
+                layer.push(Bottleneck::new(fold, lvb.pp(i), inplanes, planes, s, down)?);
+                inplanes = planes * 4;
+            }
+            layers.push(layer);
+        }
+        Ok(Self { conv1, layers })
+    }
+
+    /// Returns `[layer1, layer2, layer3, layer4]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Vec<Tensor>> {
+        let x = self.conv1.forward(x)?.relu()?;
+        // MaxPool2d(3, stride 2, padding 1). The input is post-ReLU (>= 0), so zero padding
+        // gives exactly PyTorch's -inf padding.
+        let x = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
+        let mut x = x.max_pool2d_with_stride(3, 2)?;
+        let mut feats = Vec::with_capacity(4);
+        for layer in &self.layers {
+            for block in layer {
+                x = block.forward(&x)?;
+            }
+            feats.push(x.clone());
+        }
+        Ok(feats)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Decoder blocks (StructRank_utils/networks.py)
+
+/// Feature transfer block.
+struct Ftb {
+    conv1: Conv2d,
+    conv_a: ConvBn, // conv_branch.1 with conv_branch.2 (BN) folded in
+    conv_b: Conv2d, // conv_branch.4
+}
+
+impl Ftb {
+    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize) -> Result<Self> {
+        let br = vb.pp("conv_branch");
+        Ok(Self {
+            conv1: conv(vb.pp("conv1"), cin, mid, 3, 1, true)?,
+            conv_a: conv_bn(fold, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true)?,
+            conv_b: conv(br.pp("4"), mid, mid, 3, 1, true)?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        // Official quirk: conv_branch starts with ELU(inplace=True), which overwrites
+        // conv1(x) before the residual add, so the skip *and* the branch both start from
+        // y = ELU(conv1 x), and ELU is applied to y once.
+        let y = elu(&self.conv1.forward(x)?)?;
+        let br = self.conv_b.forward(&elu(&self.conv_a.forward(&y)?)?)?;
+        elu(&(y + br)?)
+    }
+}
+
+/// Feature fusion module.
+struct Ffm {
+    ftb1: Ftb,
+    ftb2: Ftb,
+}
+
+impl Ffm {
+    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, out: usize) -> Result<Self> {
+        Ok(Self {
+            ftb1: Ftb::new(fold, vb.pp("ftb1"), cin, mid)?,
+            ftb2: Ftb::new(fold, vb.pp("ftb2"), mid, out)?,
+        })
+    }
+
+    fn forward(&self, low: &Tensor, high: &Tensor) -> Result<Tensor> {
+        let x = self.ftb1.forward(low)?;
+        let (_, _, h, w) = x.dims4()?;
+        // Legacy nearest resize of the coarser input when the sizes differ (odd inputs).
+        let high = resize_nearest(high, h, w)?;
+        let x = self.ftb2.forward(&(x + high)?)?;
+        Ok(upsample_bilinear2x(&x)?)
+    }
+}
+
+/// Adaptive output module: conv3x3 -> BN -> ELU -> conv3x3 -> bilinear x2.
+struct Ao {
+    conv0: ConvBn,
+    conv3: Conv2d,
+}
+
+impl Ao {
+    fn new(fold: bool, vb: VarBuilder, cin: usize, out: usize) -> Result<Self> {
+        let ac = vb.pp("adapt_conv");
+        Ok(Self {
+            conv0: conv_bn(fold, ac.pp("0"), ac.pp("1"), cin, cin / 2, 3, 1, 1, true)?,
+            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true)?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = elu(&self.conv0.forward(x)?)?;
+        Ok(upsample_bilinear2x(&self.conv3.forward(&y)?)?)
+    }
+}
+
+/// `local_planar_guidance(256, r, MAX_DEPTH)`: per-cell plane -> r x r depth patch.
+struct Lpg {
+    reduce: Conv2d,
+    ratio: usize,
+    max_depth: f64,
+}
+
+impl Lpg {
+    fn new(vb: VarBuilder, cin: usize, ratio: usize, max_depth: f64) -> Result<Self> {
+        Ok(Self {
+            reduce: conv(vb.pp("reduce_feat"), cin, 4, 1, 0, false)?,
+            ratio,
+            max_depth,
+        })
+    }
+
+    /// Returns the (N, 1, H*r, W*r) depth.
+    fn forward(&self, feat: &Tensor) -> Result<Tensor> {
+        let plane = self.reduce.forward(feat)?;
+        let (_, _, h, w) = plane.dims4()?;
+        let r = self.ratio;
+        let (p, q, rr, s) = split4(&plane)?;
+        let norm = (p.sqr()? + q.sqr()? + rr.sqr()?)?
+            .affine(1.0, PLANE_EPS)?
+            .sqrt()?;
+        let p = p.div(&norm)?;
+        let q = q.div(&norm)?;
+        let rr = rr.div(&norm)?;
+        let s = s.mul(&norm)?;
+        let planes = Tensor::cat(&[p, q, rr, s], 1)?;
+        let planes = repeat_interleave2d(&planes, r)?;
+        let (p, q, rr, s) = split4(&planes)?;
+        let rf = r as f32;
+        let local = |i: usize| ((i % r) as f32 - (rf - 1.0) * 0.5) / rf;
+        let dev = feat.device();
+        let u: Vec<f32> = (0..w * r).map(local).collect();
+        let v: Vec<f32> = (0..h * r).map(local).collect();
+        let u = Tensor::from_vec(u, (1, 1, 1, w * r), dev)?.to_dtype(feat.dtype())?;
+        let v = Tensor::from_vec(v, (1, 1, h * r, 1), dev)?.to_dtype(feat.dtype())?;
+        let disp = (p.broadcast_mul(&u)? + q.broadcast_mul(&v)?)?.add(&rr)?.mul(&s)?;
+        let disp = disp.maximum(1.0 / self.max_depth)?;
+        Ok(disp.recip()?)
+    }
+}
+
+fn split4(x: &Tensor) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
+    Ok((
+        x.narrow(1, 0, 1)?,
+        x.narrow(1, 1, 1)?,
+        x.narrow(1, 2, 1)?,
+        x.narrow(1, 3, 1)?,
+    ))
+}
+
+struct Decoder {
+    conv: Ftb,
+    conv1: Conv2d,
+    ffm2_depth: Ffm,
+    ffm1_depth: Ffm,
+    ffm0_depth: Ffm,
+    outconv_depth: Ao,
+    lpg: Option<[Lpg; 4]>, // lpg5, lpg4, lpg3, lpg2
+    ffm2_offset: Ffm,
+    ffm1_offset: Ffm,
+    ffm0_offset: Ffm,
+    outconv_offset: Ao,
+}
+
+struct DecoderOut {
+    depth_feat: Tensor,
+    offset_feat: Tensor,
+}
+
+impl Decoder {
+    fn new(vb: VarBuilder, cfg: &P3DepthConfig, fold: bool) -> Result<Self> {
+        let inch = [256, 512, 1024, 2048];
+        let mid = [256, 256, 256, 512];
+        let ms = cfg.multiscale_adjustment;
+        let lpg = if ms {
+            let l = |name: &str, r| Lpg::new(vb.pp(name), 256, r, cfg.max_depth);
+            Some([l("lpg5", 8)?, l("lpg4", 4)?, l("lpg3", 2)?, l("lpg2", 1)?])
+        } else {
+            None
+        };
+        let ao_in = if ms { inch[0] + 4 } else { inch[0] };
+        Ok(Self {
+            conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3])?,
+            conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true)?,
+            ffm2_depth: Ffm::new(fold, vb.pp("ffm2_depth"), inch[2], mid[2], mid[2])?,
+            ffm1_depth: Ffm::new(fold, vb.pp("ffm1_depth"), inch[1], mid[1], mid[1])?,
+            ffm0_depth: Ffm::new(fold, vb.pp("ffm0_depth"), inch[0], mid[0], mid[0])?,
+            outconv_depth: Ao::new(fold, vb.pp("outconv_depth"), ao_in, 4)?,
+            lpg,
+            ffm2_offset: Ffm::new(fold, vb.pp("ffm2_offset"), inch[2], mid[2], mid[2])?,
+            ffm1_offset: Ffm::new(fold, vb.pp("ffm1_offset"), inch[1], mid[1], mid[1])?,
+            ffm0_offset: Ffm::new(fold, vb.pp("ffm0_offset"), inch[0], mid[0], mid[0])?,
+            outconv_offset: Ao::new(fold, vb.pp("outconv_offset"), inch[0], 4)?,
+        })
+    }
+
+    fn forward(&self, f: &[Tensor]) -> Result<DecoderOut> {
+        let b = self.conv.forward(&f[3])?;
+        let b = upsample_bilinear2x(&self.conv1.forward(&b)?)?;
+
+        let d4 = self.ffm2_depth.forward(&f[2], &b)?;
+        let d3 = self.ffm1_depth.forward(&f[1], &d4)?;
+        let d2 = self.ffm0_depth.forward(&f[0], &d3)?;
+
+        let o4 = self.ffm2_offset.forward(&f[2], &b)?;
+        let o3 = self.ffm1_offset.forward(&f[1], &o4)?;
+        let o2 = self.ffm0_offset.forward(&f[0], &o3)?;
+        let offset_feat = self.outconv_offset.forward(&o2)?;
+
+        let depth_in = match &self.lpg {
+            Some([l5, l4, l3, l2]) => {
+                let (_, _, h, w) = d2.dims4()?;
+                let g5 = resize_nearest(&l5.forward(&b)?, h, w)?;
+                let g4 = resize_nearest(&l4.forward(&d4)?, h, w)?;
+                let g3 = resize_nearest(&l3.forward(&d3)?, h, w)?;
+                let g2 = resize_nearest(&l2.forward(&d2)?, h, w)?;
+                Tensor::cat(&[&d2, &g2, &g3, &g4, &g5], 1)?
+            }
+            None => d2,
+        };
+        let depth_feat = self.outconv_depth.forward(&depth_in)?;
+        Ok(DecoderOut {
+            depth_feat,
+            offset_feat,
+        })
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Plane geometry
+
+/// The official `get_coords(1, H, W, fix_axis)` as (U, V) of shape (1, 1, 1, W) and
+/// (1, 1, H, 1), evaluated in f32 in the official order of operations.
+///
+/// `fix_axis=false` (the plane-to-disparity coordinates) gives
+/// `U(x) = 2*((x-(W-1)/2)/max(W,H))/(W-1) - 1`, about -1 everywhere: a quirk the released
+/// weights learned, copied here. `fix_axis=true` gives the `grid_sample` grid
+/// `2x/(W-1) - 1`.
+pub fn get_coords(h: usize, w: usize, fix_axis: bool, dev: &Device) -> Result<(Tensor, Tensor)> {
+    let m = h.max(w) as f32;
+    let axis = |n: usize| -> Vec<f32> {
+        (0..n)
+            .map(|i| {
+                let mut c = i as f32;
+                if !fix_axis {
+                    c = (c - ((n as f32 - 1.0) / 2.0)) / m;
+                }
+                c /= (n - 1) as f32;
+                (c - 0.5) * 2.0
+            })
+            .collect()
+    };
+    let u = Tensor::from_vec(axis(w), (1, 1, 1, w), dev)?;
+    let v = Tensor::from_vec(axis(h), (1, 1, h, 1), dev)?;
+    Ok((u, v))
+}
+
+/// `(p*U + q*V + r) * s` clamped to >= 1/max_depth (`pqrs2depth`, `parameterized_disparity`).
+fn plane_disparity(
+    p: &Tensor,
+    q: &Tensor,
+    r: &Tensor,
+    s: &Tensor,
+    u: &Tensor,
+    v: &Tensor,
+    max_depth: f64,
+) -> Result<Tensor> {
+    let d = (p.broadcast_mul(u)? + q.broadcast_mul(v)?)?.add(r)?.mul(s)?;
+    Ok(d.maximum(1.0 / max_depth)?)
+}
+
+// ---------------------------------------------------------------------------------------
+// The network
+
+/// Every intermediate of one forward pass (batch N, output size H x W = 4x the stride-4
+/// feature map, e.g. 108x140 for a 106x140 input).
+#[derive(Debug, Clone)]
+pub struct P3DepthOutput {
+    /// Encoder layer4 (N, 2048, h/32, w/32).
+    pub encoder_layer4: Tensor,
+    /// Raw output of the depth head: the 4 plane-coefficient channels (N, 4, H, W).
+    pub depth_feat: Tensor,
+    /// Raw output of the offset head (N, 4, H, W): seed logit, 2 offset channels, unused.
+    pub offset_feat: Tensor,
+    /// `sigmoid(offset_feat[:, 0])` (N, 1, H, W).
+    pub seed_map: Tensor,
+    /// Initial offsets `tanh(offset_feat[:, 1:3]) * OFFSET_THRESHOLD` (N, H, W, 2).
+    pub offset: Tensor,
+    /// Offsets after the refinement steps (N, H, W, 2), normalised grid units, x first.
+    pub offset_refined: Tensor,
+    /// Sampling coordinates `clamp(grid + offset_refined, -1, 1)` (N, H, W, 2).
+    pub ocoords: Tensor,
+    /// `grid_sample(seed_map, ocoords)` (zeros padding), the confidence of USE_CONFIDENCE 2.
+    pub seed_map_offset: Tensor,
+    /// Normalised plane coefficients p, q, r and the raw scale s (each N, 1, H, W).
+    pub p: Tensor,
+    pub q: Tensor,
+    pub r: Tensor,
+    pub s: Tensor,
+    /// Depth from the planes at each pixel (N, 1, H, W), metres.
+    pub depth_init: Tensor,
+    /// Depth from the planes sampled at the offset seed pixels (N, 1, H, W).
+    pub depth_offset: Tensor,
+    /// The fused prediction (N, 1, H, W).
+    pub depth_final: Tensor,
+    /// The confidence map used for the fusion (`None` for USE_CONFIDENCE 0).
+    pub confidence: Option<Tensor>,
+}
+
+/// How the network is built from its weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ModelOptions {
+    /// Fold each eval-mode BatchNorm into the preceding convolution (one pass less per
+    /// convolution). Off by default: the unfolded form evaluates BatchNorm exactly as
+    /// PyTorch does (`x * alpha + beta`), which keeps this network, whose calibrated
+    /// BatchNorms amplify rounding differences, closest to the reference outputs.
+    pub fold_batchnorm: bool,
+}
+
+/// The P3Depth network.
+pub struct P3Depth {
+    cfg: P3DepthConfig,
+    encoder: ResNetEncoder,
+    decoder: Decoder,
+    device: Device,
+    dtype: DType,
+}
+
+impl P3Depth {
+    /// Builds the network from a [`VarBuilder`] whose paths are the official key names
+    /// without prefix (`encoder.conv1.weight`, `decoder.lpg2.reduce_feat.weight`, ...), with
+    /// the default [`ModelOptions`]. Shapes are checked per tensor (a mismatch names the
+    /// key); use [`crate::weights::load_model`] or [`P3Depth::from_state_dict`] for strict
+    /// checking of a whole checkpoint (missing and unexpected keys).
+    pub fn new(vb: VarBuilder, cfg: &P3DepthConfig) -> Result<Self> {
+        Self::new_with_options(vb, cfg, ModelOptions::default())
+    }
+
+    pub fn new_with_options(vb: VarBuilder, cfg: &P3DepthConfig, opts: ModelOptions) -> Result<Self> {
+        cfg.validate()?;
+        let device = vb.device().clone();
+        let dtype = vb.dtype();
+        let fold = opts.fold_batchnorm;
+        let encoder = ResNetEncoder::new(vb.pp("encoder"), cfg.backbone.blocks(), fold)?;
+        let decoder = Decoder::new(vb.pp("decoder"), cfg, fold)?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            encoder,
+            decoder,
+            device,
+            dtype,
+        })
+    }
+
+    pub fn config(&self) -> &P3DepthConfig {
+        &self.cfg
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Output (H, W) for an input of (h, w): 4 times the stride-4 map, `4*ceil(ceil(h/2)/2)`.
+    pub fn output_size(h: usize, w: usize) -> (usize, usize) {
+        let down = |n: usize| (n - 1) / 2 + 1;
+        (4 * down(down(h)), 4 * down(down(w)))
+    }
+
+    /// Runs the network on an ImageNet-normalised (N, 3, H, W) f32 image.
+    pub fn forward(&self, x: &Tensor) -> Result<P3DepthOutput> {
+        let (_, c, h, w) = x
+            .dims4()
+            .map_err(|_| P3dError::Input(format!("expected an (N, 3, H, W) image, got {:?}", x.dims())))?;
+        if c != 3 {
+            return Err(P3dError::Input(format!("expected 3 channels, got {c}")));
+        }
+        if h < MIN_INPUT_SIZE || w < MIN_INPUT_SIZE {
+            return Err(P3dError::ImageTooSmall {
+                h,
+                w,
+                min: MIN_INPUT_SIZE,
+            });
+        }
+        let x = x.to_dtype(self.dtype)?.to_device(&self.device)?;
+        let feats = self.encoder.forward(&x)?;
+        let dec = self.decoder.forward(&feats)?;
+        P3DepthOutput::from_features(&self.cfg, feats[3].clone(), dec.depth_feat, dec.offset_feat)
+    }
+}
+
+impl P3DepthOutput {
+    /// The part of the forward pass after the two decoder heads: plane normalisation,
+    /// `depth_init`, seeds and offsets, the iterative refinement, the offset resampling of
+    /// the planes and the confidence fusion. `depth_feat` and `offset_feat` are the raw
+    /// (N, 4, H, W) head outputs; `encoder_layer4` is only stored.
+    pub fn from_features(
+        cfg: &P3DepthConfig,
+        encoder_layer4: Tensor,
+        depth_feat: Tensor,
+        offset_feat: Tensor,
+    ) -> Result<Self> {
+        let dev = depth_feat.device().clone();
+        let dev = &dev;
+        let dtype = depth_feat.dtype();
+        let dec = DecoderOut {
+            depth_feat,
+            offset_feat,
+        };
+        // parameterized_disparity
+        let (p, q, r, s) = split4(&dec.depth_feat)?;
+        let norm = (p.sqr()? + q.sqr()? + r.sqr()?)?.affine(1.0, PLANE_EPS)?.sqrt()?;
+        let p = p.div(&norm)?;
+        let q = q.div(&norm)?;
+        let r = r.div(&norm)?;
+        let (_, _, oh, ow) = p.dims4()?;
+        let (u, v) = get_coords(oh, ow, false, dev)?;
+        let (u, v) = (u.to_dtype(dtype)?, v.to_dtype(dtype)?);
+        let disp_init = plane_disparity(&p, &q, &r, &s, &u, &v, cfg.max_depth)?;
+        let depth_init = disp_init.recip()?;
+
+        // Offsets and seeds.
+        let seed_map = candle_nn::ops::sigmoid(&dec.offset_feat.narrow(1, 0, 1)?)?;
+        let mut offset = (dec.offset_feat.narrow(1, 1, 2)?.tanh()? * cfg.offset_threshold)?;
+        let offset0 = offset.permute((0, 2, 3, 1))?.contiguous()?;
+        let (gu, gv) = get_coords(oh, ow, true, dev)?;
+        let (gu, gv) = (gu.to_dtype(dtype)?, gv.to_dtype(dtype)?);
+        let n = dec.depth_feat.dim(0)?;
+        let grid = Tensor::stack(
+            &[
+                gu.squeeze(1)?.broadcast_as((n, oh, ow))?,
+                gv.squeeze(1)?.broadcast_as((n, oh, ow))?,
+            ],
+            D::Minus1,
+        )?;
+        let coords_of = |off_nchw: &Tensor| -> Result<Tensor> {
+            let o = off_nchw.permute((0, 2, 3, 1))?;
+            Ok((&grid + o)?.clamp(-1.0, 1.0)?.contiguous()?)
+        };
+        let mut ocoords = coords_of(&offset)?;
+        for _ in 0..cfg.iterative_refinement {
+            offset = (&offset + grid_sample(&offset, &ocoords, Padding::Zeros)?)?;
+            ocoords = coords_of(&offset)?;
+        }
+        let offset_refined = offset.permute((0, 2, 3, 1))?.contiguous()?;
+        let seed_map_offset = grid_sample(&seed_map, &ocoords, Padding::Zeros)?;
+
+        // Planes sampled at the seed pixels (border padding), same formula, no
+        // renormalisation.
+        let pqrs = Tensor::cat(&[&p, &q, &r, &s], 1)?;
+        let pqrs_off = grid_sample(&pqrs, &ocoords, Padding::Border)?;
+        let (po, qo, ro, so) = split4(&pqrs_off)?;
+        let disp_offset = plane_disparity(&po, &qo, &ro, &so, &u, &v, cfg.max_depth)?;
+        let depth_offset = disp_offset.recip()?;
+
+        let (depth_final, confidence) = match cfg.use_confidence {
+            Confidence::None => ((&depth_init + &depth_offset)?, None),
+            c => {
+                let conf = if c == Confidence::Seed {
+                    seed_map.clone()
+                } else {
+                    seed_map_offset.clone()
+                };
+                let fused = (conf.affine(-1.0, 1.0)?.mul(&depth_init)? + conf.mul(&depth_offset)?)?;
+                (fused, Some(conf))
+            }
+        };
+
+        Ok(P3DepthOutput {
+            encoder_layer4,
+            depth_feat: dec.depth_feat,
+            offset_feat: dec.offset_feat,
+            seed_map,
+            offset: offset0,
+            offset_refined,
+            ocoords,
+            seed_map_offset,
+            p,
+            q,
+            r,
+            s,
+            depth_init,
+            depth_offset,
+            depth_final,
+            confidence,
+        })
+    }
+}

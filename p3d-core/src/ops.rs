@@ -1,0 +1,587 @@
+//! Spatial tensor ops that P3Depth needs with PyTorch's exact index arithmetic:
+//! `grid_sample` (bilinear, `align_corners=True`, zeros or border padding), the legacy
+//! nearest resize of `F.interpolate(x, size)` and the `align_corners=True` bilinear x2
+//! upsampling of `nn.Upsample`.
+//!
+//! Each op is a candle [`CustomOp1`]/[`CustomOp2`] with a CPU kernel on `f32`. On another
+//! device the wrappers copy the operands to the CPU, run the kernel and copy the result
+//! back (the network's heavy lifting, the convolutions, stays on the device).
+
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Device, Layout, Result, Shape, Tensor};
+
+/// What `grid_sample` returns for sample points outside the input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Padding {
+    /// Out-of-range corner pixels contribute zero (`padding_mode="zeros"`).
+    Zeros,
+    /// Sample coordinates are clamped into the image first (`padding_mode="border"`).
+    Border,
+}
+
+fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+    let data = match s {
+        CpuStorage::F32(d) => d.as_slice(),
+        _ => candle_core::bail!("{what}: expected an f32 tensor"),
+    };
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => candle_core::bail!("{what}: input must be contiguous"),
+    }
+}
+
+fn dims4(l: &Layout, what: &str) -> Result<(usize, usize, usize, usize)> {
+    match l.dims() {
+        &[a, b, c, d] => Ok((a, b, c, d)),
+        d => candle_core::bail!("{what}: expected a 4-D tensor, got shape {d:?}"),
+    }
+}
+
+/// Runs `f` on CPU copies of the operands when they live on another device.
+fn on_cpu<F>(xs: &[&Tensor], f: F) -> Result<Tensor>
+where
+    F: FnOnce(&[Tensor]) -> Result<Tensor>,
+{
+    let dev = xs[0].device().clone();
+    let cpu: Vec<Tensor> = xs
+        .iter()
+        .map(|x| {
+            let x = if dev.is_cpu() {
+                (*x).clone()
+            } else {
+                x.to_device(&Device::Cpu)?
+            };
+            x.to_dtype(DType::F32)?.contiguous()
+        })
+        .collect::<Result<_>>()?;
+    let out = f(&cpu)?;
+    if dev.is_cpu() {
+        Ok(out)
+    } else {
+        out.to_device(&dev)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// grid_sample
+
+struct GridSample {
+    padding: Padding,
+}
+
+/// `grid_sampler_unnormalize` with `align_corners=True`: -1 -> 0, +1 -> size-1, written
+/// as PyTorch's vectorised CPU kernel evaluates it, `(coord + 1) * ((size - 1) / 2)`.
+#[inline]
+fn unnormalize(coord: f32, size: usize) -> f32 {
+    (coord + 1.0) * ((size as f32 - 1.0) / 2.0)
+}
+
+impl CustomOp2 for GridSample {
+    fn name(&self) -> &'static str {
+        "p3d-grid-sample"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let input = f32_slice(s1, l1, "grid_sample input")?;
+        let grid = f32_slice(s2, l2, "grid_sample grid")?;
+        let (n, c, h, w) = dims4(l1, "grid_sample input")?;
+        let (gn, oh, ow, two) = dims4(l2, "grid_sample grid")?;
+        if gn != n || two != 2 {
+            candle_core::bail!(
+                "grid_sample: grid must be (N={n}, H_out, W_out, 2), got {:?}",
+                l2.dims()
+            )
+        }
+        let mut out = vec![0f32; n * c * oh * ow];
+        let plane = h * w;
+        let (hi, wi) = (h as isize, w as isize);
+        for b in 0..n {
+            let inp = &input[b * c * plane..(b + 1) * c * plane];
+            let g = &grid[b * oh * ow * 2..(b + 1) * oh * ow * 2];
+            let o = &mut out[b * c * oh * ow..(b + 1) * c * oh * ow];
+            for p in 0..oh * ow {
+                let mut ix = unnormalize(g[2 * p], w);
+                let mut iy = unnormalize(g[2 * p + 1], h);
+                if self.padding == Padding::Border {
+                    ix = ix.clamp(0.0, (w - 1) as f32);
+                    iy = iy.clamp(0.0, (h - 1) as f32);
+                }
+                let x0 = ix.floor();
+                let y0 = iy.floor();
+                let (tx, ty) = (ix - x0, iy - y0);
+                let (x0, y0) = (x0 as isize, y0 as isize);
+                let corners = [
+                    (y0, x0, (1.0 - tx) * (1.0 - ty)),
+                    (y0, x0 + 1, tx * (1.0 - ty)),
+                    (y0 + 1, x0, (1.0 - tx) * ty),
+                    (y0 + 1, x0 + 1, tx * ty),
+                ];
+                for ch in 0..c {
+                    let src = &inp[ch * plane..(ch + 1) * plane];
+                    let mut acc = 0f32;
+                    for &(yy, xx, wt) in &corners {
+                        if yy >= 0 && yy < hi && xx >= 0 && xx < wi {
+                            acc += src[yy as usize * w + xx as usize] * wt;
+                        }
+                    }
+                    o[ch * oh * ow + p] = acc;
+                }
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((n, c, oh, ow))))
+    }
+}
+
+/// `F.grid_sample(input, grid, mode="bilinear", padding_mode, align_corners=True)`.
+///
+/// `input` is (N, C, H, W), `grid` is (N, H_out, W_out, 2) with x (width) first, in
+/// normalised coordinates where -1 and +1 are the centres of the corner pixels.
+/// Returns (N, C, H_out, W_out).
+pub fn grid_sample(input: &Tensor, grid: &Tensor, padding: Padding) -> Result<Tensor> {
+    let dtype = input.dtype();
+    on_cpu(&[input, grid], |t| {
+        t[0].apply_op2_no_bwd(&t[1], &GridSample { padding })
+    })?
+    .to_dtype(dtype)
+}
+
+// ---------------------------------------------------------------------------------------
+// Legacy nearest resize
+
+struct ResizeNearest {
+    out_h: usize,
+    out_w: usize,
+}
+
+/// PyTorch's legacy `nearest` source index: `min(floor(dst * (in/out)), in-1)` with the
+/// scale computed in `f32`, identity when the sizes are equal and `dst >> 1` for exact x2.
+pub fn nearest_source_index(dst: usize, in_size: usize, out_size: usize) -> usize {
+    if in_size == out_size {
+        dst
+    } else if out_size == 2 * in_size {
+        dst >> 1
+    } else {
+        let scale = in_size as f32 / out_size as f32;
+        ((dst as f32 * scale) as usize).min(in_size - 1)
+    }
+}
+
+impl CustomOp1 for ResizeNearest {
+    fn name(&self) -> &'static str {
+        "p3d-resize-nearest"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let input = f32_slice(s, l, "resize_nearest")?;
+        let (n, c, h, w) = dims4(l, "resize_nearest")?;
+        let (oh, ow) = (self.out_h, self.out_w);
+        let ys: Vec<usize> = (0..oh).map(|y| nearest_source_index(y, h, oh)).collect();
+        let xs: Vec<usize> = (0..ow).map(|x| nearest_source_index(x, w, ow)).collect();
+        let mut out = Vec::with_capacity(n * c * oh * ow);
+        for nc in 0..n * c {
+            let src = &input[nc * h * w..(nc + 1) * h * w];
+            for &y in &ys {
+                let row = &src[y * w..(y + 1) * w];
+                out.extend(xs.iter().map(|&x| row[x]));
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((n, c, oh, ow))))
+    }
+}
+
+/// `F.interpolate(x, size=(out_h, out_w))` (default `mode="nearest"`, PyTorch's legacy
+/// `floor(dst * in / out)` indexing, not `nearest-exact`). `x` is (N, C, H, W).
+pub fn resize_nearest(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
+    let (_, _, h, w) = x.dims4()?;
+    if (h, w) == (out_h, out_w) {
+        return Ok(x.clone());
+    }
+    let dtype = x.dtype();
+    on_cpu(&[x], |t| t[0].apply_op1_no_bwd(&ResizeNearest { out_h, out_w }))?.to_dtype(dtype)
+}
+
+// ---------------------------------------------------------------------------------------
+// Bilinear x2, align_corners=True
+
+struct UpsampleBilinear {
+    out_h: usize,
+    out_w: usize,
+}
+
+/// Source indices and weights of `upsample_bilinear2d(align_corners=True)` along one axis,
+/// computed in `f32` as PyTorch's CPU kernel does.
+fn bilinear_taps(in_size: usize, out_size: usize) -> Vec<(usize, usize, f32, f32)> {
+    let scale = if out_size > 1 {
+        (in_size as f32 - 1.0) / (out_size as f32 - 1.0)
+    } else {
+        0.0
+    };
+    (0..out_size)
+        .map(|d| {
+            let src = scale * d as f32;
+            let i0 = (src as usize).min(in_size - 1);
+            let i1 = if i0 < in_size - 1 { i0 + 1 } else { i0 };
+            let l1 = src - i0 as f32;
+            (i0, i1, 1.0 - l1, l1)
+        })
+        .collect()
+}
+
+impl CustomOp1 for UpsampleBilinear {
+    fn name(&self) -> &'static str {
+        "p3d-upsample-bilinear-ac"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let input = f32_slice(s, l, "upsample_bilinear")?;
+        let (n, c, h, w) = dims4(l, "upsample_bilinear")?;
+        let (oh, ow) = (self.out_h, self.out_w);
+        let ty = bilinear_taps(h, oh);
+        let tx = bilinear_taps(w, ow);
+        let mut out = Vec::with_capacity(n * c * oh * ow);
+        for nc in 0..n * c {
+            let src = &input[nc * h * w..(nc + 1) * h * w];
+            for &(y0, y1, wy0, wy1) in &ty {
+                let r0 = &src[y0 * w..(y0 + 1) * w];
+                let r1 = &src[y1 * w..(y1 + 1) * w];
+                out.extend(tx.iter().map(|&(x0, x1, wx0, wx1)| {
+                    wy0 * (wx0 * r0[x0] + wx1 * r0[x1]) + wy1 * (wx0 * r1[x0] + wx1 * r1[x1])
+                }));
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((n, c, oh, ow))))
+    }
+}
+
+/// `nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True)` on (N, C, H, W).
+pub fn upsample_bilinear2x(x: &Tensor) -> Result<Tensor> {
+    let (_, _, h, w) = x.dims4()?;
+    upsample_bilinear(x, 2 * h, 2 * w)
+}
+
+/// Bilinear resize to (out_h, out_w) with `align_corners=True`.
+pub fn upsample_bilinear(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
+    let dtype = x.dtype();
+    on_cpu(&[x], |t| {
+        t[0].apply_op1_no_bwd(&UpsampleBilinear { out_h, out_w })
+    })?
+    .to_dtype(dtype)
+}
+
+/// `torch.repeat_interleave` by `r` along both spatial axes of (N, C, H, W).
+pub fn repeat_interleave2d(x: &Tensor, r: usize) -> Result<Tensor> {
+    if r == 1 {
+        return Ok(x.clone());
+    }
+    let (n, c, h, w) = x.dims4()?;
+    x.unsqueeze(3)?
+        .unsqueeze(5)?
+        .broadcast_as((n, c, h, r, w, r))?
+        .contiguous()?
+        .reshape((n, c, h * r, w * r))
+}
+
+// ---------------------------------------------------------------------------------------
+// Convolution: im2col in row chunks + one large matmul per chunk
+
+/// Builds the im2col matrix rows `[c*k*k + kh*k + kw][pixel]` for output rows
+/// `oy0..oy1` of one image.
+struct Im2Col {
+    k: usize,
+    stride: usize,
+    pad: usize,
+    oy0: usize,
+    oy1: usize,
+    out_w: usize,
+}
+
+impl CustomOp1 for Im2Col {
+    fn name(&self) -> &'static str {
+        "p3d-im2col"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let input = f32_slice(s, l, "im2col")?;
+        let (c, h, w) = match l.dims() {
+            &[c, h, w] => (c, h, w),
+            d => candle_core::bail!("im2col: expected (C, H, W), got {d:?}"),
+        };
+        let (k, st, pad, ow) = (self.k, self.stride, self.pad, self.out_w);
+        let rows = self.oy1 - self.oy0;
+        let npx = rows * ow;
+        let mut col = vec![0f32; c * k * k * npx];
+        // Valid output-column range for each kw (input column inside the image).
+        let xr: Vec<(usize, usize)> = (0..k)
+            .map(|kw| {
+                let lo = (0..ow).find(|&ox| ox * st + kw >= pad).unwrap_or(ow);
+                let hi = (0..ow)
+                    .rev()
+                    .find(|&ox| ox * st + kw >= pad && ox * st + kw - pad < w)
+                    .map_or(lo, |x| x + 1);
+                (lo, hi.max(lo))
+            })
+            .collect();
+        for ci in 0..c {
+            let src = &input[ci * h * w..(ci + 1) * h * w];
+            for kh in 0..k {
+                for kw in 0..k {
+                    let row = (ci * k + kh) * k + kw;
+                    let dst = &mut col[row * npx..(row + 1) * npx];
+                    let (lo, hi) = xr[kw];
+                    for (r, oy) in (self.oy0..self.oy1).enumerate() {
+                        let iy = (oy * st + kh) as isize - pad as isize;
+                        if iy < 0 || iy >= h as isize || lo >= hi {
+                            continue;
+                        }
+                        let srow = &src[iy as usize * w..(iy as usize + 1) * w];
+                        let drow = &mut dst[r * ow..(r + 1) * ow];
+                        if st == 1 {
+                            let x0 = lo + kw - pad;
+                            drow[lo..hi].copy_from_slice(&srow[x0..x0 + (hi - lo)]);
+                        } else {
+                            for ox in lo..hi {
+                                drow[ox] = srow[ox * st + kw - pad];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok((CpuStorage::F32(col), Shape::from((c * k * k, npx))))
+    }
+}
+
+/// Square-kernel 2-D convolution `(N, C, H, W) * (O, C, k, k)` (no bias) computed as
+/// im2col + matrix product, in chunks of output rows so that the column matrix stays
+/// below ~16 MiB (reused heap memory, no fresh page faults). On CPU/f32 this is several times faster than candle's generic conv for
+/// this network's large 3x3 layers; elsewhere it defers to candle's `conv2d`.
+pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<Tensor> {
+    let (n, c, h, wd) = x.dims4()?;
+    let (o, wc, kh, kw) = w.dims4()?;
+    if !x.device().is_cpu() || x.dtype() != DType::F32 || kh != kw || wc != c {
+        return x.conv2d(w, padding, stride, 1, 1);
+    }
+    let k = kh;
+    let oh = (h + 2 * padding - k) / stride + 1;
+    let ow = (wd + 2 * padding - k) / stride + 1;
+    let w2 = w.reshape((o, c * k * k))?;
+    if k == 1 && stride == 1 && padding == 0 {
+        // A plain matrix product per image.
+        let x3 = x.reshape((n, c, h * wd))?;
+        return w2.broadcast_matmul(&x3)?.reshape((n, o, oh, ow));
+    }
+    const CHUNK_BYTES: usize = 16 << 20;
+    let rows_per_chunk = (CHUNK_BYTES / (4 * c * k * k * ow).max(1)).clamp(1, oh);
+    let mut outs = Vec::with_capacity(n);
+    for b in 0..n {
+        let xi = x.get(b)?.contiguous()?;
+        let mut parts = Vec::new();
+        let mut oy0 = 0;
+        while oy0 < oh {
+            let oy1 = (oy0 + rows_per_chunk).min(oh);
+            let col = xi.apply_op1_no_bwd(&Im2Col {
+                k,
+                stride,
+                pad: padding,
+                oy0,
+                oy1,
+                out_w: ow,
+            })?;
+            parts.push(w2.matmul(&col)?);
+            oy0 = oy1;
+        }
+        let y = if parts.len() == 1 {
+            parts.pop().unwrap()
+        } else {
+            Tensor::cat(&parts, 1)?
+        };
+        outs.push(y.reshape((o, oh, ow))?);
+    }
+    Tensor::stack(&outs, 0)
+}
+
+// ---------------------------------------------------------------------------------------
+// ELU
+
+struct Elu;
+
+impl CustomOp1 for Elu {
+    fn name(&self) -> &'static str {
+        "p3d-elu"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (a, b) = match l.contiguous_offsets() {
+            Some(ab) => ab,
+            None => candle_core::bail!("elu: input must be contiguous"),
+        };
+        let out = match s {
+            CpuStorage::F32(d) => CpuStorage::F32(
+                d[a..b]
+                    .iter()
+                    .map(|&x| if x > 0.0 { x } else { x.exp_m1() })
+                    .collect(),
+            ),
+            CpuStorage::F64(d) => CpuStorage::F64(
+                d[a..b]
+                    .iter()
+                    .map(|&x| if x > 0.0 { x } else { x.exp_m1() })
+                    .collect(),
+            ),
+            _ => candle_core::bail!("elu: expected an f32 or f64 tensor"),
+        };
+        Ok((out, l.shape().clone()))
+    }
+}
+
+/// `F.elu(x, alpha=1)` computed as PyTorch does, with `expm1` for negative inputs (candle's
+/// built-in `elu` uses `exp(x) - 1`, which loses ~1e-7 absolute near zero; this network
+/// amplifies such rounding differences).
+pub fn elu(x: &Tensor) -> Result<Tensor> {
+    let x = x.contiguous()?;
+    if x.device().is_cpu() {
+        x.apply_op1_no_bwd(&Elu)
+    } else {
+        // expm1(x) = tanh(x/2) * (exp(x) + 1) is exact in exact arithmetic and accurate
+        // near zero; used on devices without the CPU kernel.
+        let neg = x.minimum(0.0)?;
+        let em1 = ((&neg * 0.5)?.tanh()? * (neg.exp()? + 1.0)?)?;
+        x.maximum(0.0)? + em1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(v: &[f32], shape: (usize, usize, usize, usize)) -> Tensor {
+        Tensor::from_slice(v, shape, &Device::Cpu).unwrap()
+    }
+
+    fn flat(x: &Tensor) -> Vec<f32> {
+        x.flatten_all().unwrap().to_vec1().unwrap()
+    }
+
+    #[test]
+    fn nearest_index_matches_pytorch_legacy() {
+        // F.interpolate(arange(16), size=15): floor(i*16/15) -> 0,1,...,13,14 (no 15).
+        let idx: Vec<usize> = (0..15).map(|d| nearest_source_index(d, 16, 15)).collect();
+        assert_eq!(idx, (0..15).collect::<Vec<_>>());
+        // 5 -> 3: floor(d*5/3) = 0, 1, 3.
+        let idx: Vec<usize> = (0..3).map(|d| nearest_source_index(d, 5, 3)).collect();
+        assert_eq!(idx, vec![0, 1, 3]);
+        // 2 -> 5: floor(d*0.4) = 0,0,0,1,1.
+        let idx: Vec<usize> = (0..5).map(|d| nearest_source_index(d, 2, 5)).collect();
+        assert_eq!(idx, vec![0, 0, 0, 1, 1]);
+    }
+
+    #[test]
+    fn bilinear_align_corners_hand_values() {
+        // 1x1x2x2 [[0,1],[2,3]] -> 4x4; with align_corners the source step is 1/3.
+        let x = t(&[0., 1., 2., 3.], (1, 1, 2, 2));
+        let y = flat(&upsample_bilinear2x(&x).unwrap());
+        let third = 1.0f32 / 3.0;
+        let expect_row = |r: f32| vec![r, r + third, r + 2.0 * third, r + 1.0];
+        let mut expect = vec![];
+        for i in 0..4 {
+            expect.extend(expect_row(2.0 * i as f32 * third));
+        }
+        for (a, b) in y.iter().zip(&expect) {
+            assert!((a - b).abs() < 1e-6, "{y:?} vs {expect:?}");
+        }
+    }
+
+    #[test]
+    fn grid_sample_hand_values() {
+        // 1x1x2x3 input [[1,2,3],[4,5,6]].
+        let x = t(&[1., 2., 3., 4., 5., 6.], (1, 1, 2, 3));
+        // Points: corners (-1,-1)->1, (1,1)->6, centre (0,0)-> mean of 2 and 5 = 3.5,
+        // (0.5,-1) -> x=1.5 on row 0 -> 2.5, (0,0.5) -> y=0.75 col 1 -> 2+0.75*3 = 4.25.
+        let g = Tensor::from_slice(
+            &[-1f32, -1., 1., 1., 0., 0., 0.5, -1., 0., 0.5],
+            (1, 1, 5, 2),
+            &Device::Cpu,
+        )
+        .unwrap();
+        for pad in [Padding::Zeros, Padding::Border] {
+            let y = flat(&grid_sample(&x, &g, pad).unwrap());
+            let e = [1.0, 6.0, 3.5, 2.5, 4.25];
+            for (a, b) in y.iter().zip(&e) {
+                assert!((a - b).abs() < 1e-6, "{pad:?}: {y:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn grid_sample_padding_modes_differ_outside() {
+        let x = t(&[1., 2., 3., 4., 5., 6.], (1, 1, 2, 3));
+        // x = 1.5 in normalised units -> ix = 2.5 (half a pixel right of the last column);
+        // y = -1 -> row 0. Zeros: 0.5*3 + 0.5*0 = 1.5. Border: clamp to col 2 -> 3.
+        // x = -3 -> ix = -2: entirely outside, zeros -> 0, border -> column 0 -> 4 on row 1.
+        let g = Tensor::from_slice(&[1.5f32, -1., -3., 1.], (1, 1, 2, 2), &Device::Cpu).unwrap();
+        let z = flat(&grid_sample(&x, &g, Padding::Zeros).unwrap());
+        let b = flat(&grid_sample(&x, &g, Padding::Border).unwrap());
+        assert!((z[0] - 1.5).abs() < 1e-6 && z[1].abs() < 1e-6, "{z:?}");
+        assert!((b[0] - 3.0).abs() < 1e-6 && (b[1] - 4.0).abs() < 1e-6, "{b:?}");
+    }
+
+    #[test]
+    fn grid_sample_multichannel_batch() {
+        // Two channels, identity grid returns the input.
+        let x = t(&[1., 2., 3., 4., 10., 20., 30., 40.], (1, 2, 2, 2));
+        let g = Tensor::from_slice(
+            &[-1f32, -1., 1., -1., -1., 1., 1., 1.],
+            (1, 2, 2, 2),
+            &Device::Cpu,
+        )
+        .unwrap();
+        let y = flat(&grid_sample(&x, &g, Padding::Zeros).unwrap());
+        assert_eq!(y, vec![1., 2., 3., 4., 10., 20., 30., 40.]);
+    }
+
+    #[test]
+    fn conv2d_matches_candle() {
+        use candle_core::DType;
+        for (c, h, w, o, k, st, pad) in [
+            (3, 13, 17, 5, 7, 2, 3),
+            (4, 9, 8, 6, 3, 1, 1),
+            (4, 9, 8, 6, 3, 2, 1),
+            (5, 7, 6, 3, 1, 2, 0),
+            (5, 7, 6, 3, 1, 1, 0),
+        ] {
+            let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
+            let wt = Tensor::randn(0f32, 1., (o, c, k, k), &Device::Cpu).unwrap();
+            let a = conv2d(&x, &wt, st, pad).unwrap();
+            let b = x.conv2d(&wt, pad, st, 1, 1).unwrap();
+            assert_eq!(a.dims(), b.dims());
+            let d = (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_dtype(DType::F32)
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(d < 1e-4, "{c} {h} {w} {k} {st} {pad}: {d}");
+        }
+    }
+
+    #[test]
+    fn repeat_interleave_2d() {
+        let x = t(&[1., 2., 3., 4.], (1, 1, 2, 2));
+        let y = flat(&repeat_interleave2d(&x, 2).unwrap());
+        assert_eq!(
+            y,
+            vec![1., 1., 2., 2., 1., 1., 2., 2., 3., 3., 4., 4., 3., 3., 4., 4.]
+        );
+    }
+}

@@ -1,0 +1,559 @@
+//! Weights: the architecture's parameter schema, reading `.safetensors` / `.pth` / `.ckpt`
+//! files, key normalisation, strict checking, conversion and the deterministic test
+//! weights `p3d-testweights-v1`.
+
+use std::collections::{BTreeSet, HashMap};
+use std::io::Read;
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
+
+use crate::config::{Backbone, P3DepthConfig};
+use crate::error::{P3dError, Result, ShapeMismatch};
+use crate::model::{ModelOptions, P3Depth};
+
+/// A state dict: tensor name -> tensor.
+pub type StateDict = HashMap<String, Tensor>;
+
+/// What a parameter is, for the test-weight spec and BN folding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamKind {
+    ConvWeight,
+    ConvBias,
+    BnWeight,
+    BnBias,
+    BnRunningMean,
+    BnRunningVar,
+}
+
+impl ParamKind {
+    pub fn is_batchnorm(self) -> bool {
+        matches!(
+            self,
+            ParamKind::BnWeight | ParamKind::BnBias | ParamKind::BnRunningMean | ParamKind::BnRunningVar
+        )
+    }
+}
+
+/// One entry of the architecture's state dict (canonical key, without `net.`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ParamSpec {
+    pub key: String,
+    pub shape: Vec<usize>,
+    pub kind: ParamKind,
+}
+
+struct SchemaBuilder(Vec<ParamSpec>);
+
+impl SchemaBuilder {
+    fn conv(&mut self, prefix: &str, cin: usize, cout: usize, k: usize, bias: bool) {
+        self.0.push(ParamSpec {
+            key: format!("{prefix}.weight"),
+            shape: vec![cout, cin, k, k],
+            kind: ParamKind::ConvWeight,
+        });
+        if bias {
+            self.0.push(ParamSpec {
+                key: format!("{prefix}.bias"),
+                shape: vec![cout],
+                kind: ParamKind::ConvBias,
+            });
+        }
+    }
+
+    fn bn(&mut self, prefix: &str, c: usize) {
+        for (name, kind) in [
+            ("weight", ParamKind::BnWeight),
+            ("bias", ParamKind::BnBias),
+            ("running_mean", ParamKind::BnRunningMean),
+            ("running_var", ParamKind::BnRunningVar),
+        ] {
+            self.0.push(ParamSpec {
+                key: format!("{prefix}.{name}"),
+                shape: vec![c],
+                kind,
+            });
+        }
+    }
+
+    fn ftb(&mut self, p: &str, cin: usize, mid: usize) {
+        self.conv(&format!("{p}.conv1"), cin, mid, 3, true);
+        self.conv(&format!("{p}.conv_branch.1"), mid, mid, 3, true);
+        self.bn(&format!("{p}.conv_branch.2"), mid);
+        self.conv(&format!("{p}.conv_branch.4"), mid, mid, 3, true);
+    }
+
+    fn ffm(&mut self, p: &str, cin: usize, mid: usize, out: usize) {
+        self.ftb(&format!("{p}.ftb1"), cin, mid);
+        self.ftb(&format!("{p}.ftb2"), mid, out);
+    }
+
+    fn ao(&mut self, p: &str, cin: usize, out: usize) {
+        self.conv(&format!("{p}.adapt_conv.0"), cin, cin / 2, 3, true);
+        self.bn(&format!("{p}.adapt_conv.1"), cin / 2);
+        self.conv(&format!("{p}.adapt_conv.3"), cin / 2, out, 3, true);
+    }
+}
+
+/// Every parameter the configured architecture has, in the official module order, with
+/// canonical keys (the official names without the Lightning `net.` prefix; `coords` and
+/// `num_batches_tracked` are not parameters of the port).
+pub fn schema(cfg: &P3DepthConfig) -> Vec<ParamSpec> {
+    let mut s = SchemaBuilder(Vec::new());
+    s.conv("encoder.conv1", 3, 64, 7, false);
+    s.bn("encoder.bn1", 64);
+    let mut inplanes = 64;
+    for (li, (&n, planes)) in cfg.backbone.blocks().iter().zip([64, 128, 256, 512]).enumerate() {
+        for i in 0..n {
+            let p = format!("encoder.layer{}.{i}", li + 1);
+            s.conv(&format!("{p}.conv1"), inplanes, planes, 1, false);
+            s.bn(&format!("{p}.bn1"), planes);
+            s.conv(&format!("{p}.conv2"), planes, planes, 3, false);
+            s.bn(&format!("{p}.bn2"), planes);
+            s.conv(&format!("{p}.conv3"), planes, planes * 4, 1, false);
+            s.bn(&format!("{p}.bn3"), planes * 4);
+            if i == 0 {
+                s.conv(&format!("{p}.downsample.0"), inplanes, planes * 4, 1, false);
+                s.bn(&format!("{p}.downsample.1"), planes * 4);
+            }
+            inplanes = planes * 4;
+        }
+    }
+    s.ftb("decoder.conv", 2048, 512);
+    s.conv("decoder.conv1", 512, 256, 3, true);
+    s.ffm("decoder.ffm2_depth", 1024, 256, 256);
+    s.ffm("decoder.ffm1_depth", 512, 256, 256);
+    s.ffm("decoder.ffm0_depth", 256, 256, 256);
+    if cfg.multiscale_adjustment {
+        s.ao("decoder.outconv_depth", 260, 4);
+        for l in ["lpg5", "lpg4", "lpg3", "lpg2"] {
+            s.conv(&format!("decoder.{l}.reduce_feat"), 256, 4, 1, false);
+        }
+    } else {
+        s.ao("decoder.outconv_depth", 256, 4);
+    }
+    s.ffm("decoder.ffm2_offset", 1024, 256, 256);
+    s.ffm("decoder.ffm1_offset", 512, 256, 256);
+    s.ffm("decoder.ffm0_offset", 256, 256, 256);
+    s.ao("decoder.outconv_offset", 256, 4);
+    s.0
+}
+
+// ---------------------------------------------------------------------------------------
+// Keys
+
+/// Strips the `module.` (DataParallel) and `net.` (Lightning module) prefixes.
+pub fn canonical_key(key: &str) -> &str {
+    let k = key.strip_prefix("module.").unwrap_or(key);
+    k.strip_prefix("net.").unwrap_or(k)
+}
+
+/// True for state-dict entries the port ignores: `net.coords` (a cached coordinate
+/// buffer) and BatchNorm `num_batches_tracked` counters.
+pub fn is_ignored_key(canonical: &str) -> bool {
+    canonical == "coords" || canonical.ends_with("num_batches_tracked")
+}
+
+/// Canonicalises the keys (see [`canonical_key`]) and drops the ignored entries.
+pub fn canonicalize(sd: StateDict) -> StateDict {
+    sd.into_iter()
+        .filter_map(|(k, v)| {
+            let c = canonical_key(&k).to_string();
+            (!is_ignored_key(&c)).then_some((c, v))
+        })
+        .collect()
+}
+
+/// Compares a canonical state dict with the architecture, PyTorch `strict=True` style.
+pub fn check_state_dict(sd: &StateDict, cfg: &P3DepthConfig) -> Result<()> {
+    let spec = schema(cfg);
+    let mut missing = Vec::new();
+    let mut shapes = Vec::new();
+    for p in &spec {
+        match sd.get(&p.key) {
+            None => missing.push(p.key.clone()),
+            Some(t) if t.dims() != p.shape.as_slice() => shapes.push(ShapeMismatch {
+                key: p.key.clone(),
+                expected: p.shape.clone(),
+                found: t.dims().to_vec(),
+            }),
+            Some(_) => {}
+        }
+    }
+    let known: BTreeSet<&str> = spec.iter().map(|p| p.key.as_str()).collect();
+    let mut unexpected: Vec<String> = sd
+        .keys()
+        .filter(|k| !known.contains(k.as_str()))
+        .cloned()
+        .collect();
+    unexpected.sort();
+    if missing.is_empty() && unexpected.is_empty() && shapes.is_empty() {
+        Ok(())
+    } else {
+        Err(P3dError::StateDictMismatch {
+            missing,
+            unexpected,
+            shapes,
+        })
+    }
+}
+
+/// Guesses the structural part of the configuration from a canonical state dict: the
+/// backbone (from the number of layer2/layer3 blocks) and whether the lpg modules exist.
+/// The numeric settings (MAX_DEPTH, ...) are not stored in weights and stay as in `base`.
+pub fn infer_architecture(sd: &StateDict, base: &P3DepthConfig) -> P3DepthConfig {
+    let count = |layer: &str| {
+        (0..)
+            .take_while(|i| sd.contains_key(&format!("encoder.{layer}.{i}.conv1.weight")))
+            .count()
+    };
+    let backbone = match (count("layer2"), count("layer3")) {
+        (4, 6) => Backbone::ResNet50,
+        (4, 23) => Backbone::ResNet101,
+        (8, 36) => Backbone::ResNet152,
+        _ => base.backbone,
+    };
+    let multiscale = if sd.keys().any(|k| k.starts_with("decoder.")) {
+        sd.contains_key("decoder.lpg2.reduce_feat.weight")
+    } else {
+        base.multiscale_adjustment
+    };
+    P3DepthConfig {
+        backbone,
+        multiscale_adjustment: multiscale,
+        ..base.clone()
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Files
+
+fn file_err(path: &Path, reason: impl Into<String>) -> P3dError {
+    P3dError::WeightsFile {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+fn read_safetensors(path: &Path) -> Result<StateDict> {
+    let bytes = std::fs::read(path).map_err(|e| file_err(path, e.to_string()))?;
+    if bytes.len() < 8 {
+        return Err(file_err(path, "truncated safetensors file (no header)"));
+    }
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap());
+    if n > (bytes.len() as u64 - 8) {
+        return Err(file_err(
+            path,
+            format!(
+                "truncated safetensors file: header says {n} bytes, file has {}",
+                bytes.len() - 8
+            ),
+        ));
+    }
+    let st = safetensors::SafeTensors::deserialize(&bytes)
+        .map_err(|e| file_err(path, format!("invalid safetensors file (truncated?): {e}")))?;
+    let mut sd = StateDict::new();
+    for (name, view) in st.tensors() {
+        let t = candle_core::safetensors::Load::load(&view, &Device::Cpu)
+            .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?;
+        sd.insert(name, t);
+    }
+    Ok(sd)
+}
+
+/// Keys that may hold the state dict inside a checkpoint dict, in order of preference.
+const NESTED_KEYS: [&str; 4] = ["state_dict", "model_state_dict", "model", "net"];
+
+fn read_torch_zip(path: &Path) -> Result<StateDict> {
+    // Validate the archive first so that a truncated file gives a clear message.
+    {
+        let f = std::fs::File::open(path).map_err(|e| file_err(path, e.to_string()))?;
+        let mut zip = zip::ZipArchive::new(std::io::BufReader::new(f)).map_err(|e| {
+            file_err(
+                path,
+                format!("not a complete PyTorch zip archive (truncated?): {e}"),
+            )
+        })?;
+        for i in 0..zip.len() {
+            let mut entry = zip
+                .by_index(i)
+                .map_err(|e| file_err(path, format!("damaged zip entry {i}: {e}")))?;
+            let name = entry.name().map(|n| n.into_owned()).unwrap_or_default();
+            std::io::copy(&mut entry, &mut std::io::sink())
+                .map_err(|e| file_err(path, format!("cannot read {name} (truncated?): {e}")))?;
+        }
+    }
+    let mut last_err = None;
+    for key in std::iter::once(None).chain(NESTED_KEYS.iter().map(|k| Some(*k))) {
+        let pth = match candle_core::pickle::PthTensors::new(path, key) {
+            Ok(p) => p,
+            Err(e) => {
+                last_err = Some(e.to_string());
+                continue;
+            }
+        };
+        if pth.tensor_infos().is_empty() {
+            continue;
+        }
+        let mut sd = StateDict::new();
+        let mut names: Vec<&String> = pth.tensor_infos().keys().collect();
+        names.sort();
+        for name in names {
+            let t = pth
+                .get(name)
+                .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?
+                .ok_or_else(|| file_err(path, format!("tensor {name} vanished")))?;
+            sd.insert(name.clone(), t.contiguous()?);
+        }
+        return Ok(sd);
+    }
+    Err(file_err(
+        path,
+        match last_err {
+            Some(e) => format!("no tensors found in the checkpoint's pickle: {e}"),
+            None => "no tensors found in the checkpoint (neither a state dict nor a dict with \
+                     'state_dict')"
+                .to_string(),
+        },
+    ))
+}
+
+/// Reads every tensor of a weights file as stored (keys untouched, `net.coords` and
+/// `num_batches_tracked` included): `.safetensors`, or a PyTorch zip (`torch.save`,
+/// `.pth`/`.pt`/`.ckpt`), either a plain state dict or a checkpoint dict holding it under
+/// `state_dict` (Lightning) / `model_state_dict` / `model`. The format is recognised by
+/// content, not extension.
+pub fn read_state_dict(path: impl AsRef<Path>) -> Result<StateDict> {
+    let path = path.as_ref();
+    let mut head = [0u8; 8];
+    let n = {
+        let mut f = std::fs::File::open(path).map_err(|e| file_err(path, e.to_string()))?;
+        let mut n = 0;
+        while n < 8 {
+            match f.read(&mut head[n..]) {
+                Ok(0) => break,
+                Ok(k) => n += k,
+                Err(e) => return Err(file_err(path, e.to_string())),
+            }
+        }
+        n
+    };
+    if n == 0 {
+        return Err(file_err(path, "empty file"));
+    }
+    if head.starts_with(b"PK") {
+        return read_torch_zip(path);
+    }
+    if head[0] == 0x80 {
+        return Err(file_err(
+            path,
+            "legacy (pre-1.6, non-zip) PyTorch pickle; re-save it with a recent torch.save",
+        ));
+    }
+    if n == 8 {
+        return read_safetensors(path);
+    }
+    Err(file_err(path, "unknown or truncated weights file"))
+}
+
+/// Writes a state dict as safetensors (tensors made contiguous).
+pub fn save_safetensors(sd: &StateDict, path: impl AsRef<Path>) -> Result<()> {
+    let path = path.as_ref();
+    let sd: HashMap<String, Tensor> = sd
+        .iter()
+        .map(|(k, v)| Ok((k.clone(), v.contiguous()?)))
+        .collect::<Result<_>>()?;
+    candle_core::safetensors::save(&sd, path).map_err(|e| file_err(path, e.to_string()))
+}
+
+/// Converts any supported checkpoint to `.safetensors` with canonical keys (prefixes
+/// stripped, `coords`/`num_batches_tracked` dropped, values as stored). Returns the number
+/// of tensors written.
+pub fn convert_checkpoint(input: impl AsRef<Path>, output: impl AsRef<Path>) -> Result<usize> {
+    let sd = canonicalize(read_state_dict(input)?);
+    save_safetensors(&sd, output)?;
+    Ok(sd.len())
+}
+
+/// Builds the network from a state dict (any prefix), checking it strictly first.
+pub fn model_from_state_dict(sd: StateDict, cfg: &P3DepthConfig, device: &Device) -> Result<P3Depth> {
+    model_from_state_dict_with_options(sd, cfg, device, ModelOptions::default())
+}
+
+/// [`model_from_state_dict`] with explicit [`ModelOptions`].
+pub fn model_from_state_dict_with_options(
+    sd: StateDict,
+    cfg: &P3DepthConfig,
+    device: &Device,
+    opts: ModelOptions,
+) -> Result<P3Depth> {
+    cfg.validate()?;
+    let sd = canonicalize(sd);
+    check_state_dict(&sd, cfg)?;
+    let vb = VarBuilder::from_tensors(sd, DType::F32, device);
+    P3Depth::new_with_options(vb, cfg, opts)
+}
+
+/// Reads a weights file ([`read_state_dict`]) and builds the network from it.
+pub fn load_model(path: impl AsRef<Path>, cfg: &P3DepthConfig, device: &Device) -> Result<P3Depth> {
+    model_from_state_dict(read_state_dict(path)?, cfg, device)
+}
+
+impl P3Depth {
+    /// See [`model_from_state_dict`].
+    pub fn from_state_dict(sd: StateDict, cfg: &P3DepthConfig, device: &Device) -> Result<Self> {
+        model_from_state_dict(sd, cfg, device)
+    }
+
+    /// See [`load_model`].
+    pub fn from_file(path: impl AsRef<Path>, cfg: &P3DepthConfig, device: &Device) -> Result<Self> {
+        load_model(path, cfg, device)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// p3d-testweights-v1
+
+/// Name of the deterministic test-weight spec.
+pub const TESTWEIGHTS_SPEC: &str = "p3d-testweights-v1";
+
+/// FNV-1a 64 of `bytes`.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    h
+}
+
+/// The spec's value stream for `key` (with its `net.` prefix): element i (0-based) is
+/// `2u - 1` from SplitMix64 at counter i+1.
+pub fn testweights_stream(key: &str, numel: usize) -> Vec<f64> {
+    let seed = fnv1a64(key.as_bytes());
+    (1..=numel as u64)
+        .map(|i| {
+            let mut z = seed.wrapping_add(i.wrapping_mul(0x9E3779B97F4A7C15));
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+            z ^= z >> 31;
+            let u = (z >> 11) as f64 * (1.0f64 / (1u64 << 53) as f64);
+            2.0 * u - 1.0
+        })
+        .collect()
+}
+
+/// Generates one tensor of the spec: 4-D `x*sqrt(3/fan_in)`, 1-D `0.05*x`.
+pub fn testweights_tensor(key: &str, shape: &[usize]) -> Result<Tensor> {
+    let numel: usize = shape.iter().product();
+    let xs = testweights_stream(key, numel);
+    let vals: Vec<f32> = match shape.len() {
+        4 => {
+            let fan_in = (shape[1] * shape[2] * shape[3]) as f64;
+            let a = (3.0 / fan_in).sqrt();
+            xs.iter().map(|x| (x * a) as f32).collect()
+        }
+        1 => xs.iter().map(|x| (0.05 * x) as f32).collect(),
+        r => {
+            return Err(P3dError::Config(format!(
+                "{TESTWEIGHTS_SPEC}: no rule for a {r}-D tensor ({key})"
+            )))
+        }
+    };
+    Ok(Tensor::from_vec(vals, shape, &Device::Cpu)?)
+}
+
+/// The deterministic test weights `p3d-testweights-v1` for `cfg` (canonical keys).
+///
+/// Tensors present in `explicit` (canonical or `net.`-prefixed keys; the golden file's
+/// BatchNorm tensors and `decoder.outconv_depth.adapt_conv.3.bias`) are taken from it;
+/// every other parameter is generated from its official key (with the `net.` prefix). The
+/// BatchNorm tensors cannot be generated and must be in `explicit`.
+pub fn testweights_v1(cfg: &P3DepthConfig, explicit: &StateDict) -> Result<StateDict> {
+    let explicit: HashMap<&str, &Tensor> = explicit.iter().map(|(k, v)| (canonical_key(k), v)).collect();
+    let mut out = StateDict::new();
+    let mut missing = Vec::new();
+    let mut shapes = Vec::new();
+    for p in schema(cfg) {
+        if let Some(t) = explicit.get(p.key.as_str()) {
+            if t.dims() != p.shape.as_slice() {
+                shapes.push(ShapeMismatch {
+                    key: p.key.clone(),
+                    expected: p.shape.clone(),
+                    found: t.dims().to_vec(),
+                });
+                continue;
+            }
+            out.insert(p.key.clone(), (*t).clone());
+        } else if p.kind.is_batchnorm() {
+            missing.push(p.key.clone());
+        } else {
+            let t = testweights_tensor(&format!("net.{}", p.key), &p.shape)?;
+            out.insert(p.key, t);
+        }
+    }
+    if !missing.is_empty() || !shapes.is_empty() {
+        return Err(P3dError::StateDictMismatch {
+            missing,
+            unexpected: vec![],
+            shapes,
+        });
+    }
+    Ok(out)
+}
+
+/// Reads the `weights.*` tensors of a golden file (such as `p3depth_forward.safetensors`)
+/// and completes them with [`testweights_v1`].
+pub fn testweights_from_file(path: impl AsRef<Path>, cfg: &P3DepthConfig) -> Result<StateDict> {
+    let sd = read_state_dict(path)?;
+    let explicit: StateDict = sd
+        .into_iter()
+        .filter_map(|(k, v)| k.strip_prefix("weights.").map(|k| (k.to_string(), v)))
+        .collect();
+    testweights_v1(cfg, &explicit)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fnv_known_values() {
+        assert_eq!(fnv1a64(b""), 0xcbf29ce484222325);
+        assert_eq!(fnv1a64(b"a"), 0xaf63dc4c8601ec8c);
+    }
+
+    #[test]
+    fn splitmix_in_range() {
+        let xs = testweights_stream("net.encoder.conv1.weight", 1000);
+        assert!(xs.iter().all(|x| (-1.0..1.0).contains(x)));
+        let mean: f64 = xs.iter().sum::<f64>() / 1000.0;
+        assert!(mean.abs() < 0.1);
+    }
+
+    #[test]
+    fn schema_resnet101_counts() {
+        let s = schema(&P3DepthConfig::nyu());
+        assert!(s.iter().any(|p| p.key == "encoder.layer3.22.bn3.running_var"));
+        assert!(!s.iter().any(|p| p.key == "encoder.layer3.23.conv1.weight"));
+        let ao = s
+            .iter()
+            .find(|p| p.key == "decoder.outconv_depth.adapt_conv.0.weight")
+            .unwrap();
+        assert_eq!(ao.shape, vec![130, 260, 3, 3]);
+    }
+
+    #[test]
+    fn keys_canonical() {
+        assert_eq!(canonical_key("net.encoder.bn1.weight"), "encoder.bn1.weight");
+        assert_eq!(
+            canonical_key("module.net.encoder.bn1.weight"),
+            "encoder.bn1.weight"
+        );
+        assert_eq!(canonical_key("module.encoder.bn1.weight"), "encoder.bn1.weight");
+        assert_eq!(canonical_key("encoder.bn1.weight"), "encoder.bn1.weight");
+        assert!(is_ignored_key("coords"));
+        assert!(is_ignored_key("encoder.bn1.num_batches_tracked"));
+    }
+}

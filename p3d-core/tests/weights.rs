@@ -1,0 +1,220 @@
+//! Checkpoint reading, strict loading and input errors.
+
+use std::path::PathBuf;
+
+use p3d_core::weights::{self, check_state_dict, schema, testweights_v1};
+use p3d_core::{Backbone, DType, Device, P3Depth, P3DepthConfig, P3dError, StateDict, Tensor, VarBuilder};
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures/model")
+        .join(name)
+}
+
+fn assert_same(a: &Tensor, b: &Tensor, key: &str) {
+    assert_eq!(a.dims(), b.dims(), "{key}: shape");
+    assert_eq!(a.dtype(), b.dtype(), "{key}: dtype");
+    let (a, b) = (
+        a.to_dtype(DType::F64).unwrap().flatten_all().unwrap(),
+        b.to_dtype(DType::F64).unwrap().flatten_all().unwrap(),
+    );
+    assert_eq!(
+        a.to_vec1::<f64>().unwrap(),
+        b.to_vec1::<f64>().unwrap(),
+        "{key}: values"
+    );
+}
+
+#[test]
+fn lightning_checkpoint_loads_as_expected() {
+    let sd = weights::read_state_dict(fixture("lightning_like.ckpt")).unwrap();
+    let expected =
+        candle_core::safetensors::load(fixture("lightning_like.expected.safetensors"), &Device::Cpu).unwrap();
+    let mut got: Vec<&String> = sd.keys().collect();
+    let mut want: Vec<&String> = expected.keys().collect();
+    got.sort();
+    want.sort();
+    assert_eq!(got, want);
+    for (k, v) in &expected {
+        assert_same(&sd[k], v, k);
+    }
+    // Canonical form: prefix stripped, coords and num_batches_tracked dropped.
+    let c = weights::canonicalize(sd);
+    assert!(c.contains_key("encoder.conv1.weight"));
+    assert!(c.contains_key("test.non_contiguous"));
+    assert!(!c
+        .keys()
+        .any(|k| k == "coords" || k.contains("num_batches_tracked")));
+}
+
+#[test]
+fn convert_checkpoint_roundtrip() {
+    let dir = std::env::temp_dir().join(format!("p3d-core-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("converted.safetensors");
+    let n = weights::convert_checkpoint(fixture("lightning_like.ckpt"), &out).unwrap();
+    let back = weights::read_state_dict(&out).unwrap();
+    assert_eq!(n, back.len());
+    let expected =
+        candle_core::safetensors::load(fixture("lightning_like.expected.safetensors"), &Device::Cpu).unwrap();
+    assert_same(
+        &back["test.non_contiguous"],
+        &expected["test.non_contiguous"],
+        "nc",
+    );
+    assert_same(
+        &back["encoder.conv1.weight"],
+        &expected["net.encoder.conv1.weight"],
+        "w",
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+fn truncated_copy(name: &str, keep: f64) -> PathBuf {
+    let bytes = std::fs::read(fixture(name)).unwrap();
+    let dir = std::env::temp_dir().join(format!("p3d-core-trunc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(format!("{keep}-{name}"));
+    std::fs::write(&p, &bytes[..(bytes.len() as f64 * keep) as usize]).unwrap();
+    p
+}
+
+#[test]
+fn truncated_files_give_clear_errors() {
+    for (name, keep) in [
+        ("lightning_like.ckpt", 0.5),
+        ("lightning_like.ckpt", 0.99),
+        ("lightning_like.expected.safetensors", 0.5),
+        ("lightning_like.expected.safetensors", 0.0001),
+    ] {
+        let p = truncated_copy(name, keep);
+        let err = weights::read_state_dict(&p).unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(err, P3dError::WeightsFile { .. }), "{msg}");
+        assert!(msg.contains("truncated"), "{name} {keep}: {msg}");
+        assert!(msg.contains(&p.display().to_string()), "{msg}");
+    }
+    let err = weights::read_state_dict(fixture("does-not-exist.pth")).unwrap_err();
+    assert!(matches!(err, P3dError::WeightsFile { .. }));
+}
+
+/// A cheap full-architecture state dict: zeros for convolutions, identity BatchNorms.
+fn zero_weights(cfg: &P3DepthConfig) -> StateDict {
+    schema(cfg)
+        .into_iter()
+        .map(|p| {
+            let t =
+                if p.key.ends_with("running_var") || (p.kind.is_batchnorm() && p.key.ends_with(".weight")) {
+                    Tensor::ones(p.shape.as_slice(), DType::F32, &Device::Cpu)
+                } else {
+                    Tensor::zeros(p.shape.as_slice(), DType::F32, &Device::Cpu)
+                }
+                .unwrap();
+            (format!("net.{}", p.key), t)
+        })
+        .collect()
+}
+
+#[test]
+fn wrong_architecture_is_reported() {
+    let cfg = P3DepthConfig::nyu();
+    // ResNet-50 weights into a ResNet-101 model: missing blocks, named.
+    let r50 = P3DepthConfig {
+        backbone: Backbone::ResNet50,
+        ..cfg.clone()
+    };
+    let sd = weights::canonicalize(zero_weights(&r50));
+    let err = check_state_dict(&sd, &cfg).unwrap_err().to_string();
+    assert!(err.contains("missing key(s)"), "{err}");
+    assert!(err.contains("encoder.layer3.6.conv1.weight"), "{err}");
+
+    // No multiscale adjustment: the depth head's first conv changes shape, lpg keys vanish.
+    let no_ms = P3DepthConfig {
+        multiscale_adjustment: false,
+        ..cfg.clone()
+    };
+    let err = P3Depth::from_state_dict(zero_weights(&no_ms), &cfg, &Device::Cpu)
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(err.contains("decoder.outconv_depth.adapt_conv.0.weight"), "{err}");
+    assert!(
+        err.contains("[128, 256, 3, 3]") && err.contains("[130, 260, 3, 3]"),
+        "{err}"
+    );
+    assert!(err.contains("decoder.lpg5.reduce_feat.weight"), "{err}");
+
+    // Unexpected keys are listed too.
+    let mut sd = zero_weights(&cfg);
+    sd.insert(
+        "net.decoder.extra.weight".into(),
+        Tensor::zeros(3, DType::F32, &Device::Cpu).unwrap(),
+    );
+    let err = P3Depth::from_state_dict(sd, &cfg, &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("unexpected key(s): decoder.extra.weight"), "{err}");
+
+    // The VarBuilder constructor names the key on a shape mismatch as well.
+    let mut sd = weights::canonicalize(zero_weights(&cfg));
+    sd.insert(
+        "encoder.layer2.0.conv2.weight".into(),
+        Tensor::zeros((128, 128, 1, 1), DType::F32, &Device::Cpu).unwrap(),
+    );
+    let vb = VarBuilder::from_tensors(sd, DType::F32, &Device::Cpu);
+    let err = P3Depth::new(vb, &cfg).err().unwrap().to_string();
+    assert!(err.contains("encoder.layer2.0.conv2.weight"), "{err}");
+}
+
+#[test]
+fn prefixes_are_accepted() {
+    let cfg = P3DepthConfig::nyu();
+    for prefix in ["", "net.", "module.", "module.net."] {
+        let sd: StateDict = zero_weights(&cfg)
+            .into_iter()
+            .map(|(k, v)| (format!("{prefix}{}", k.strip_prefix("net.").unwrap()), v))
+            .chain([
+                (
+                    format!("{prefix}coords"),
+                    Tensor::zeros((2, 4, 4, 2), DType::F32, &Device::Cpu).unwrap(),
+                ),
+                (
+                    format!("{prefix}encoder.bn1.num_batches_tracked"),
+                    Tensor::zeros((), DType::I64, &Device::Cpu).unwrap(),
+                ),
+            ])
+            .collect();
+        P3Depth::from_state_dict(sd, &cfg, &Device::Cpu).unwrap_or_else(|e| panic!("{prefix}: {e}"));
+    }
+}
+
+#[test]
+fn too_small_and_malformed_inputs() {
+    let cfg = P3DepthConfig {
+        backbone: Backbone::ResNet50,
+        ..P3DepthConfig::nyu()
+    };
+    let m = P3Depth::from_state_dict(zero_weights(&cfg), &cfg, &Device::Cpu).unwrap();
+    let x = Tensor::zeros((1, 3, 24, 64), DType::F32, &Device::Cpu).unwrap();
+    match m.forward(&x) {
+        Err(P3dError::ImageTooSmall { h: 24, w: 64, min }) => assert_eq!(min, 32),
+        other => panic!("expected ImageTooSmall, got {:?}", other.map(|_| ())),
+    }
+    let x = Tensor::zeros((1, 4, 64, 64), DType::F32, &Device::Cpu).unwrap();
+    assert!(matches!(m.forward(&x), Err(P3dError::Input(_))));
+    let err = p3d_core::preprocess_rgb8(&[0u8; 3 * 16 * 16], 16, 16, &Device::Cpu).unwrap_err();
+    assert!(matches!(err, P3dError::ImageTooSmall { .. }));
+    // The smallest accepted size runs.
+    let x = Tensor::zeros((1, 3, 32, 32), DType::F32, &Device::Cpu).unwrap();
+    let out = m.forward(&x).unwrap();
+    assert_eq!(out.depth_final.dims(), &[1, 1, 32, 32]);
+}
+
+#[test]
+fn testweights_need_the_batchnorm_tensors() {
+    let err = testweights_v1(&P3DepthConfig::nyu(), &StateDict::new())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("encoder.bn1.running_var"), "{err}");
+}
