@@ -13,10 +13,8 @@ OUT=bench/out/nyu$N
 VENV=bench/.venv
 
 [ -x "$BIN" ] || cargo build --release
-if [ ! -x "$VENV/bin/python" ]; then
-  python3 -m venv "$VENV"
-  "$VENV/bin/pip" install -q numpy opencv-python-headless
-fi
+[ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
+"$VENV/bin/python" -c "import numpy, cv2" 2> /dev/null || "$VENV/bin/pip" install -q numpy opencv-python-headless
 if [ ! -d "$OUT/gt" ] || [ "$(ls "$OUT/gt" | wc -l)" -ne "$N" ]; then
   rm -rf "$OUT"; mkdir -p "$OUT/gt" "$OUT/pred"
   for i in $(seq 0 $((N - 1))); do

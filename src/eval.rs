@@ -8,7 +8,7 @@
 //! 4. scale per image (none / median / mean / least squares);
 //! 5. clip again (protocols that clip after scaling);
 //! 6. metrics on the valid pixels.
-use crate::crop::{kb_window, Crop, KB_HEIGHT, KB_WIDTH};
+use crate::crop::{kb_window, KB_HEIGHT, KB_WIDTH};
 use crate::depth::{DepthMap, Rect};
 use crate::metrics::{Metrics, Precision};
 use crate::protocol::{Dataset, EvalConfig, KbHandling};
@@ -186,9 +186,4 @@ fn clip(v: f32, min: f32, max: f32) -> f32 {
     } else {
         v
     }
-}
-
-/// The crop actually applied for a ground truth of `height` x `width`, for reports.
-pub fn crop_rect(crop: Crop, height: usize, width: usize) -> Option<Rect> {
-    crop.rect(height, width).ok()
 }

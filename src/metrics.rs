@@ -91,7 +91,9 @@ impl Metrics {
         assert!(!gt.is_empty(), "metrics need at least one valid pixel");
         match precision {
             Precision::F32 => {
-                let m = accumulate(gt.iter().zip(pred).map(|(&g, &p)| (g as f32, p as f32)));
+                let g: Vec<f32> = gt.iter().map(|&v| v as f32).collect();
+                let p: Vec<f32> = pred.iter().map(|&v| v as f32).collect();
+                let m = accumulate(&g, &p);
                 // Float metrics are float32 scalars in the reference; deltas
                 // are the mean of a bool array, float64.
                 let r = m.rounded_to_f32();
@@ -102,28 +104,21 @@ impl Metrics {
                     ..r
                 }
             }
-            Precision::F64 => accumulate(gt.iter().copied().zip(pred.iter().copied())),
+            Precision::F64 => accumulate(gt, pred),
         }
     }
 }
 
-/// Per-pixel arithmetic in `T`, sums in f64 (the reference's pairwise float32
-/// sums differ from these by ~1e-7 relative).
+/// Per-pixel arithmetic in `T` (divisions, differences, thresholds), sums in
+/// f64 (the reference's pairwise float32 sums differ from these by ~1e-7
+/// relative). Logarithms come from [`ln`], computed in f64 on the same values.
 trait Real: Copy + PartialOrd + std::ops::Sub<Output = Self> + std::ops::Div<Output = Self> {
-    fn ln(self) -> Self;
-    fn log10(self) -> Self;
     fn abs(self) -> Self;
     fn f64(self) -> f64;
     fn threshold(k: i32) -> Self;
 }
 
 impl Real for f32 {
-    fn ln(self) -> Self {
-        f32::ln(self)
-    }
-    fn log10(self) -> Self {
-        f32::log10(self)
-    }
     fn abs(self) -> Self {
         f32::abs(self)
     }
@@ -136,12 +131,6 @@ impl Real for f32 {
 }
 
 impl Real for f64 {
-    fn ln(self) -> Self {
-        f64::ln(self)
-    }
-    fn log10(self) -> Self {
-        f64::log10(self)
-    }
     fn abs(self) -> Self {
         f64::abs(self)
     }
@@ -153,14 +142,13 @@ impl Real for f64 {
     }
 }
 
-fn accumulate<T: Real>(pairs: impl Iterator<Item = (T, T)>) -> Metrics {
+fn accumulate<T: Real>(gt: &[T], pred: &[T]) -> Metrics {
     let (t1, t2, t3) = (T::threshold(1), T::threshold(2), T::threshold(3));
-    let mut n = 0usize;
-    let (mut abs_rel, mut sq_rel, mut sq, mut sq_log, mut log10) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    let (mut e_sum, mut e_sq) = (0.0, 0.0);
+    let log_g: Vec<f64> = gt.iter().map(|g| ln(g.f64())).collect();
+    let log_p: Vec<f64> = pred.iter().map(|p| ln(p.f64())).collect();
+    let (mut abs_rel, mut sq_rel, mut sq) = (0.0, 0.0, 0.0);
     let (mut c1, mut c2, mut c3) = (0usize, 0usize, 0usize);
-    for (g, p) in pairs {
-        n += 1;
+    for (&g, &p) in gt.iter().zip(pred) {
         let ratio = {
             let (a, b) = (g / p, p / g);
             if a > b {
@@ -177,27 +165,55 @@ fn accumulate<T: Real>(pairs: impl Iterator<Item = (T, T)>) -> Metrics {
         abs_rel += (g - p).abs().f64() / gf;
         sq_rel += diff * diff / gf;
         sq += diff * diff;
-        let (lg, lp) = (g.ln(), p.ln());
-        let dl = (lg - lp).f64();
-        sq_log += dl * dl;
-        e_sum -= dl;
-        e_sq += dl * dl;
-        log10 += (p.log10() - g.log10()).abs().f64();
     }
-    let n = n as f64;
+    // e = ln p - ln g; log10 p - log10 g = e / ln 10.
+    let (mut e_sum, mut e_sq, mut e_abs) = (0.0, 0.0, 0.0);
+    for (lg, lp) in log_g.iter().zip(&log_p) {
+        let e = lp - lg;
+        e_sum += e;
+        e_sq += e * e;
+        e_abs += e.abs();
+    }
+    let n = gt.len() as f64;
     let mean_e = e_sum / n;
     Metrics {
         abs_rel: abs_rel / n,
         sq_rel: sq_rel / n,
         rmse: (sq / n).sqrt(),
-        rmse_log: (sq_log / n).sqrt(),
-        log10: log10 / n,
+        rmse_log: (e_sq / n).sqrt(),
+        log10: e_abs / n * std::f64::consts::LOG10_E,
         // A perfect prediction gives 0 - 0; rounding must not turn it into NaN.
         silog: 100.0 * (e_sq / n - mean_e * mean_e).max(0.0).sqrt(),
         d1: c1 as f64 / n,
         d2: c2 as f64 / n,
         d3: c3 as f64 / n,
     }
+}
+
+/// Natural logarithm of a positive, finite, normal f64, branch-free so that
+/// loops over it vectorize (libm's `ln` is a call per pixel and was half of
+/// the scoring time). x = 2^k * m with m in [sqrt(1/2), sqrt(2)); ln m =
+/// 2 atanh(s), s = (m-1)/(m+1), |s| < 0.172, summed to s^21: relative error
+/// below 1e-15, far inside what any metric can show.
+#[inline]
+pub fn ln(x: f64) -> f64 {
+    const SQRT2: f64 = std::f64::consts::SQRT_2;
+    // The exponent as an f64 through the 2^52 trick (integer-to-float
+    // conversions of 64-bit lanes do not vectorize on x86-64 without AVX-512).
+    const TWO52: f64 = 4_503_599_627_370_496.0;
+    let bits = x.to_bits();
+    let exp_field = f64::from_bits((bits >> 52) | TWO52.to_bits()) - TWO52;
+    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = m >= SQRT2;
+    m = if big { m * 0.5 } else { m };
+    let k = exp_field - 1023.0 + if big { 1.0 } else { 0.0 };
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let mut poly = 1.0 / 21.0;
+    for c in [19.0, 17.0, 15.0, 13.0, 11.0, 9.0, 7.0, 5.0, 3.0, 1.0] {
+        poly = poly * s2 + 1.0 / c;
+    }
+    2.0 * s * poly + k * std::f64::consts::LN_2
 }
 
 #[cfg(test)]
@@ -217,6 +233,25 @@ mod tests {
         // e = (ln 2, 0): mean(e^2) - mean(e)^2 = l2^2/2 - l2^2/4.
         assert!((m.silog - 100.0 * (l2 * l2 / 4.0).sqrt()).abs() < 1e-12);
         assert_eq!((m.d1, m.d2, m.d3), (0.5, 0.5, 0.5));
+    }
+
+    #[test]
+    fn ln_matches_std_to_1e_15() {
+        let mut worst = 0.0f64;
+        let mut x = 1e-7;
+        while x < 1e5 {
+            for y in [x, x * 1.000_123_4, f64::from(x as f32)] {
+                let (a, b) = (ln(y), y.ln());
+                worst = worst.max((a - b).abs() / b.abs().max(1e-300).max(1e-12_f64.max(b.abs())));
+                assert!(
+                    (a - b).abs() <= 1e-15 * b.abs().max(1.0),
+                    "ln({y}) = {a}, std {b}"
+                );
+            }
+            x *= 1.37;
+        }
+        assert_eq!(ln(1.0), 0.0);
+        assert!(worst < 1e-14);
     }
 
     #[test]

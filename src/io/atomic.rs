@@ -17,11 +17,16 @@ where
         _ => Path::new("."),
     };
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let tmp = tempfile::Builder::new()
-        .prefix(".p3d-")
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map_err(|e| Error::io(dir, e))?;
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".p3d-").suffix(".tmp");
+    // Temporary files are private (0600) by default; outputs are ordinary
+    // files, readable like any the user creates (umask still applies).
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o644));
+    }
+    let tmp = builder.tempfile_in(dir).map_err(|e| Error::io(dir, e))?;
     let mut out = BufWriter::new(tmp);
     fill(&mut out).map_err(|e| Error::io(path, e))?;
     out.flush().map_err(|e| Error::io(path, e))?;

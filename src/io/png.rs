@@ -6,22 +6,30 @@ use std::path::Path;
 
 pub fn read_u16(path: &Path) -> Result<DepthMap> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-        .map_err(|e| Error::format(path, format!("not a readable PNG: {e}")))?;
-    let (width, height) = (img.width() as usize, img.height() as usize);
-    match img {
-        image::DynamicImage::ImageLuma16(buf) => {
-            let data = buf.into_raw().into_iter().map(f32::from).collect();
-            DepthMap::new(width, height, data)
-        }
-        other => Err(Error::format(
+    let bad = |e: png::DecodingError| Error::format(path, format!("not a readable PNG: {e}"));
+    // The png crate directly, without conversions: the decode is the main
+    // cost of an evaluation, and the image crate's generic path copies twice.
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(&bytes[..]));
+    decoder.set_transformations(png::Transformations::IDENTITY);
+    let mut reader = decoder.read_info().map_err(bad)?;
+    let info = reader.info();
+    let (width, height) = (info.width as usize, info.height as usize);
+    if (info.color_type, info.bit_depth) != (png::ColorType::Grayscale, png::BitDepth::Sixteen) {
+        return Err(Error::format(
             path,
             format!(
-                "expected a 16-bit single-channel depth PNG, found {:?}; 8-bit or colour PNGs are not depth maps",
-                other.color()
+                "expected a 16-bit single-channel depth PNG, found {}-bit {:?}; 8-bit or colour PNGs are not depth maps",
+                info.bit_depth as u8, info.color_type
             ),
-        )),
+        ));
     }
+    let mut buf = vec![0u8; width * height * 2];
+    reader.next_frame(&mut buf).map_err(bad)?;
+    let data = buf
+        .chunks_exact(2)
+        .map(|b| u16::from_be_bytes([b[0], b[1]]) as f32)
+        .collect();
+    DepthMap::new(width, height, data)
 }
 
 pub fn write_u16<W: Write>(out: W, map: &DepthMap, scale: f32) -> std::io::Result<()> {
