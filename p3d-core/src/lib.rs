@@ -27,5 +27,6 @@ pub use error::{P3dError, Result};
 pub use model::{ModelOptions, P3Depth, P3DepthOutput, MIN_INPUT_SIZE};
 pub use preprocess::{preprocess_rgb8, preprocess_rgb_f32, IMAGENET_MEAN, IMAGENET_STD};
 pub use weights::{
-    convert_checkpoint, load_model, read_state_dict, testweights_from_file, testweights_v1, StateDict,
+    convert_checkpoint, load_model, load_model_auto, read_state_dict, testweights_from_file, testweights_v1,
+    StateDict,
 };

@@ -599,6 +599,12 @@ impl P3Depth {
         (4 * down(down(h)), 4 * down(down(w)))
     }
 
+    /// Preprocesses interleaved 8-bit RGB ([`crate::preprocess_rgb8`]) and runs the network.
+    pub fn infer_rgb8(&self, rgb: &[u8], h: usize, w: usize) -> Result<P3DepthOutput> {
+        let x = crate::preprocess::preprocess_rgb8(rgb, h, w, &self.device)?;
+        self.forward(&x)
+    }
+
     /// Runs the network on an ImageNet-normalised (N, 3, H, W) f32 image.
     pub fn forward(&self, x: &Tensor) -> Result<P3DepthOutput> {
         let (_, c, h, w) = x
@@ -632,6 +638,14 @@ impl P3DepthOutput {
         depth_feat: Tensor,
         offset_feat: Tensor,
     ) -> Result<Self> {
+        let (_, c4, fh, fw) = depth_feat.dims4()?;
+        if c4 != 4 || offset_feat.dims() != depth_feat.dims() || fh < 2 || fw < 2 {
+            return Err(P3dError::Input(format!(
+                "expected (N, 4, H>=2, W>=2) depth and offset features, got {:?} and {:?}",
+                depth_feat.dims(),
+                offset_feat.dims()
+            )));
+        }
         let dev = depth_feat.device().clone();
         let dev = &dev;
         let dtype = depth_feat.dtype();

@@ -8,6 +8,7 @@
 //! back (the network's heavy lifting, the convolutions, stays on the device).
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Device, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
 
 /// What `grid_sample` returns for sample points outside the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -326,32 +327,36 @@ impl CustomOp1 for Im2Col {
                 (lo, hi.max(lo))
             })
             .collect();
-        for ci in 0..c {
-            let src = &input[ci * h * w..(ci + 1) * h * w];
-            for kh in 0..k {
-                for kw in 0..k {
-                    let row = (ci * k + kh) * k + kw;
-                    let dst = &mut col[row * npx..(row + 1) * npx];
-                    let (lo, hi) = xr[kw];
-                    for (r, oy) in (self.oy0..self.oy1).enumerate() {
-                        let iy = (oy * st + kh) as isize - pad as isize;
-                        if iy < 0 || iy >= h as isize || lo >= hi {
-                            continue;
-                        }
-                        let srow = &src[iy as usize * w..(iy as usize + 1) * w];
-                        let drow = &mut dst[r * ow..(r + 1) * ow];
-                        if st == 1 {
-                            let x0 = lo + kw - pad;
-                            drow[lo..hi].copy_from_slice(&srow[x0..x0 + (hi - lo)]);
-                        } else {
-                            for ox in lo..hi {
-                                drow[ox] = srow[ox * st + kw - pad];
+        let oy0 = self.oy0;
+        // One input channel (k*k rows of the column matrix) per task.
+        col.par_chunks_mut(k * k * npx)
+            .enumerate()
+            .for_each(|(ci, block)| {
+                let src = &input[ci * h * w..(ci + 1) * h * w];
+                for kh in 0..k {
+                    for kw in 0..k {
+                        let row = kh * k + kw;
+                        let dst = &mut block[row * npx..(row + 1) * npx];
+                        let (lo, hi) = xr[kw];
+                        for r in 0..rows {
+                            let iy = ((oy0 + r) * st + kh) as isize - pad as isize;
+                            if iy < 0 || iy >= h as isize || lo >= hi {
+                                continue;
+                            }
+                            let srow = &src[iy as usize * w..(iy as usize + 1) * w];
+                            let drow = &mut dst[r * ow..(r + 1) * ow];
+                            if st == 1 {
+                                let x0 = lo + kw - pad;
+                                drow[lo..hi].copy_from_slice(&srow[x0..x0 + (hi - lo)]);
+                            } else {
+                                for ox in lo..hi {
+                                    drow[ox] = srow[ox * st + kw - pad];
+                                }
                             }
                         }
                     }
                 }
-            }
-        }
+            });
         Ok((CpuStorage::F32(col), Shape::from((c * k * k, npx))))
     }
 }

@@ -400,6 +400,14 @@ pub fn load_model(path: impl AsRef<Path>, cfg: &P3DepthConfig, device: &Device) 
     model_from_state_dict(read_state_dict(path)?, cfg, device)
 }
 
+/// As [`load_model`], with the backbone and MULTISCALE_ADJUSTMENT taken from the weights
+/// ([`infer_architecture`]); the numeric settings (MAX_DEPTH, ...) come from `base`.
+pub fn load_model_auto(path: impl AsRef<Path>, base: &P3DepthConfig, device: &Device) -> Result<P3Depth> {
+    let sd = canonicalize(read_state_dict(path)?);
+    let cfg = infer_architecture(&sd, base);
+    model_from_state_dict(sd, &cfg, device)
+}
+
 impl P3Depth {
     /// See [`model_from_state_dict`].
     pub fn from_state_dict(sd: StateDict, cfg: &P3DepthConfig, device: &Device) -> Result<Self> {

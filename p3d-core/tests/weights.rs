@@ -218,3 +218,45 @@ fn testweights_need_the_batchnorm_tensors() {
         .to_string();
     assert!(err.contains("encoder.bn1.running_var"), "{err}");
 }
+
+#[test]
+fn plain_torch_save_state_dict_loads() {
+    // torch.save(OrderedDict) with `module.net.` keys, an offset view into a shared
+    // storage, a transposed tensor, f64/i64 tensors and a 0-d counter.
+    let sd = weights::read_state_dict(fixture("plain_state_dict.pth")).unwrap();
+    let expected =
+        candle_core::safetensors::load(fixture("plain_state_dict.expected.safetensors"), &Device::Cpu)
+            .unwrap();
+    assert_eq!(sd.len(), expected.len());
+    for (k, v) in &expected {
+        assert_same(&sd[k], v, k);
+    }
+    let c = weights::canonicalize(sd);
+    assert!(c.contains_key("encoder.conv1.weight") && c.contains_key("transposed"));
+    assert!(!c.contains_key("encoder.bn1.num_batches_tracked"));
+}
+
+#[test]
+fn architecture_is_inferred_from_keys() {
+    let base = P3DepthConfig::nyu();
+    for (backbone, ms) in [
+        (Backbone::ResNet50, true),
+        (Backbone::ResNet152, false),
+        (Backbone::ResNet101, true),
+    ] {
+        let cfg = P3DepthConfig {
+            backbone,
+            multiscale_adjustment: ms,
+            ..base.clone()
+        };
+        let sd = weights::canonicalize(zero_weights(&cfg));
+        assert_eq!(weights::infer_architecture(&sd, &base), cfg);
+    }
+}
+
+#[test]
+fn model_is_send_and_sync() {
+    fn check<T: Send + Sync>() {}
+    check::<P3Depth>();
+    check::<p3d_core::P3DepthOutput>();
+}
