@@ -1,6 +1,6 @@
 //! The P3Depth network (`StructRankNetPQRS` with PQRS and OFFSET on), as the official
-//! code computes it in eval mode. BatchNorm layers are folded into the preceding
-//! convolution at load time.
+//! code computes it in eval mode. BatchNorm is evaluated as PyTorch does (`x * alpha +
+//! beta`) or, with [`ModelOptions::fold_batchnorm`], folded into the preceding convolution.
 //!
 //! Module and key names follow the official checkpoint (without the Lightning `net.`
 //! prefix): `encoder.layer3.22.conv2.weight`, `decoder.ffm0_depth.ftb1.conv_branch.2.bias`,
@@ -26,7 +26,7 @@ impl Module for Conv2d {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let y = crate::ops::conv2d(x, &self.w, self.cfg.stride, self.cfg.padding)?;
         match &self.b {
-            Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?),
+            Some(b) => crate::ops::channel_affine(&y, Some(b), None, None),
             None => Ok(y),
         }
     }
@@ -62,10 +62,13 @@ struct ConvBn {
 
 impl Module for ConvBn {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let y = self.conv.forward(x)?;
         match &self.post {
-            None => Ok(y),
-            Some((a, b)) => y.broadcast_mul(a)?.broadcast_add(b),
+            None => self.conv.forward(x),
+            Some((a, t)) => {
+                let c = &self.conv;
+                let y = crate::ops::conv2d(x, &c.w, c.cfg.stride, c.cfg.padding)?;
+                crate::ops::channel_affine(&y, c.b.as_ref(), Some(a), Some(t))
+            }
         }
     }
 }

@@ -411,6 +411,86 @@ pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<T
 }
 
 // ---------------------------------------------------------------------------------------
+// Per-channel affine: ((x + bias) * scale) + shift in one pass
+
+struct ChannelAffine {
+    bias: Option<Vec<f32>>,
+    scale: Option<Vec<f32>>,
+    shift: Option<Vec<f32>>,
+}
+
+impl CustomOp1 for ChannelAffine {
+    fn name(&self) -> &'static str {
+        "p3d-channel-affine"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let input = f32_slice(s, l, "channel_affine")?;
+        let (n, c, h, w) = dims4(l, "channel_affine")?;
+        let plane = h * w;
+        let mut out = vec![0f32; n * c * plane];
+        out.par_chunks_mut(plane)
+            .zip(input.par_chunks(plane))
+            .enumerate()
+            .for_each(|(i, (o, x))| {
+                let ch = i % c;
+                let b = self.bias.as_ref().map(|v| v[ch]);
+                let a = self.scale.as_ref().map(|v| v[ch]);
+                let t = self.shift.as_ref().map(|v| v[ch]);
+                // Separate roundings, in PyTorch's order: conv bias, then BN's x*alpha + beta.
+                for (o, &x) in o.iter_mut().zip(x) {
+                    let mut y = x;
+                    if let Some(b) = b {
+                        y += b;
+                    }
+                    if let Some(a) = a {
+                        y *= a;
+                    }
+                    if let Some(t) = t {
+                        y += t;
+                    }
+                    *o = y;
+                }
+            });
+        Ok((CpuStorage::F32(out), l.shape().clone()))
+    }
+}
+
+/// `((x + bias[c]) * scale[c]) + shift[c]` on (N, C, H, W), each term optional: a conv
+/// bias followed by an eval-mode BatchNorm, with PyTorch's roundings, in one pass on CPU.
+pub fn channel_affine(
+    x: &Tensor,
+    bias: Option<&Tensor>,
+    scale: Option<&Tensor>,
+    shift: Option<&Tensor>,
+) -> Result<Tensor> {
+    let (_, c, _, _) = x.dims4()?;
+    if x.device().is_cpu() && x.dtype() == DType::F32 {
+        let v = |t: Option<&Tensor>| -> Result<Option<Vec<f32>>> {
+            t.map(|t| t.flatten_all()?.to_vec1::<f32>()).transpose()
+        };
+        let op = ChannelAffine {
+            bias: v(bias)?,
+            scale: v(scale)?,
+            shift: v(shift)?,
+        };
+        return x.contiguous()?.apply_op1_no_bwd(&op);
+    }
+    let r = |t: &Tensor| t.reshape((1, c, 1, 1));
+    let mut y = x.clone();
+    if let Some(b) = bias {
+        y = y.broadcast_add(&r(b)?)?;
+    }
+    if let Some(a) = scale {
+        y = y.broadcast_mul(&r(a)?)?;
+    }
+    if let Some(t) = shift {
+        y = y.broadcast_add(&r(t)?)?;
+    }
+    Ok(y)
+}
+
+// ---------------------------------------------------------------------------------------
 // ELU
 
 struct Elu;
