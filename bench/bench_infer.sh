@@ -4,7 +4,11 @@
 # p3d-testweights-v1 ResNet-101 weights, at 426x560 (NYU eval size) and 352x1216 (KITTI
 # benchmark crop). Each measurement runs in its own process so that peak RSS is per run.
 #
-#   bench/bench_infer.sh            # ITERS=3 WARMUP=1 SIZES="426x560 352x1216" THREADS=2
+#   bench/bench_infer.sh    # ITERS=3 WARMUP=1 ROUNDS=2 SIZES="426x560 352x1216" THREADS=2
+#
+# The two implementations alternate for ROUNDS rounds; the summary takes, per size and
+# implementation, the fastest single forward (min) and the median of the per-round medians,
+# since other work on a shared 2-core machine inflates individual runs.
 #
 # Results: one JSON object per run in bench/out/infer.jsonl, and a summary table.
 set -euo pipefail
@@ -14,6 +18,7 @@ ITERS="${ITERS:-3}"
 WARMUP="${WARMUP:-1}"
 THREADS="${THREADS:-2}"
 SIZES="${SIZES:-426x560 352x1216}"
+ROUNDS="${ROUNDS:-2}"
 TORCH_VERSION="${TORCH_VERSION:-2.15.0}"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}"
 OUT=bench/out
@@ -38,26 +43,33 @@ export RAYON_NUM_THREADS="$THREADS" OMP_NUM_THREADS="$THREADS" MKL_NUM_THREADS="
 RES="$OUT/infer.jsonl"
 : > "$RES"
 echo "== load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
-for size in $SIZES; do
-    "$BIN" --weights "$WEIGHTS" --size "$size" --iters "$ITERS" --warmup "$WARMUP" | tee -a "$RES"
-    "$PY" bench/p3depth_torch.py bench "$WEIGHTS" --size "$size" --iters "$ITERS" \
-        --warmup "$WARMUP" --threads "$THREADS" | tee -a "$RES"
+for round in $(seq "$ROUNDS"); do
+    for size in $SIZES; do
+        "$BIN" --weights "$WEIGHTS" --size "$size" --iters "$ITERS" --warmup "$WARMUP" | tee -a "$RES"
+        "$PY" bench/p3depth_torch.py bench "$WEIGHTS" --size "$size" --iters "$ITERS" \
+            --warmup "$WARMUP" --threads "$THREADS" | tee -a "$RES"
+    done
 done
 echo "== load average after: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 
 python3 - "$RES" <<'EOF'
-import json, sys
+import json, statistics, sys
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
 by = {}
 for r in rows:
-    by.setdefault(r["size"], {})["candle" if r["impl"] == "candle" else "torch"] = r
-print(f"{'size':<10} {'candle s':>9} {'torch s':>9} {'ratio':>6} {'candle MiB':>11} {'torch MiB':>10}")
+    impl = "candle" if r["impl"] == "candle" else "torch"
+    by.setdefault(r["size"], {}).setdefault(impl, []).append(r)
+print(f"{'size':<10} {'impl':<7} {'min s':>7} {'median s':>9} {'peak RSS MiB':>13}")
 for size, d in by.items():
-    c, t = d.get("candle"), d.get("torch")
-    if not (c and t):
-        continue
-    print(f"{size:<10} {c['median_s']:>9.2f} {t['median_s']:>9.2f} {c['median_s'] / t['median_s']:>6.2f} "
-          f"{c['peak_rss_mib']:>11.0f} {t['peak_rss_mib']:>10.0f}")
-print("(median seconds per forward; ratio = candle/torch; peak RSS during the forwards,"
-      " weights included)")
+    stats = {}
+    for impl, rs in sorted(d.items()):
+        mn = min(r["min_s"] for r in rs)
+        med = statistics.median(r["median_s"] for r in rs)
+        rss = max(r["peak_rss_mib"] for r in rs)
+        stats[impl] = (mn, med)
+        print(f"{size:<10} {impl:<7} {mn:>7.2f} {med:>9.2f} {rss:>13.0f}")
+    if len(stats) == 2:
+        print(f"{size:<10} ratio candle/torch: min {stats['candle'][0] / stats['torch'][0]:.2f}, "
+              f"median {stats['candle'][1] / stats['torch'][1]:.2f}")
+print("(seconds per forward; peak RSS during the forwards, weights included)")
 EOF
