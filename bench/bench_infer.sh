@@ -59,17 +59,19 @@ by = {}
 for r in rows:
     impl = "candle" if r["impl"] == "candle" else "torch"
     by.setdefault(r["size"], {}).setdefault(impl, []).append(r)
-print(f"{'size':<10} {'impl':<7} {'min s':>7} {'median s':>9} {'peak RSS MiB':>13}")
+print(f"{'size':<10} {'impl':<7} {'min s':>7} {'median s':>9} {'CPU s':>7} {'peak RSS MiB':>13}")
 for size, d in by.items():
     stats = {}
     for impl, rs in sorted(d.items()):
         mn = min(r["min_s"] for r in rs)
         med = statistics.median(r["median_s"] for r in rs)
         rss = max(r["peak_rss_mib"] for r in rs)
+        cpu = min(r.get("cpu_s", float("nan")) for r in rs)
         stats[impl] = (mn, med)
-        print(f"{size:<10} {impl:<7} {mn:>7.2f} {med:>9.2f} {rss:>13.0f}")
+        print(f"{size:<10} {impl:<7} {mn:>7.2f} {med:>9.2f} {cpu:>7.2f} {rss:>13.0f}")
     if len(stats) == 2:
         print(f"{size:<10} ratio candle/torch: min {stats['candle'][0] / stats['torch'][0]:.2f}, "
               f"median {stats['candle'][1] / stats['torch'][1]:.2f}")
-print("(seconds per forward; peak RSS during the forwards, weights included)")
+print("(wall seconds per forward; CPU s = user+system seconds per forward, lowest round;"
+      " peak RSS during the forwards, weights included)")
 EOF

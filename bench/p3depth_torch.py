@@ -326,15 +326,17 @@ def main():
     with torch.no_grad():
         for _ in range(a.warmup):
             model(x)
+        cpu0 = time.process_time()
         for _ in range(a.iters):
             t = time.perf_counter()
             out = model(x)
             out["depth_final"].sum().item()
             times.append(time.perf_counter() - t)
+    cpu_per_iter = (time.process_time() - cpu0) / a.iters
     times.sort()
     print(json.dumps({"impl": f"torch-{torch.__version__}", "size": a.size, "threads": str(a.threads),
                       "iters": a.iters, "median_s": round(times[len(times) // 2], 4),
-                      "min_s": round(times[0], 4), "load_s": round(load_s, 3),
+                      "min_s": round(times[0], 4), "cpu_s": round(cpu_per_iter, 3), "load_s": round(load_s, 3),
                       "rss_after_load_mib": round(rss_loaded / 1024, 1),
                       "peak_rss_mib": round(rss_kib("VmHWM:") / 1024, 1),
                       "peak_reset_after_load": reset}))

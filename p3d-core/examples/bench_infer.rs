@@ -24,6 +24,16 @@ fn status_kib(field: &str) -> Option<u64> {
         .ok()
 }
 
+/// User + system CPU seconds of this process (from /proc/self/stat, 100 ticks/s).
+fn cpu_seconds() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the ")" that closes the command name: state is field 3, utime 14, stime 15.
+    let rest = s.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (tick(11) + tick(12)) / 100.0
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let get = |name: &str| {
@@ -72,6 +82,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         model.forward(&x)?;
     }
     let mut times = Vec::with_capacity(iters);
+    let cpu0 = cpu_seconds();
     for _ in 0..iters {
         let t = Instant::now();
         let out = model.forward(&x)?;
@@ -79,13 +90,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let _ = out.depth_final.sum_all()?.to_scalar::<f32>()?;
         times.push(t.elapsed().as_secs_f64());
     }
+    let cpu_per_iter = (cpu_seconds() - cpu0) / iters as f64;
     times.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let median = times[times.len() / 2];
     let peak = status_kib("VmHWM:").unwrap_or(0);
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "all".into());
     println!(
         "{{\"impl\":\"candle\",\"size\":\"{size}\",\"threads\":\"{threads}\",\"fold_bn\":{},\
-         \"iters\":{iters},\"median_s\":{median:.4},\"min_s\":{:.4},\"load_s\":{load_s:.3},\
+         \"iters\":{iters},\"median_s\":{median:.4},\"min_s\":{:.4},\"cpu_s\":{cpu_per_iter:.3},\"load_s\":{load_s:.3},\
          \"rss_after_load_mib\":{:.1},\"peak_rss_mib\":{:.1},\"peak_reset_after_load\":{hwm_reset}}}",
         opts.fold_batchnorm,
         times[0],

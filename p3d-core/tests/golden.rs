@@ -188,6 +188,34 @@ fn golden_odd() {
 }
 
 #[test]
+fn folded_batchnorm_stays_within_the_bounds() {
+    let cfg = P3DepthConfig::nyu();
+    let sd = testweights_from_file(fixture("p3depth_forward.safetensors"), &cfg).unwrap();
+    let m = p3d_core::weights::model_from_state_dict_with_options(
+        sd,
+        &cfg,
+        &Device::Cpu,
+        p3d_core::ModelOptions { fold_batchnorm: true },
+    )
+    .unwrap();
+    let g = golden();
+    let out = m.forward(&g["odd.input"]).unwrap();
+    for (name, ours) in outputs(&out) {
+        let s = stats(ours, &g[&format!("odd.{name}")]);
+        let (bmax, bmean, bp99, relative) = full_bounds(name);
+        let k = if relative { s.max_ref } else { 1.0 };
+        println!(
+            "folded odd.{name:<15} max {:.3e} mean {:.3e} p99 {:.3e}",
+            s.max, s.mean, s.p99
+        );
+        assert!(
+            s.max <= bmax * k && s.mean <= bmean * k && s.p99 <= bp99 * k,
+            "folded BN: {name} out of bounds"
+        );
+    }
+}
+
+#[test]
 fn output_size_matches_the_official_model() {
     assert_eq!(P3Depth::output_size(120, 160), (120, 160));
     assert_eq!(P3Depth::output_size(106, 140), (108, 140));
