@@ -9,6 +9,20 @@
 //! * [`ops`] holds `grid_sample` and the PyTorch-exact resizes.
 //! * [`preprocess`] turns RGB pixels into the normalised input tensor.
 //!
+//! Typical use (the CLI's `infer`):
+//!
+//! ```text
+//! let cfg = P3DepthConfig::nyu();                       // or ::kitti(), or fields by hand
+//! let model = p3d_core::load_model_auto("p3depth.ckpt", &cfg, &Device::Cpu)?;
+//! let out = model.infer_rgb8(&rgb, h, w)?;              // or model.forward(&normalised)
+//! let (oh, ow, depth) = p3d_core::preprocess::map_to_vec(&out.depth_final)?;
+//! // out.confidence, out.offset_refined, out.p/q/r/s, out.depth_init, ... likewise
+//! ```
+//!
+//! The output is `P3Depth::output_size(h, w)` = 4*ceil(h/4) x 4*ceil(w/4), as in the official
+//! model does, e.g. 108x140 for a 106x140 input); inputs must be at least
+//! [`MIN_INPUT_SIZE`] pixels on each side.
+//!
 //! The port is faithful to the official code, quirks included (in-place ELU in the FTB
 //! block, legacy nearest resizes, the `get_coords` pixel coordinates); see the comments at
 //! each quirk.
@@ -25,7 +39,9 @@ pub use candle_nn::VarBuilder;
 pub use config::{Backbone, Confidence, P3DepthConfig};
 pub use error::{P3dError, Result};
 pub use model::{ModelOptions, P3Depth, P3DepthOutput, MIN_INPUT_SIZE};
-pub use preprocess::{preprocess_rgb8, preprocess_rgb_f32, IMAGENET_MEAN, IMAGENET_STD};
+pub use preprocess::{
+    map_to_vec, offsets_to_vecs, preprocess_rgb8, preprocess_rgb_f32, IMAGENET_MEAN, IMAGENET_STD,
+};
 pub use weights::{
     convert_checkpoint, load_model, load_model_auto, read_state_dict, testweights_from_file, testweights_v1,
     StateDict,

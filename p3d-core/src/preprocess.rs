@@ -71,3 +71,23 @@ pub fn map_to_vec(t: &Tensor) -> Result<(usize, usize, Vec<f32>)> {
         .to_vec1::<f32>()?;
     Ok((h, w, v))
 }
+
+/// A (1, H, W, 2) offset field (such as [`crate::P3DepthOutput::offset_refined`]) -> its
+/// (H, W) and the row-major x (width) and y (height) components, in normalised grid units
+/// (multiply by (W-1)/2 or (H-1)/2 for pixels).
+pub fn offsets_to_vecs(t: &Tensor) -> Result<(usize, usize, Vec<f32>, Vec<f32>)> {
+    let (h, w) = match t.dims() {
+        [1, h, w, 2] => (*h, *w),
+        d => {
+            return Err(P3dError::Input(format!(
+                "expected a (1, H, W, 2) offset field, got shape {d:?}"
+            )))
+        }
+    };
+    let v = t
+        .to_dtype(candle_core::DType::F32)?
+        .flatten_all()?
+        .to_vec1::<f32>()?;
+    let (dx, dy) = v.chunks_exact(2).map(|p| (p[0], p[1])).unzip();
+    Ok((h, w, dx, dy))
+}

@@ -260,3 +260,13 @@ fn model_is_send_and_sync() {
     check::<P3Depth>();
     check::<p3d_core::P3DepthOutput>();
 }
+
+#[test]
+fn output_helpers() {
+    let t = Tensor::from_vec(vec![1f32, 2., 3., 4., 5., 6.], (1, 1, 3, 2), &Device::Cpu).unwrap();
+    let (h, w, v) = p3d_core::map_to_vec(&t).unwrap();
+    assert_eq!((h, w, v), (3, 2, vec![1., 2., 3., 4., 5., 6.]));
+    let o = Tensor::from_vec(vec![1f32, -1., 2., -2.], (1, 1, 2, 2), &Device::Cpu).unwrap();
+    let (h, w, dx, dy) = p3d_core::offsets_to_vecs(&o).unwrap();
+    assert_eq!((h, w, dx, dy), (1, 2, vec![1., 2.], vec![-1., -2.]));
+}
