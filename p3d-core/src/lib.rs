@@ -19,8 +19,8 @@
 //! // out.confidence, out.offset_refined, out.p/q/r/s, out.depth_init, ... likewise
 //! ```
 //!
-//! The output is `P3Depth::output_size(h, w)` = 4*ceil(h/4) x 4*ceil(w/4), as in the official
-//! model does, e.g. 108x140 for a 106x140 input); inputs must be at least
+//! The output is `P3Depth::output_size(h, w)` = 4*ceil(h/4) x 4*ceil(w/4), as in the
+//! official model (e.g. 108x140 for a 106x140 input); inputs must be at least
 //! [`MIN_INPUT_SIZE`] pixels on each side.
 //!
 //! The port is faithful to the official code, quirks included (in-place ELU in the FTB
