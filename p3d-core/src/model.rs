@@ -22,19 +22,28 @@ impl Conv2d {
     }
 }
 
+impl Conv2d {
+    /// The convolution, its bias and `act`, the last two fused in one pass.
+    fn forward_act(&self, x: &Tensor, act: Act) -> candle_core::Result<Tensor> {
+        let y = crate::ops::conv2d(x, &self.w, self.cfg.stride, self.cfg.padding)?;
+        if self.b.is_none() && act == Act::None {
+            return Ok(y);
+        }
+        crate::ops::channel_affine(&y, self.b.as_ref(), None, None, act)
+    }
+}
+
 impl Module for Conv2d {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let y = crate::ops::conv2d(x, &self.w, self.cfg.stride, self.cfg.padding)?;
-        match &self.b {
-            Some(b) => crate::ops::channel_affine(&y, Some(b), None, None),
-            None => Ok(y),
-        }
+        self.forward_act(x, Act::None)
     }
 }
 
 use crate::config::{Confidence, P3DepthConfig};
 use crate::error::{P3dError, Result};
-use crate::ops::{grid_sample, repeat_interleave2d, resize_nearest, upsample_bilinear2x, Padding};
+use crate::ops::{
+    add_act, grid_sample, repeat_interleave2d, resize_nearest, upsample_bilinear2x, Act, Padding,
+};
 
 /// `EPSILON` of the official `plane_param_layers.py`.
 pub const PLANE_EPS: f64 = 1e-6;
@@ -60,16 +69,22 @@ struct ConvBn {
     post: Option<(Tensor, Tensor)>,
 }
 
-impl Module for ConvBn {
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+impl ConvBn {
+    fn forward_act(&self, x: &Tensor, act: Act) -> candle_core::Result<Tensor> {
         match &self.post {
-            None => self.conv.forward(x),
+            None => self.conv.forward_act(x, act),
             Some((a, t)) => {
                 let c = &self.conv;
                 let y = crate::ops::conv2d(x, &c.w, c.cfg.stride, c.cfg.padding)?;
-                crate::ops::channel_affine(&y, c.b.as_ref(), Some(a), Some(t))
+                crate::ops::channel_affine(&y, c.b.as_ref(), Some(a), Some(t), act)
             }
         }
+    }
+}
+
+impl Module for ConvBn {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        self.forward_act(x, Act::None)
     }
 }
 
@@ -124,10 +139,6 @@ fn conv(vb: VarBuilder, cin: usize, cout: usize, k: usize, padding: usize, bias:
     let w = vb.get((cout, cin, k, k), "weight")?;
     let b = if bias { Some(vb.get(cout, "bias")?) } else { None };
     Ok(Conv2d::new(w, b, conv_cfg(1, padding)))
-}
-
-fn elu(x: &Tensor) -> Result<Tensor> {
-    Ok(crate::ops::elu(x)?)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -199,14 +210,14 @@ impl Bottleneck {
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self.conv1.forward(x)?.relu()?;
-        let y = self.conv2.forward(&y)?.relu()?;
+        let y = self.conv1.forward_act(x, Act::Relu)?;
+        let y = self.conv2.forward_act(&y, Act::Relu)?;
         let y = self.conv3.forward(&y)?;
         let skip = match &self.downsample {
             Some(d) => d.forward(x)?,
             None => x.clone(),
         };
-        Ok((y + skip)?.relu()?)
+        Ok(add_act(&y, &skip, Act::Relu)?)
     }
 }
 
@@ -239,7 +250,7 @@ impl ResNetEncoder {
 
     /// Returns `[layer1, layer2, layer3, layer4]`.
     pub fn forward(&self, x: &Tensor) -> Result<Vec<Tensor>> {
-        let x = self.conv1.forward(x)?.relu()?;
+        let x = self.conv1.forward_act(x, Act::Relu)?;
         // MaxPool2d(3, stride 2, padding 1). The input is post-ReLU (>= 0), so zero padding
         // gives exactly PyTorch's -inf padding.
         let x = x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?;
@@ -279,9 +290,9 @@ impl Ftb {
         // Official quirk: conv_branch starts with ELU(inplace=True), which overwrites
         // conv1(x) before the residual add, so the skip *and* the branch both start from
         // y = ELU(conv1 x), and ELU is applied to y once.
-        let y = elu(&self.conv1.forward(x)?)?;
-        let br = self.conv_b.forward(&elu(&self.conv_a.forward(&y)?)?)?;
-        elu(&(y + br)?)
+        let y = self.conv1.forward_act(x, Act::Elu)?;
+        let br = self.conv_b.forward(&self.conv_a.forward_act(&y, Act::Elu)?)?;
+        Ok(add_act(&y, &br, Act::Elu)?)
     }
 }
 
@@ -304,7 +315,7 @@ impl Ffm {
         let (_, _, h, w) = x.dims4()?;
         // Legacy nearest resize of the coarser input when the sizes differ (odd inputs).
         let high = resize_nearest(high, h, w)?;
-        let x = self.ftb2.forward(&(x + high)?)?;
+        let x = self.ftb2.forward(&add_act(&x, &high, Act::None)?)?;
         Ok(upsample_bilinear2x(&x)?)
     }
 }
@@ -325,7 +336,7 @@ impl Ao {
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = elu(&self.conv0.forward(x)?)?;
+        let y = self.conv0.forward_act(x, Act::Elu)?;
         Ok(upsample_bilinear2x(&self.conv3.forward(&y)?)?)
     }
 }

@@ -413,10 +413,45 @@ pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<T
 // ---------------------------------------------------------------------------------------
 // Per-channel affine: ((x + bias) * scale) + shift in one pass
 
+/// An activation applied at the end of a fused elementwise op.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Act {
+    None,
+    Relu,
+    /// ELU with alpha 1, `expm1` for negative inputs (as PyTorch).
+    Elu,
+}
+
+impl Act {
+    #[inline]
+    fn apply(self, y: f32) -> f32 {
+        match self {
+            Act::None => y,
+            Act::Relu => y.max(0.0),
+            Act::Elu => {
+                if y > 0.0 {
+                    y
+                } else {
+                    y.exp_m1()
+                }
+            }
+        }
+    }
+
+    fn apply_tensor(self, t: Tensor) -> Result<Tensor> {
+        match self {
+            Act::None => Ok(t),
+            Act::Relu => t.relu(),
+            Act::Elu => elu(&t),
+        }
+    }
+}
+
 struct ChannelAffine {
     bias: Option<Vec<f32>>,
     scale: Option<Vec<f32>>,
     shift: Option<Vec<f32>>,
+    act: Act,
 }
 
 impl CustomOp1 for ChannelAffine {
@@ -449,20 +484,22 @@ impl CustomOp1 for ChannelAffine {
                     if let Some(t) = t {
                         y += t;
                     }
-                    *o = y;
+                    *o = self.act.apply(y);
                 }
             });
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
 }
 
-/// `((x + bias[c]) * scale[c]) + shift[c]` on (N, C, H, W), each term optional: a conv
-/// bias followed by an eval-mode BatchNorm, with PyTorch's roundings, in one pass on CPU.
+/// `act(((x + bias[c]) * scale[c]) + shift[c])` on (N, C, H, W), each term optional: a
+/// conv bias followed by an eval-mode BatchNorm and an activation, with PyTorch's
+/// roundings, in one pass on CPU.
 pub fn channel_affine(
     x: &Tensor,
     bias: Option<&Tensor>,
     scale: Option<&Tensor>,
     shift: Option<&Tensor>,
+    act: Act,
 ) -> Result<Tensor> {
     let (_, c, _, _) = x.dims4()?;
     if x.device().is_cpu() && x.dtype() == DType::F32 {
@@ -473,6 +510,7 @@ pub fn channel_affine(
             bias: v(bias)?,
             scale: v(scale)?,
             shift: v(shift)?,
+            act,
         };
         return x.contiguous()?.apply_op1_no_bwd(&op);
     }
@@ -487,7 +525,47 @@ pub fn channel_affine(
     if let Some(t) = shift {
         y = y.broadcast_add(&r(t)?)?;
     }
-    Ok(y)
+    act.apply_tensor(y)
+}
+
+struct AddAct(Act);
+
+impl CustomOp2 for AddAct {
+    fn name(&self) -> &'static str {
+        "p3d-add-act"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let a = f32_slice(s1, l1, "add_act")?;
+        let b = f32_slice(s2, l2, "add_act")?;
+        if l1.dims() != l2.dims() {
+            candle_core::bail!("add_act: shapes {:?} and {:?} differ", l1.dims(), l2.dims())
+        }
+        let mut out = vec![0f32; a.len()];
+        const CHUNK: usize = 1 << 14;
+        out.par_chunks_mut(CHUNK)
+            .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+            .for_each(|(o, (a, b))| {
+                for ((o, &x), &y) in o.iter_mut().zip(a).zip(b) {
+                    *o = self.0.apply(x + y);
+                }
+            });
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+/// `act(a + b)` for two tensors of the same shape (a residual add and its activation).
+pub fn add_act(a: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
+    if a.device().is_cpu() && a.dtype() == DType::F32 && b.dtype() == DType::F32 {
+        return a.contiguous()?.apply_op2_no_bwd(&b.contiguous()?, &AddAct(act));
+    }
+    act.apply_tensor((a + b)?)
 }
 
 // ---------------------------------------------------------------------------------------
