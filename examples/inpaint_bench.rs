@@ -8,7 +8,8 @@
 //! - `first_frame_s`: symbolic + the first fill, as a one-shot call pays;
 //! - `steady_frame_s`: median of `--repeat` fills with a reused solver, one frame at a
 //!   time (the fill itself may use all rayon threads);
-//! - `batch_*`: `--batch` frames filled with `par_iter` over the frames, one shared solver;
+//! - `batch_*`: `--batch` frames filled with `par_iter` over the frames, one shared solver,
+//!   each fill with `parallel: false` (and `batch_nested_*`: with `parallel: true`);
 //! - `--faer`: also times faer's general sparse LU (COLAMD + partial pivoting) on the
 //!   same system, as the off-the-shelf reference.
 
@@ -160,20 +161,36 @@ fn main() {
     let sys = ColorizationSystem::new(&frames[0].rgb, &frames[0].depth_m, w, h, &opts).unwrap();
     println!("build_system_s {:.4}", t.elapsed().as_secs_f64());
 
-    let t = Instant::now();
-    let outs: Vec<Vec<f64>> = (0..batch)
-        .into_par_iter()
-        .map(|i| {
-            let f = &frames[i % 2];
-            solver.fill(&f.rgb, &f.depth_m, &opts).unwrap()
-        })
-        .collect();
-    let batch_s = t.elapsed().as_secs_f64();
-    drop(outs);
+    // Batch: frames in parallel, each fill single-threaded (the intended batch use),
+    // then the same with nested parallelism inside each fill, for comparison.
+    let batch_run = |parallel: bool| -> f64 {
+        let o = FillOptions { parallel, ..opts };
+        let t = Instant::now();
+        let outs: Vec<Vec<f64>> = (0..batch)
+            .into_par_iter()
+            .map(|i| {
+                let f = &frames[i % 2];
+                solver.fill(&f.rgb, &f.depth_m, &o).unwrap()
+            })
+            .collect();
+        let s = t.elapsed().as_secs_f64();
+        drop(outs);
+        s
+    };
+    let batch_s = batch_run(false);
     println!(
         "batch_frames {batch}  batch_s {batch_s:.4}  batch_per_frame_s {:.4}  batch_fps {:.2}",
         batch_s / batch as f64,
         batch as f64 / batch_s
+    );
+    let nested_s = batch_run(true);
+    println!(
+        "batch_nested_s {nested_s:.4}  batch_nested_per_frame_s {:.4}  (parallel fills inside parallel frames)",
+        nested_s / batch as f64
+    );
+    println!(
+        "solver_cached_mib {:.0}",
+        solver.cached_bytes() as f64 / (1 << 20) as f64
     );
 
     let mut faer_s = f64::NAN;

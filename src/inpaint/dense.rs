@@ -2,9 +2,10 @@
 //! column-major front.
 //!
 //! No pivoting is safe here: the fill matrix is a row-diagonally-dominant M-matrix
-//! (diagonal 1 or 1 + alpha, off-diagonal weights summing to 1), and Gaussian
-//! elimination preserves both properties in every Schur complement, so all pivots are
-//! >= 1 - (sum of off-diagonal magnitudes) > 0 and the growth factor is bounded.
+//! (diagonal 1 or 1 + alpha, off-diagonal weights summing to 1), nonsingular once one
+//! pixel is known. Schur complements of a nonsingular M-matrix are nonsingular
+//! M-matrices and inherit the row dominance, so every pivot is positive and Gaussian
+//! elimination without pivoting has a growth factor of at most 2.
 //! Skipping pivoting also keeps the sparsity pattern fixed, which is what lets the whole
 //! symbolic analysis be done once per image size.
 //!
@@ -21,19 +22,41 @@ pub(crate) const SMALL_FRONT: usize = 64;
 /// Base-case size of the recursive square LU.
 const LU_BASE: usize = 32;
 
+/// Whether a front with `m` rows and `s` pivots is factored by the blocked (faer) path.
+/// Those fronts are stored split in two (see [`partial_lu_split`]); the others in one
+/// column-major block (see [`partial_lu`]).
+pub(crate) fn is_blocked(m: usize, s: usize) -> bool {
+    m > SMALL_FRONT && s > 4
+}
+
 /// Eliminates the first `s` unknowns of the `m x nc` column-major block `f` (leading
 /// dimension `m`): on return `f[..s, ..s]` holds `L11` (unit, strictly lower) and `U11`,
 /// `f[..s, s..]` holds `U12 = L11^-1 F12`, `f[s.., ..s]` holds `L21 = F21 U11^-1` and
 /// `f[s.., s..]` the Schur complement `F22 - L21 U12`.
 pub(crate) fn partial_lu(f: &mut [f64], m: usize, nc: usize, s: usize, par: Par) {
     debug_assert!(s <= m && s <= nc && f.len() >= m * nc);
-    if m <= SMALL_FRONT || s <= 4 {
-        unblocked(f, m, m, nc, s);
-    } else {
+    if is_blocked(m, s) {
         let a = MatMut::from_column_major_slice_mut(&mut f[..m * nc], m, nc);
-        blocked(a, s, par);
+        let (a11, a12, a21, a22) = a.split_at_mut(s, s);
+        block_step(a11, a12, a21, a22, par);
         clean_upper_state();
+    } else {
+        unblocked(f, m, m, nc, s);
     }
+}
+
+/// [`partial_lu`] of a front stored as two column-major blocks: `top` = its first `s`
+/// rows (`s x nc`, leading dimension `s`) and `bottom` = the other `m - s` rows. The top
+/// block is then exactly the U rows the back substitution keeps, so a large front can
+/// be factored in place in the factor storage instead of being copied there.
+pub(crate) fn partial_lu_split(top: &mut [f64], bottom: &mut [f64], m: usize, nc: usize, s: usize, par: Par) {
+    let u = m - s;
+    let t = MatMut::from_column_major_slice_mut(&mut top[..s * nc], s, nc);
+    let b = MatMut::from_column_major_slice_mut(&mut bottom[..u * nc], u, nc);
+    let (a11, a12) = t.split_at_col_mut(s);
+    let (a21, a22) = b.split_at_col_mut(s);
+    block_step(a11, a12, a21, a22, par);
+    clean_upper_state();
 }
 
 /// Clears the upper halves of the vector registers (`vzeroupper`).
@@ -54,10 +77,16 @@ pub(crate) fn clean_upper_state() {
     }
 }
 
-/// Block step: factor the leading `s x s` block, then the two triangular solves and one
-/// rank-`s` GEMM for the rest (one large GEMM is where the flops run at full speed).
-fn blocked(a: MatMut<'_, f64>, s: usize, par: Par) {
-    let (mut a11, mut a12, mut a21, a22) = a.split_at_mut(s, s);
+/// Block step: factor the leading square block `a11`, then the two triangular solves and
+/// one GEMM of rank `a11.nrows()` for the rest (one large GEMM is where the flops run at
+/// full speed).
+fn block_step(
+    mut a11: MatMut<'_, f64>,
+    mut a12: MatMut<'_, f64>,
+    mut a21: MatMut<'_, f64>,
+    a22: MatMut<'_, f64>,
+    par: Par,
+) {
     lu_square(a11.as_mut(), par);
     solve_unit_lower_triangular_in_place(a11.as_ref(), a12.as_mut(), par);
     // A21 U11^-1 = (U11^-T A21^T)^T, and U11^T is lower triangular.
@@ -67,7 +96,7 @@ fn blocked(a: MatMut<'_, f64>, s: usize, par: Par) {
 
 /// In-place LU without pivoting of a square block (recursive, so that most of the work
 /// is GEMM).
-fn lu_square(mut a: MatMut<'_, f64>, par: Par) {
+fn lu_square(a: MatMut<'_, f64>, par: Par) {
     let n = a.nrows();
     if n <= LU_BASE {
         debug_assert_eq!(a.row_stride(), 1);
@@ -80,8 +109,8 @@ fn lu_square(mut a: MatMut<'_, f64>, par: Par) {
         return;
     }
     let n1 = n / 2;
-    blocked(a.as_mut(), n1, par);
-    let (_, _, _, a22) = a.split_at_mut(n1, n1);
+    let (a11, a12, a21, mut a22) = a.split_at_mut(n1, n1);
+    block_step(a11, a12, a21, a22.as_mut(), par);
     lu_square(a22, par);
 }
 

@@ -53,6 +53,10 @@ pub struct FillOptions {
     /// the toolbox does (its output at known pixels is the smoothed solution); off by
     /// default so that results match the toolbox and the published NYU fills.
     pub paste_known: bool,
+    /// Use rayon threads inside one fill (default true). Turn off when frames are
+    /// already filled in parallel (batch mode): frame-level parallelism needs no
+    /// synchronisation and keeps one fill's buffers per thread. Does not change results.
+    pub parallel: bool,
 }
 
 impl Default for FillOptions {
@@ -60,6 +64,7 @@ impl Default for FillOptions {
         Self {
             alpha: 1.0,
             paste_known: false,
+            parallel: true,
         }
     }
 }
@@ -235,7 +240,13 @@ impl FillSolver {
                 height: sys.height,
             });
         }
-        Ok(multifrontal::solve(&self.sym, &self.pool, &sys.coef, &sys.rhs))
+        Ok(multifrontal::solve(
+            &self.sym,
+            &self.pool,
+            &sys.coef,
+            &sys.rhs,
+            sys.parallel,
+        ))
     }
 }
 

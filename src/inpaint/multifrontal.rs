@@ -106,34 +106,71 @@ impl std::fmt::Debug for Pool {
 }
 
 /// The Schur complement a node passes to its parent: the trailing `u x (u+1)` block of
-/// its front (ring rows, ring columns + the rhs column), left in place in the front.
+/// its front (ring rows, ring columns + the rhs column), left in place in the buffer
+/// that holds the front's ring rows.
 struct Contribution {
     data: Vec<f64>,
     ld: usize,
-    off: usize,
+    /// Position of the block's (0, 0) entry in `data`'s rows and columns.
+    row_off: usize,
+    col_off: usize,
     u: usize,
 }
 
 impl Contribution {
     #[inline]
     fn col(&self, j: usize) -> &[f64] {
-        let start = (self.off + j) * self.ld + self.off;
+        let start = (self.col_off + j) * self.ld + self.row_off;
         &self.data[start..start + self.u]
+    }
+}
+
+/// A front being assembled: rows `0..split` in `top` (leading dimension `split`), rows
+/// `split..m` in `bottom` (leading dimension `m - split`), `m + 1` columns.
+struct FrontMut<'a> {
+    top: &'a mut [f64],
+    bottom: &'a mut [f64],
+    split: usize,
+    m: usize,
+}
+
+/// Everything a numeric pass reads, shared by all tasks.
+struct Ctx<'a> {
+    sym: &'a Symbolic,
+    pool: &'a Pool,
+    coef: &'a [f64],
+    rhs: &'a [f64],
+    /// Fork subtrees and let faer use threads (off when the caller already runs frames
+    /// in parallel: then per-frame forking only adds synchronisation).
+    parallel: bool,
+}
+
+impl Ctx<'_> {
+    /// Whether to process the subtrees of `a` and `b` in parallel.
+    fn fork(&self, a: usize, b: usize, min_pixels: usize) -> bool {
+        self.parallel && self.sym.nodes[a].sub_pixels.min(self.sym.nodes[b].sub_pixels) >= min_pixels
     }
 }
 
 /// Solves `A x = b` for the stencil matrix `coef` (see `system.rs`) and `rhs`, both in
 /// row-major pixel order, returning `x` in the same order.
-pub(crate) fn solve(sym: &Symbolic, pool: &Pool, coef: &[f64], rhs: &[f64]) -> Vec<f64> {
+pub(crate) fn solve(sym: &Symbolic, pool: &Pool, coef: &[f64], rhs: &[f64], parallel: bool) -> Vec<f64> {
     let n = sym.width * sym.height;
     debug_assert_eq!(coef.len(), 9 * n);
     debug_assert_eq!(rhs.len(), n);
+    let cx = Ctx {
+        sym,
+        pool,
+        coef,
+        rhs,
+        parallel,
+    };
     let root = sym.root();
     let mut ustore = pool.take_factor(sym.u_len);
-    let c = factor(sym, pool, root, coef, rhs, &mut ustore);
+    let c = factor(&cx, root, &mut ustore);
     pool.give_front(c.data);
     let mut xperm = vec![0.0f64; n];
-    back(sym, root, &ustore, &[], &mut xperm);
+    back(&cx, root, &ustore, &[], &mut xperm);
     pool.give_factor(ustore);
     let mut x = vec![0.0f64; n];
     for (&p, &v) in sym.perm.iter().zip(&xperm) {
@@ -144,101 +181,151 @@ pub(crate) fn solve(sym: &Symbolic, pool: &Pool, coef: &[f64], rhs: &[f64]) -> V
 
 /// Factors the subtree of node `id`; `ustore` is the subtree's range of the factor
 /// storage. Returns the node's contribution block.
-fn factor(
-    sym: &Symbolic,
-    pool: &Pool,
-    id: usize,
-    coef: &[f64],
-    rhs: &[f64],
-    ustore: &mut [f64],
-) -> Contribution {
+fn factor(cx: &Ctx<'_>, id: usize, ustore: &mut [f64]) -> Contribution {
+    let (sym, pool) = (cx.sym, cx.pool);
     let node = &sym.nodes[id];
     let base = node.sub_u_start;
     let (sub, own) = ustore.split_at_mut(node.u_off - base);
     let contribs: Vec<Contribution> = match *node.children.as_slice() {
         [] => Vec::new(),
-        [a] => vec![factor(sym, pool, a, coef, rhs, sub)],
+        [a] => vec![factor(cx, a, sub)],
         [a, b] => {
             let (sa, sb) = sub.split_at_mut(sym.nodes[b].sub_u_start - base);
-            if sym.nodes[a].sub_pixels.min(sym.nodes[b].sub_pixels) >= FORK_PIXELS {
-                let (ca, cb) = rayon::join(
-                    || factor(sym, pool, a, coef, rhs, sa),
-                    || factor(sym, pool, b, coef, rhs, sb),
-                );
+            if cx.fork(a, b, FORK_PIXELS) {
+                let (ca, cb) = rayon::join(|| factor(cx, a, sa), || factor(cx, b, sb));
                 vec![ca, cb]
             } else {
-                vec![
-                    factor(sym, pool, a, coef, rhs, sa),
-                    factor(sym, pool, b, coef, rhs, sb),
-                ]
+                vec![factor(cx, a, sa), factor(cx, b, sb)]
             }
         }
         _ => unreachable!("dissection nodes have at most two children"),
     };
 
     let (m, s) = (node.m(), node.npiv);
-    let nc = m + 1;
-    let mut f = pool.take_front(m * nc);
-    for &(dst, src) in &node.plan {
-        f[dst as usize] += coef[src as usize];
+    let (u, nc) = (m - s, m + 1);
+    let par = if cx.parallel && m >= PAR_FRONT {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    };
+    let own = &mut own[..s * nc];
+    if node.split_row == s {
+        // Blocked path: the pivot rows are assembled and factored in place in the factor
+        // storage; only the ring rows need a separate buffer.
+        own.fill(0.0);
+        let mut bottom = pool.take_front(u * nc);
+        assemble(
+            cx,
+            id,
+            FrontMut {
+                top: own,
+                bottom: &mut bottom,
+                split: s,
+                m,
+            },
+            contribs,
+        );
+        dense::partial_lu_split(own, &mut bottom, m, nc, s, par);
+        Contribution {
+            data: bottom,
+            ld: u,
+            row_off: 0,
+            col_off: s,
+            u,
+        }
+    } else {
+        // Small front: one block, then the pivot rows are copied to the factor storage.
+        let mut f = pool.take_front(m * nc);
+        assemble(
+            cx,
+            id,
+            FrontMut {
+                top: &mut f,
+                bottom: &mut [],
+                split: m,
+                m,
+            },
+            contribs,
+        );
+        dense::partial_lu(&mut f, m, nc, s, par);
+        // Keep rows 0..s (U11, U12, y), column-major s x (m+1).
+        for j in 0..nc {
+            own[j * s..(j + 1) * s].copy_from_slice(&f[j * m..j * m + s]);
+        }
+        Contribution {
+            data: f,
+            ld: m,
+            row_off: s,
+            col_off: s,
+            u,
+        }
     }
-    for (i, &p) in node.front[..s].iter().enumerate() {
-        f[m * m + i] = rhs[p as usize];
+}
+
+/// Assembles node `id`'s front: original entries, the rhs of its pivots (column `m`),
+/// and its children's contribution blocks (which go back to the pool).
+fn assemble(cx: &Ctx<'_>, id: usize, f: FrontMut<'_>, contribs: Vec<Contribution>) {
+    let node = &cx.sym.nodes[id];
+    let (top_plan, bottom_plan) = node.plan.split_at(node.plan_top);
+    let top_len = f.top.len();
+    for &(dst, src) in top_plan {
+        f.top[dst as usize] += cx.coef[src as usize];
     }
+    for &(dst, src) in bottom_plan {
+        f.bottom[dst as usize - top_len] += cx.coef[src as usize];
+    }
+    let rhs_col = f.m * f.split;
+    for (i, &p) in node.front[..node.npiv].iter().enumerate() {
+        f.top[rhs_col + i] = cx.rhs[p as usize];
+    }
+    let mut f = f;
     for (c, (map, runs)) in contribs
         .into_iter()
         .zip(node.child_maps.iter().zip(&node.child_runs))
     {
-        extend_add(&mut f, m, &c, map, runs);
-        pool.give_front(c.data);
-    }
-
-    let par = if m >= PAR_FRONT { Par::rayon(0) } else { Par::Seq };
-    dense::partial_lu(&mut f, m, nc, s, par);
-
-    // Keep rows 0..s (U11, U12, y) for the back substitution, column-major s x (m+1).
-    for j in 0..nc {
-        own[j * s..(j + 1) * s].copy_from_slice(&f[j * m..j * m + s]);
-    }
-    Contribution {
-        data: f,
-        ld: m,
-        off: s,
-        u: m - s,
+        extend_add(&mut f, &c, map, runs);
+        cx.pool.give_front(c.data);
     }
 }
 
-/// Adds a child's contribution block into the parent front (`m` rows, `m+1` columns).
-/// `map` sends child ring positions to front positions; `runs` is the same map as
-/// contiguous runs, used for the rows (the inner, vectorisable loop).
-fn extend_add(f: &mut [f64], m: usize, c: &Contribution, map: &[u32], runs: &[(u32, u32, u32)]) {
+/// Adds a child's contribution block into the parent front. `map` sends child ring
+/// positions to front positions; `runs` is the same map as contiguous runs (none
+/// crossing the front's block split), used for the rows: the inner, vectorisable loop.
+fn extend_add(f: &mut FrontMut<'_>, c: &Contribution, map: &[u32], runs: &[(u32, u32, u32)]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
-        unsafe { extend_add_avx2(f, m, c, map, runs) };
+        unsafe { extend_add_avx2(f, c, map, runs) };
         return;
     }
-    extend_add_generic(f, m, c, map, runs)
+    extend_add_generic(f, c, map, runs)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn extend_add_avx2(f: &mut [f64], m: usize, c: &Contribution, map: &[u32], runs: &[(u32, u32, u32)]) {
-    extend_add_generic(f, m, c, map, runs)
+unsafe fn extend_add_avx2(f: &mut FrontMut<'_>, c: &Contribution, map: &[u32], runs: &[(u32, u32, u32)]) {
+    extend_add_generic(f, c, map, runs)
 }
 
 #[inline(always)]
-fn extend_add_generic(f: &mut [f64], m: usize, c: &Contribution, map: &[u32], runs: &[(u32, u32, u32)]) {
-    let u = c.u;
-    debug_assert_eq!(map.len(), u);
-    for j in 0..=u {
-        // column u of the contribution is its rhs column, which maps to column m
-        let dst = if j < u { map[j] as usize * m } else { m * m };
-        let dcol = &mut f[dst..dst + m];
+fn extend_add_generic(f: &mut FrontMut<'_>, c: &Contribution, map: &[u32], runs: &[(u32, u32, u32)]) {
+    debug_assert_eq!(map.len(), c.u);
+    let (split, m) = (f.split, f.m);
+    let bld = m - split;
+    // Column u of the contribution is its rhs column, which maps to column m.
+    let dst_cols = map.iter().map(|&q| q as usize).chain(std::iter::once(m));
+    for (j, col) in dst_cols.enumerate() {
+        let tcol = &mut f.top[col * split..(col + 1) * split];
+        let bcol = &mut f.bottom[col * bld..(col + 1) * bld];
         let scol = c.col(j);
         for &(s0, d0, len) in runs {
             let (s0, d0, len) = (s0 as usize, d0 as usize, len as usize);
-            for (d, &v) in dcol[d0..d0 + len].iter_mut().zip(&scol[s0..s0 + len]) {
+            let dst = if d0 < split {
+                &mut tcol[d0..d0 + len]
+            } else {
+                &mut bcol[d0 - split..d0 - split + len]
+            };
+            for (d, &v) in dst.iter_mut().zip(&scol[s0..s0 + len]) {
                 *d += v;
             }
         }
@@ -248,8 +335,8 @@ fn extend_add_generic(f: &mut [f64], m: usize, c: &Contribution, map: &[u32], ru
 /// Back substitution `U x = y` over the subtree of `id`, top-down. `xring` holds the
 /// solution at the node's ring; `xsub` is the subtree's range of the solution in
 /// elimination order.
-fn back(sym: &Symbolic, id: usize, ustore: &[f64], xring: &[f64], xsub: &mut [f64]) {
-    let node = &sym.nodes[id];
+fn back(cx: &Ctx<'_>, id: usize, ustore: &[f64], xring: &[f64], xsub: &mut [f64]) {
+    let node = &cx.sym.nodes[id];
     let (m, s) = (node.m(), node.npiv);
     let u = m - s;
     let blk = &ustore[node.u_off..node.u_off + s * (m + 1)];
@@ -283,16 +370,16 @@ fn back(sym: &Symbolic, id: usize, ustore: &[f64], xring: &[f64], xsub: &mut [f6
     let ring_of = |k: usize| -> Vec<f64> { node.child_maps[k].iter().map(|&i| xf[i as usize]).collect() };
     match *node.children.as_slice() {
         [] => {}
-        [a] => back(sym, a, ustore, &ring_of(0), sub),
+        [a] => back(cx, a, ustore, &ring_of(0), sub),
         [a, b] => {
-            let split = sym.nodes[b].sub_piv_start - node.sub_piv_start;
+            let split = cx.sym.nodes[b].sub_piv_start - node.sub_piv_start;
             let (sa, sb) = sub.split_at_mut(split);
             let (ra, rb) = (ring_of(0), ring_of(1));
-            if sym.nodes[a].sub_pixels.min(sym.nodes[b].sub_pixels) >= 4 * FORK_PIXELS {
-                rayon::join(|| back(sym, a, ustore, &ra, sa), || back(sym, b, ustore, &rb, sb));
+            if cx.fork(a, b, 4 * FORK_PIXELS) {
+                rayon::join(|| back(cx, a, ustore, &ra, sa), || back(cx, b, ustore, &rb, sb));
             } else {
-                back(sym, a, ustore, &ra, sa);
-                back(sym, b, ustore, &rb, sb);
+                back(cx, a, ustore, &ra, sa);
+                back(cx, b, ustore, &rb, sb);
             }
         }
         _ => unreachable!(),

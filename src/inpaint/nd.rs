@@ -38,10 +38,17 @@ pub(crate) struct Node {
     pub child_maps: Vec<Vec<u32>>,
     /// The same maps as runs `(start in child ring, start in this front, length)`.
     pub child_runs: Vec<Vec<(u32, u32, u32)>>,
-    /// Original matrix entries to add into the front: `(dst, src)` with `dst` the
-    /// column-major index into the `m x (m+1)` front and `src` the index into the
-    /// 9-per-pixel stencil coefficients.
+    /// The front is stored as two column-major blocks, rows `0..split_row` (leading
+    /// dimension `split_row`) followed by rows `split_row..m`: `split_row = npiv` for
+    /// fronts on the blocked path (the top block then *is* the node's factor storage),
+    /// `m` (a single block) for the others.
+    pub split_row: usize,
+    /// Original matrix entries to add into the front: `(dst, src)` with `dst` the index
+    /// into the concatenated blocks (see `split_row`) of the `m x (m+1)` front and `src`
+    /// the index into the 9-per-pixel stencil coefficients. Sorted by `dst`.
     pub plan: Vec<(u32, u32)>,
+    /// Number of `plan` entries that fall in the top block.
+    pub plan_top: usize,
     /// Offset of this node's pivots in the elimination order.
     pub piv_start: usize,
     /// Offset of the first pivot of this node's subtree (subtrees are contiguous).
@@ -208,19 +215,36 @@ impl Builder {
             })
             .collect();
 
-        let child_runs = child_maps.iter().map(|map| runs_of(map)).collect();
+        let split_row = if super::dense::is_blocked(m, npiv) {
+            npiv
+        } else {
+            m
+        };
+        let child_runs = child_maps
+            .iter()
+            .map(|map| runs_of(map, split_row as u32))
+            .collect();
+        let top_len = split_row * (m + 1);
+        let enc = |i: u32, j: u32| -> u32 {
+            let (i, j) = (i as usize, j as usize);
+            let d = if i < split_row {
+                i + j * split_row
+            } else {
+                top_len + (i - split_row) + j * (m - split_row)
+            };
+            d as u32
+        };
 
         // Original entries. Row p (a pivot) goes in whole, restricted to the front (its
         // other neighbours belong to child domains, whose fronts carried those entries).
         // Column p's entries in ring rows are added here too; those in pivot rows are
         // covered by the row loop.
         let mut plan = Vec::with_capacity(npiv * 9);
-        let ld = m as u32;
-        for i in 0..npiv {
-            let p = front[i] as usize;
+        for (i, &p) in front[..npiv].iter().enumerate() {
+            let p = p as usize;
             let (r, c) = ((p / self.width) as isize, (p % self.width) as isize);
             let i = i as u32;
-            plan.push((i + i * ld, (9 * p + super::system::DIAG) as u32));
+            plan.push((enc(i, i), (9 * p + super::system::DIAG) as u32));
             for (k, &(dr, dc)) in super::system::NEIGHBOURS.iter().enumerate() {
                 let (rr, cc) = (r + dr, c + dc);
                 if rr < 0 || cc < 0 || rr as usize >= self.height || cc as usize >= self.width {
@@ -231,14 +255,15 @@ impl Builder {
                 if j == NONE {
                     continue;
                 }
-                plan.push((i + j * ld, (9 * p + k) as u32));
+                plan.push((enc(i, j), (9 * p + k) as u32));
                 if (j as usize) >= npiv {
-                    plan.push((j + i * ld, (9 * q + 7 - k) as u32));
+                    plan.push((enc(j, i), (9 * q + 7 - k) as u32));
                 }
             }
         }
         // Sequential access to the front while assembling.
         plan.sort_unstable_by_key(|&(d, _)| d);
+        let plan_top = plan.partition_point(|&(d, _)| (d as usize) < top_len);
 
         for &p in &front {
             self.pos[p as usize] = NONE;
@@ -256,7 +281,9 @@ impl Builder {
             children,
             child_maps,
             child_runs,
+            split_row,
             plan,
+            plan_top,
             piv_start,
             sub_piv_start,
             u_off,
@@ -267,12 +294,13 @@ impl Builder {
     }
 }
 
-/// Splits a position map into maximal runs of consecutive positions.
-fn runs_of(map: &[u32]) -> Vec<(u32, u32, u32)> {
+/// Splits a position map into maximal runs of consecutive positions that do not cross
+/// `split` (the boundary between the two storage blocks of the front).
+fn runs_of(map: &[u32], split: u32) -> Vec<(u32, u32, u32)> {
     let mut runs: Vec<(u32, u32, u32)> = Vec::new();
     for (i, &d) in map.iter().enumerate() {
         match runs.last_mut() {
-            Some((s, d0, len)) if *s + *len == i as u32 && *d0 + *len == d => *len += 1,
+            Some((s, d0, len)) if *s + *len == i as u32 && *d0 + *len == d && d != split => *len += 1,
             _ => runs.push((i as u32, d, 1)),
         }
     }
@@ -329,6 +357,8 @@ mod tests {
                         again.extend(d..d + len);
                     }
                     assert_eq!(&again, map);
+                    let split = nd.split_row as u32;
+                    assert!(runs.iter().all(|&(_, d, len)| d >= split || d + len <= split));
                     assert!(runs.len() <= 10, "{} runs", runs.len());
                 }
             }

@@ -45,6 +45,8 @@ pub struct ColorizationSystem {
     pub(crate) known: Vec<bool>,
     /// `maxImgAbsDepth`: the largest known depth, in metres.
     pub(crate) scale: f64,
+    /// [`FillOptions::parallel`], carried to the solve.
+    pub(crate) parallel: bool,
 }
 
 /// Whether the toolbox treats this depth as "no measurement". The toolbox's rule is
@@ -147,9 +149,16 @@ impl ColorizationSystem {
 
         let gray: Vec<f64> = rgb.chunks_exact(3).map(gray_of).collect();
         let mut coef = vec![0.0; 9 * n];
-        coef.par_chunks_mut(9 * width)
-            .enumerate()
-            .for_each(|(r, row)| stencil_row(&gray, width, height, r, row));
+        let row_len = 9 * width;
+        if opts.parallel {
+            coef.par_chunks_mut(row_len)
+                .enumerate()
+                .for_each(|(r, row)| stencil_row(&gray, width, height, r, row));
+        } else {
+            coef.chunks_mut(row_len)
+                .enumerate()
+                .for_each(|(r, row)| stencil_row(&gray, width, height, r, row));
+        }
         let mut rhs = vec![0.0; n];
         for p in 0..n {
             if known[p] {
@@ -170,6 +179,7 @@ impl ColorizationSystem {
             rhs,
             known,
             scale,
+            parallel: opts.parallel,
         })
     }
 

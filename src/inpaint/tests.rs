@@ -90,7 +90,7 @@ fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
 
 fn solve_with_leaf(sys: &ColorizationSystem, leaf: usize) -> Vec<f64> {
     let sym = nd::Symbolic::new(sys.width(), sys.height(), leaf);
-    multifrontal::solve(&sym, &Default::default(), &sys.coef, &sys.rhs)
+    multifrontal::solve(&sym, &Default::default(), &sys.coef, &sys.rhs, true)
 }
 
 #[test]
@@ -137,7 +137,13 @@ fn fast_solver_matches_faer_sparse_lu_mid_size() {
     let xr = lu.solve(b.as_ref());
     let reference: Vec<f64> = (0..n).map(|i| xr[(i, 0)]).collect();
     let solver = FillSolver::new(w, h).unwrap();
-    assert!(solver.sym.nodes.iter().any(|nd| nd.m() > dense::SMALL_FRONT));
+    // both storage layouts occur: split fronts with ring rows, and single-block fronts
+    assert!(solver
+        .sym
+        .nodes
+        .iter()
+        .any(|nd| nd.split_row == nd.npiv && nd.m() > nd.npiv));
+    assert!(solver.sym.nodes.iter().any(|nd| nd.split_row == nd.m()));
     let x = solver.solve_normalised(&sys).unwrap();
     let d = max_abs_diff(&x, &reference);
     assert!(d < 1e-12, "max diff {d:e}");
@@ -478,8 +484,17 @@ fn solver_is_send_sync_and_reusable_across_threads() {
         .par_iter()
         .map(|(rgb, d)| solver.fill(rgb, d, &FillOptions::default()).unwrap())
         .collect();
-    for ((rgb, d), out) in frames.iter().zip(&par) {
-        let seq = solver.fill(rgb, d, &FillOptions::default()).unwrap();
+    let seq_opts = FillOptions {
+        parallel: false,
+        ..Default::default()
+    };
+    let par_seq: Vec<Vec<f64>> = frames
+        .par_iter()
+        .map(|(rgb, d)| solver.fill(rgb, d, &seq_opts).unwrap())
+        .collect();
+    for (((rgb, d), out), out_seq) in frames.iter().zip(&par).zip(&par_seq) {
+        let seq = solver.fill(rgb, d, &seq_opts).unwrap();
         assert!(max_abs_diff(&seq, out) < 1e-12);
+        assert!(max_abs_diff(&seq, out_seq) < 1e-12);
     }
 }
