@@ -9,7 +9,8 @@
 //! - `steady_frame_s`: median of `--repeat` fills with a reused solver, one frame at a
 //!   time (the fill itself may use all rayon threads);
 //! - `batch_*`: `--batch` frames filled with `par_iter` over the frames, one shared solver,
-//!   each fill with `parallel: false` (and `batch_nested_*`: with `parallel: true`);
+//!   each fill with `fill_sequential` (and `batch_nested_*`: with `fill`, i.e. parallel
+//!   inside each fill too);
 //! - `--faer`: also times faer's general sparse LU (COLAMD + partial pivoting) on the
 //!   same system, as the off-the-shelf reference.
 
@@ -164,13 +165,16 @@ fn main() {
     // Batch: frames in parallel, each fill single-threaded (the intended batch use),
     // then the same with nested parallelism inside each fill, for comparison.
     let batch_run = |parallel: bool| -> f64 {
-        let o = FillOptions { parallel, ..opts };
         let t = Instant::now();
         let outs: Vec<Vec<f64>> = (0..batch)
             .into_par_iter()
             .map(|i| {
                 let f = &frames[i % 2];
-                solver.fill(&f.rgb, &f.depth_m, &o).unwrap()
+                if parallel {
+                    solver.fill(&f.rgb, &f.depth_m, &opts).unwrap()
+                } else {
+                    solver.fill_sequential(&f.rgb, &f.depth_m, &opts).unwrap()
+                }
             })
             .collect();
         let s = t.elapsed().as_secs_f64();

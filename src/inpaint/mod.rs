@@ -53,10 +53,6 @@ pub struct FillOptions {
     /// the toolbox does (its output at known pixels is the smoothed solution); off by
     /// default so that results match the toolbox and the published NYU fills.
     pub paste_known: bool,
-    /// Use rayon threads inside one fill (default true). Turn off when frames are
-    /// already filled in parallel (batch mode): frame-level parallelism needs no
-    /// synchronisation and keeps one fill's buffers per thread. Does not change results.
-    pub parallel: bool,
 }
 
 impl Default for FillOptions {
@@ -64,7 +60,6 @@ impl Default for FillOptions {
         Self {
             alpha: 1.0,
             paste_known: false,
-            parallel: true,
         }
     }
 }
@@ -208,14 +203,41 @@ impl FillSolver {
     /// Fills one frame. `rgb`: `height * width * 3` interleaved 8-bit RGB, row-major;
     /// `depth_m`: `height * width` depths in metres (0, 10 and non-finite = missing).
     /// Returns `height * width` filled depths in metres, row-major.
+    ///
+    /// The fill uses the current rayon pool (independent subtrees of the elimination in
+    /// parallel). f32 input is exact to its own rounding: up to ~4.8e-7 m at 8-16 m,
+    /// which the fill, an averaging operator, passes on at most unchanged.
     pub fn fill<D: DepthSample>(
         &self,
         rgb: &[u8],
         depth_m: &[D],
         opts: &FillOptions,
     ) -> Result<Vec<f64>, FillError> {
-        let sys = ColorizationSystem::new(rgb, depth_m, self.width(), self.height(), opts)?;
-        let mut x = self.solve_normalised(&sys)?;
+        self.fill_impl(rgb, depth_m, opts, true)
+    }
+
+    /// [`fill`](Self::fill) entirely on the calling thread, with the same result. Use it
+    /// when frames are already filled in parallel (batch mode, e.g. `par_iter` over
+    /// files): frame-level parallelism needs no synchronisation, and each worker then
+    /// holds the buffers of exactly one fill.
+    pub fn fill_sequential<D: DepthSample>(
+        &self,
+        rgb: &[u8],
+        depth_m: &[D],
+        opts: &FillOptions,
+    ) -> Result<Vec<f64>, FillError> {
+        self.fill_impl(rgb, depth_m, opts, false)
+    }
+
+    fn fill_impl<D: DepthSample>(
+        &self,
+        rgb: &[u8],
+        depth_m: &[D],
+        opts: &FillOptions,
+        parallel: bool,
+    ) -> Result<Vec<f64>, FillError> {
+        let sys = ColorizationSystem::build(rgb, depth_m, self.width(), self.height(), opts, parallel)?;
+        let mut x = self.solve_impl(&sys, parallel)?;
         for v in &mut x {
             *v *= sys.scale;
         }
@@ -232,6 +254,10 @@ impl FillSolver {
     /// Solves a prepared system, returning the solution in normalised units (multiply
     /// by [`ColorizationSystem::scale`] for metres; no paste-back).
     pub fn solve_normalised(&self, sys: &ColorizationSystem) -> Result<Vec<f64>, FillError> {
+        self.solve_impl(sys, true)
+    }
+
+    fn solve_impl(&self, sys: &ColorizationSystem, parallel: bool) -> Result<Vec<f64>, FillError> {
         if (sys.width, sys.height) != (self.width(), self.height()) {
             return Err(FillError::SolverSize {
                 solver_width: self.width(),
@@ -241,11 +267,7 @@ impl FillSolver {
             });
         }
         Ok(multifrontal::solve(
-            &self.sym,
-            &self.pool,
-            &sys.coef,
-            &sys.rhs,
-            sys.parallel,
+            &self.sym, &self.pool, &sys.coef, &sys.rhs, parallel,
         ))
     }
 }

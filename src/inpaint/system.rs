@@ -45,8 +45,6 @@ pub struct ColorizationSystem {
     pub(crate) known: Vec<bool>,
     /// `maxImgAbsDepth`: the largest known depth, in metres.
     pub(crate) scale: f64,
-    /// [`FillOptions::parallel`], carried to the solve.
-    pub(crate) parallel: bool,
 }
 
 /// Whether the toolbox treats this depth as "no measurement". The toolbox's rule is
@@ -114,6 +112,18 @@ impl ColorizationSystem {
         height: usize,
         opts: &FillOptions,
     ) -> Result<Self, FillError> {
+        Self::build(rgb, depth_m, width, height, opts, true)
+    }
+
+    /// [`new`](Self::new), with the per-row work on rayon (`parallel`) or on this thread.
+    pub(crate) fn build<D: DepthSample>(
+        rgb: &[u8],
+        depth_m: &[D],
+        width: usize,
+        height: usize,
+        opts: &FillOptions,
+        parallel: bool,
+    ) -> Result<Self, FillError> {
         super::check_dims(width, height)?;
         let n = width * height;
         if rgb.len() != 3 * n {
@@ -150,7 +160,7 @@ impl ColorizationSystem {
         let gray: Vec<f64> = rgb.chunks_exact(3).map(gray_of).collect();
         let mut coef = vec![0.0; 9 * n];
         let row_len = 9 * width;
-        if opts.parallel {
+        if parallel {
             coef.par_chunks_mut(row_len)
                 .enumerate()
                 .for_each(|(r, row)| stencil_row(&gray, width, height, r, row));
@@ -179,7 +189,6 @@ impl ColorizationSystem {
             rhs,
             known,
             scale,
-            parallel: opts.parallel,
         })
     }
 

@@ -484,16 +484,13 @@ fn solver_is_send_sync_and_reusable_across_threads() {
         .par_iter()
         .map(|(rgb, d)| solver.fill(rgb, d, &FillOptions::default()).unwrap())
         .collect();
-    let seq_opts = FillOptions {
-        parallel: false,
-        ..Default::default()
-    };
+    let opts = FillOptions::default();
     let par_seq: Vec<Vec<f64>> = frames
         .par_iter()
-        .map(|(rgb, d)| solver.fill(rgb, d, &seq_opts).unwrap())
+        .map(|(rgb, d)| solver.fill_sequential(rgb, d, &opts).unwrap())
         .collect();
     for (((rgb, d), out), out_seq) in frames.iter().zip(&par).zip(&par_seq) {
-        let seq = solver.fill(rgb, d, &seq_opts).unwrap();
+        let seq = solver.fill_sequential(rgb, d, &opts).unwrap();
         assert!(max_abs_diff(&seq, out) < 1e-12);
         assert!(max_abs_diff(&seq, out_seq) < 1e-12);
     }
