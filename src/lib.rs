@@ -3,6 +3,7 @@
 //!
 //! Data flows one way: files -> [`io`] decoders -> [`DepthMap`] in memory ->
 //! an operation ([`crop`], [`inpaint`], [`eval`]) -> [`report`] / [`io`] encoders.
+pub mod batch;
 pub mod crop;
 pub mod depth;
 pub mod error;
@@ -14,6 +15,7 @@ pub mod pairs;
 pub mod progress;
 pub mod protocol;
 pub mod report;
+pub mod resize;
 pub mod scaling;
 
 pub use depth::{DepthMap, Rect};

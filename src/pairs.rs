@@ -39,38 +39,9 @@ pub struct Pairing {
 
 pub const DEPTH_EXTENSIONS: [&str; 4] = ["png", "exr", "npy", "pfm"];
 
-fn is_depth_file(path: &Path) -> bool {
-    let hidden = path
-        .file_name()
-        .and_then(|n| n.to_str())
-        .is_some_and(|n| n.starts_with('.'));
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase());
-    !hidden && ext.is_some_and(|e| DEPTH_EXTENSIONS.contains(&e.as_str()))
-}
-
 /// All depth files under `root`, as paths relative to it, sorted.
 pub fn list_depth_files(root: &Path) -> Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    let mut stack = vec![PathBuf::new()];
-    while let Some(rel) = stack.pop() {
-        let dir = root.join(&rel);
-        let entries = std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))?;
-        for entry in entries {
-            let entry = entry.map_err(|e| Error::io(&dir, e))?;
-            let rel_child = rel.join(entry.file_name());
-            let ty = entry.file_type().map_err(|e| Error::io(entry.path(), e))?;
-            if ty.is_dir() || (ty.is_symlink() && entry.path().is_dir()) {
-                stack.push(rel_child);
-            } else if is_depth_file(&rel_child) {
-                out.push(rel_child);
-            }
-        }
-    }
-    out.sort();
-    Ok(out)
+    crate::io::list_files(root, &DEPTH_EXTENSIONS)
 }
 
 /// `a/b/rgb_00012.png` -> `a/b/rgb_00012` (the id of a path match).

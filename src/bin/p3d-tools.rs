@@ -24,12 +24,24 @@ struct Cli {
 enum Command {
     /// Score predictions against ground truth (metrics under a named protocol).
     Eval(cmd::eval::EvalArgs),
+    /// Fill the holes of raw depth maps (NYU toolbox colorization, exact).
+    Inpaint(cmd::inpaint::InpaintArgs),
+    /// NYU Depth v2 labeled set: extract frames and the official split.
+    Nyu(cmd::nyu::NyuArgs),
+    /// Resize RGB images and depth maps (depth never blends across holes).
+    Resize(cmd::resize::ResizeArgs),
+    /// Cut RGB images and depth maps to an evaluation crop (eigen-nyu, garg, kb, ...).
+    Crop(cmd::crop::CropArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.command {
         Command::Eval(args) => cmd::eval::run(args),
+        Command::Inpaint(args) => cmd::inpaint::run(args),
+        Command::Nyu(args) => cmd::nyu::run(args),
+        Command::Resize(args) => cmd::resize::run(args),
+        Command::Crop(args) => cmd::crop::run(args),
     };
     match outcome {
         Ok(cmd::Outcome::Success) => ExitCode::SUCCESS,

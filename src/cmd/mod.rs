@@ -1,5 +1,9 @@
 //! One module per subcommand: its arguments (with the `--help` text) and `run`.
+pub mod crop;
 pub mod eval;
+pub mod inpaint;
+pub mod nyu;
+pub mod resize;
 
 /// Exit status of a command that ran to its end.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -120,3 +120,85 @@ pub fn write_depth(path: &Path, map: &DepthMap, scale: DepthScale) -> Result<()>
         DepthFormat::Pfm => pfm::write(file, map, scale),
     })
 }
+
+/// Reads an 8-bit RGB image (PNG, JPEG; gray and RGBA are converted).
+pub fn read_rgb(path: &Path) -> Result<image::RgbImage> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| Error::format(path, format!("not a readable image: {e}")))?;
+    Ok(img.into_rgb8())
+}
+
+/// Writes an RGB image atomically; the format follows the extension.
+pub fn write_rgb(path: &Path, img: &image::RgbImage) -> Result<()> {
+    let format = image::ImageFormat::from_path(path)
+        .map_err(|_| Error::format(path, "unsupported image extension (use .png or .jpg)"))?;
+    write_atomically(path, |f| img.write_to(f, format).map_err(std::io::Error::other))
+}
+
+/// An image file of either kind, as the resize and crop commands see it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Picture {
+    Rgb(image::RgbImage),
+    Depth(crate::depth::DepthMap),
+}
+
+/// Reads an RGB image or a depth map, deciding by content: 16-bit single-channel
+/// PNGs and float files are depth, 8-bit images are RGB. One decode per file.
+pub fn read_picture(path: &Path, scale: DepthScale) -> Result<Picture> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("npy" | "exr" | "pfm") => Ok(Picture::Depth(read_depth(path, scale)?)),
+        Some("png") => {
+            let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+            let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
+                .map_err(|e| Error::format(path, format!("not a readable PNG: {e}")))?;
+            match img {
+                image::DynamicImage::ImageLuma16(buf) => {
+                    let (w, h) = (buf.width() as usize, buf.height() as usize);
+                    let data = buf.into_raw().into_iter().map(|v| v as f32 / scale.png).collect();
+                    Ok(Picture::Depth(crate::depth::DepthMap::new(w, h, data)?))
+                }
+                other => Ok(Picture::Rgb(other.into_rgb8())),
+            }
+        }
+        _ => Ok(Picture::Rgb(read_rgb(path)?)),
+    }
+}
+
+pub fn write_picture(path: &Path, picture: &Picture, scale: DepthScale) -> Result<()> {
+    match picture {
+        Picture::Rgb(img) => write_rgb(path, img),
+        Picture::Depth(map) => write_depth(path, map, scale),
+    }
+}
+
+/// Files under `root` with one of `extensions` (lower case), relative and sorted.
+pub fn list_files(root: &Path, extensions: &[&str]) -> Result<Vec<std::path::PathBuf>> {
+    let mut out = Vec::new();
+    let mut stack = vec![std::path::PathBuf::new()];
+    while let Some(rel) = stack.pop() {
+        let dir = root.join(&rel);
+        for entry in std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))? {
+            let entry = entry.map_err(|e| Error::io(&dir, e))?;
+            let child = rel.join(entry.file_name());
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if entry.path().is_dir() {
+                stack.push(child);
+            } else if !name.starts_with('.') {
+                let ext = child
+                    .extension()
+                    .and_then(|e| e.to_str())
+                    .map(|e| e.to_ascii_lowercase());
+                if ext.is_some_and(|e| extensions.contains(&e.as_str())) {
+                    out.push(child);
+                }
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}

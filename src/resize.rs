@@ -1,0 +1,238 @@
+//! Resizing and cropping of RGB images and depth maps, and the intrinsics that
+//! go with them.
+//!
+//! Depth is resized by nearest neighbour with the centre-aligned rule
+//! `src = floor((dst + 0.5) * in / out)` (PyTorch's `nearest-exact`), so a
+//! valid depth never blends with a hole or with the other side of an edge.
+//! RGB is resized by area averaging (exact pixel-overlap weights, OpenCV's
+//! INTER_AREA for downscaling) or bilinearly.
+use crate::depth::{DepthMap, Rect};
+use crate::error::{Error, Result};
+use image::RgbImage;
+
+/// Pinhole intrinsics in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Intrinsics {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    /// After resizing by (sx, sy) = (new_w / old_w, new_h / old_h): all four
+    /// scale with the image (the convention of the NYU/ScanNet tooling).
+    pub fn scaled(&self, sx: f64, sy: f64) -> Self {
+        Intrinsics {
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: self.cx * sx,
+            cy: self.cy * sy,
+        }
+    }
+    /// After cutting the window `rect`: the principal point moves.
+    pub fn cropped(&self, rect: Rect) -> Self {
+        Intrinsics {
+            cx: self.cx - rect.left as f64,
+            cy: self.cy - rect.top as f64,
+            ..*self
+        }
+    }
+}
+
+impl std::str::FromStr for Intrinsics {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| {
+                format!("intrinsics are fx,fy,cx,cy in pixels, e.g. 518.86,519.47,325.58,253.74; got {s:?}")
+            })?;
+        match v.as_slice() {
+            [fx, fy, cx, cy] => Ok(Intrinsics {
+                fx: *fx,
+                fy: *fy,
+                cx: *cx,
+                cy: *cy,
+            }),
+            _ => Err(format!("intrinsics are four numbers fx,fy,cx,cy; got {s:?}")),
+        }
+    }
+}
+
+/// `WxH`, e.g. `640x480`.
+pub fn parse_size(s: &str) -> std::result::Result<(usize, usize), String> {
+    let bad = || format!("a size is WIDTHxHEIGHT, e.g. 640x480; got {s:?}");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (usize, usize) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
+    if w == 0 || h == 0 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+fn nearest_index(dst: usize, src_len: usize, dst_len: usize) -> usize {
+    (((dst as f64 + 0.5) * src_len as f64 / dst_len as f64) as usize).min(src_len - 1)
+}
+
+/// Nearest-neighbour depth resize (never averages; holes stay holes).
+pub fn resize_depth(map: &DepthMap, width: usize, height: usize) -> DepthMap {
+    let cols: Vec<usize> = (0..width).map(|x| nearest_index(x, map.width(), width)).collect();
+    let mut data = Vec::with_capacity(width * height);
+    for y in 0..height {
+        let row = map.row(nearest_index(y, map.height(), height));
+        data.extend(cols.iter().map(|&c| row[c]));
+    }
+    DepthMap::new(width, height, data).expect("sizes agree")
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RgbFilter {
+    /// Area averaging (best for downscaling, e.g. 1296x968 -> 640x480).
+    Area,
+    /// Bilinear interpolation (align_corners=False).
+    Bilinear,
+}
+
+pub fn resize_rgb(img: &RgbImage, width: usize, height: usize, filter: RgbFilter) -> RgbImage {
+    match filter {
+        RgbFilter::Bilinear => bilinear(img, width, height),
+        RgbFilter::Area => area(img, width, height),
+    }
+}
+
+/// For each output index, the (source index, weight) pairs of the pixel-area overlap.
+fn area_weights(src: usize, dst: usize) -> Vec<Vec<(usize, f32)>> {
+    let scale = src as f64 / dst as f64;
+    (0..dst)
+        .map(|d| {
+            let (lo, hi) = (d as f64 * scale, (d + 1) as f64 * scale);
+            let mut w = Vec::new();
+            let mut s = lo.floor() as usize;
+            while (s as f64) < hi && s < src {
+                let overlap = (hi.min(s as f64 + 1.0) - lo.max(s as f64)) / scale;
+                if overlap > 1e-12 {
+                    w.push((s, overlap as f32));
+                }
+                s += 1;
+            }
+            w
+        })
+        .collect()
+}
+
+fn area(img: &RgbImage, width: usize, height: usize) -> RgbImage {
+    let (sw, sh) = (img.width() as usize, img.height() as usize);
+    let (wx, wy) = (area_weights(sw, width), area_weights(sh, height));
+    let src = img.as_raw();
+    // Horizontal pass into f32, then vertical.
+    let mut tmp = vec![0f32; sh * width * 3];
+    for y in 0..sh {
+        for (x, ws) in wx.iter().enumerate() {
+            for &(s, w) in ws {
+                for c in 0..3 {
+                    tmp[(y * width + x) * 3 + c] += w * src[(y * sw + s) * 3 + c] as f32;
+                }
+            }
+        }
+    }
+    let mut out = vec![0u8; width * height * 3];
+    for (y, ws) in wy.iter().enumerate() {
+        for x in 0..width {
+            for c in 0..3 {
+                let v: f32 = ws.iter().map(|&(s, w)| w * tmp[(s * width + x) * 3 + c]).sum();
+                out[(y * width + x) * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    RgbImage::from_raw(width as u32, height as u32, out).expect("sizes agree")
+}
+
+fn bilinear(img: &RgbImage, width: usize, height: usize) -> RgbImage {
+    let (sw, sh) = (img.width() as usize, img.height() as usize);
+    let src = img.as_raw();
+    let coord = |d: usize, s: usize, dl: usize| {
+        let x = ((d as f64 + 0.5) * s as f64 / dl as f64 - 0.5).max(0.0);
+        let x0 = (x.floor() as usize).min(s - 1);
+        (x0, (x0 + 1).min(s - 1), (x - x0 as f64) as f32)
+    };
+    let xs: Vec<_> = (0..width).map(|x| coord(x, sw, width)).collect();
+    let mut out = vec![0u8; width * height * 3];
+    for y in 0..height {
+        let (y0, y1, fy) = coord(y, sh, height);
+        for (x, &(x0, x1, fx)) in xs.iter().enumerate() {
+            for c in 0..3 {
+                let p = |yy: usize, xx: usize| src[(yy * sw + xx) * 3 + c] as f32;
+                let top = p(y0, x0) * (1.0 - fx) + p(y0, x1) * fx;
+                let bot = p(y1, x0) * (1.0 - fx) + p(y1, x1) * fx;
+                out[(y * width + x) * 3 + c] = (top * (1.0 - fy) + bot * fy).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    RgbImage::from_raw(width as u32, height as u32, out).expect("sizes agree")
+}
+
+pub fn crop_rgb(img: &RgbImage, rect: Rect) -> Result<RgbImage> {
+    if rect.bottom > img.height() as usize || rect.right > img.width() as usize {
+        return Err(Error::Invalid(format!(
+            "crop {rect} does not fit a {}x{} image",
+            img.height(),
+            img.width()
+        )));
+    }
+    Ok(image::imageops::crop_imm(
+        img,
+        rect.left as u32,
+        rect.top as u32,
+        rect.width() as u32,
+        rect.height() as u32,
+    )
+    .to_image())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nearest_depth_keeps_values_and_holes() {
+        // 4x2 -> 2x1: picks columns 1 and 3 of row 1 (centre-aligned).
+        let m = DepthMap::new(4, 2, vec![1., 2., 3., 4., 5., 0., 7., 8.]).unwrap();
+        let r = resize_depth(&m, 2, 1);
+        assert_eq!(r.data(), &[0., 8.]);
+        // Upscale 2x: every source value repeated, no new values.
+        let up = resize_depth(&m, 8, 4);
+        assert!(up.data().iter().all(|v| m.data().contains(v)));
+        assert_eq!(up.get(3, 7), 8.0);
+    }
+
+    #[test]
+    fn area_averages_exactly() {
+        let img = RgbImage::from_raw(2, 2, vec![0, 0, 0, 100, 100, 100, 200, 200, 200, 40, 40, 40]).unwrap();
+        let r = resize_rgb(&img, 1, 1, RgbFilter::Area);
+        assert_eq!(r.as_raw(), &vec![85u8, 85, 85]);
+        // Identity size changes nothing, for both filters.
+        for f in [RgbFilter::Area, RgbFilter::Bilinear] {
+            assert_eq!(resize_rgb(&img, 2, 2, f), img);
+        }
+    }
+
+    #[test]
+    fn intrinsics_follow_resize_and_crop() {
+        let k: Intrinsics = "518.8579,519.4696,325.5824,253.7362".parse().unwrap();
+        let s = k.scaled(0.5, 0.5);
+        assert_eq!((s.fx, s.cx), (518.8579 / 2.0, 325.5824 / 2.0));
+        let c = k.cropped(Rect {
+            top: 45,
+            bottom: 471,
+            left: 41,
+            right: 601,
+        });
+        assert_eq!((c.cx, c.cy, c.fx), (325.5824 - 41.0, 253.7362 - 45.0, 518.8579));
+        assert!("1,2,3".parse::<Intrinsics>().is_err());
+        assert_eq!(parse_size("640x480"), Ok((640, 480)));
+        assert!(parse_size("640").is_err());
+    }
+}
