@@ -361,7 +361,96 @@ impl CustomOp1 for Im2Col {
     }
 }
 
-/// Square-kernel 2-D convolution `(N, C, H, W) * (O, C, k, k)` (no bias) computed as
+/// Stride-1 convolution of one image as k*k accumulated matrix products over shifted views
+/// of the zero-padded input (no im2col matrix). The products run on a grid as wide as the
+/// padded input; the k-1 extra columns per row are dropped at the end.
+struct ShiftedConv {
+    k: usize,
+    pad: usize,
+    c_out: usize,
+}
+
+impl CustomOp2 for ShiftedConv {
+    fn name(&self) -> &'static str {
+        "p3d-shifted-conv"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s1, l1, "conv input")?;
+        let wt = f32_slice(s2, l2, "conv weight")?;
+        let (c, h, w) = match l1.dims() {
+            &[c, h, w] => (c, h, w),
+            d => candle_core::bail!("shifted conv: expected (C, H, W), got {d:?}"),
+        };
+        let (k, p, o) = (self.k, self.pad, self.c_out);
+        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        let (oh, ow) = (hp - k + 1, wp - k + 1);
+        // Zero-padded copy of the input.
+        let mut xp = vec![0f32; c * hp * wp];
+        xp.par_chunks_mut(hp * wp).enumerate().for_each(|(ci, dst)| {
+            let src = &x[ci * h * w..(ci + 1) * h * w];
+            for y in 0..h {
+                dst[(y + p) * wp + p..(y + p) * wp + p + w].copy_from_slice(&src[y * w..(y + 1) * w]);
+            }
+        });
+        let l = oh * wp - (k - 1);
+        let mut acc = vec![0f32; o * oh * wp];
+        let threads = candle_core::utils::get_num_threads();
+        let par = if threads > 1 {
+            gemm::Parallelism::Rayon(threads)
+        } else {
+            gemm::Parallelism::None
+        };
+        for kh in 0..k {
+            for kw in 0..k {
+                let first = kh == 0 && kw == 0;
+                // SAFETY: lhs reads w[o, c, kh, kw] for o < O, c < C; rhs reads
+                // xp[c*hp*wp + kh*wp + kw + j] for j < l, whose largest index is
+                // c*hp*wp + hp*wp - 1 (see l); dst writes acc[o*oh*wp + j], j < l.
+                unsafe {
+                    gemm::gemm(
+                        o,
+                        l,
+                        c,
+                        acc.as_mut_ptr(),
+                        1,
+                        (oh * wp) as isize,
+                        !first,
+                        wt.as_ptr().add(kh * k + kw),
+                        (k * k) as isize,
+                        (c * k * k) as isize,
+                        xp.as_ptr().add(kh * wp + kw),
+                        1,
+                        (hp * wp) as isize,
+                        1.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        par,
+                    );
+                }
+            }
+        }
+        let mut out = vec![0f32; o * oh * ow];
+        out.par_chunks_mut(oh * ow).enumerate().for_each(|(oc, dst)| {
+            let src = &acc[oc * oh * wp..(oc + 1) * oh * wp];
+            for y in 0..oh {
+                dst[y * ow..(y + 1) * ow].copy_from_slice(&src[y * wp..y * wp + ow]);
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
+    }
+}
+
+/// Square-kernel 2-D convolution `(N, C, H, W) * (O, C, k, k)` (no bias). Stride 1: k*k
+/// accumulated matrix products over shifted views of the padded input. Otherwise:
 /// im2col + matrix product, in chunks of output rows so that the column matrix stays
 /// below ~16 MiB (reused heap memory, no fresh page faults). On CPU/f32 this is several times faster than candle's generic conv for
 /// this network's large 3x3 layers; elsewhere it defers to candle's `conv2d`.
@@ -379,6 +468,22 @@ pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<T
         // A plain matrix product per image.
         let x3 = x.reshape((n, c, h * wd))?;
         return w2.broadcast_matmul(&x3)?.reshape((n, o, oh, ow));
+    }
+    if stride == 1 && k > 1 {
+        let wc = w.contiguous()?;
+        let outs = (0..n)
+            .map(|b| {
+                x.get(b)?.contiguous()?.apply_op2_no_bwd(
+                    &wc,
+                    &ShiftedConv {
+                        k,
+                        pad: padding,
+                        c_out: o,
+                    },
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
+        return Tensor::stack(&outs, 0);
     }
     const CHUNK_BYTES: usize = 16 << 20;
     let rows_per_chunk = (CHUNK_BYTES / (4 * c * k * k * ow).max(1)).clamp(1, oh);
@@ -713,6 +818,8 @@ mod tests {
         for (c, h, w, o, k, st, pad) in [
             (3, 13, 17, 5, 7, 2, 3),
             (4, 9, 8, 6, 3, 1, 1),
+            (3, 6, 7, 4, 3, 1, 0),
+            (2, 5, 9, 3, 5, 1, 2),
             (4, 9, 8, 6, 3, 2, 1),
             (5, 7, 6, 3, 1, 2, 0),
             (5, 7, 6, 3, 1, 1, 0),
