@@ -8,10 +8,13 @@ CARGO := cargo
 
 .PHONY: deps build test demo bench lint fmt clean
 
-# System packages the build needs (Debian). Safe to rerun.
+# System packages the build needs (Debian). Safe to rerun. libhdf5-dev (serial
+# HDF5, for `nyu extract`) is found by hdf5-metno-sys through pkg-config `hdf5`
+# (hdf5-serial.pc) or its built-in /usr/include/hdf5/serial path: no HDF5_DIR needed.
 deps:
-	@if ! command -v cc > /dev/null || ! command -v pkg-config > /dev/null; then \
-	  apt-get update -qq && apt-get install -y -qq build-essential pkg-config; \
+	@if ! command -v cc > /dev/null || ! command -v pkg-config > /dev/null \
+	    || ! { pkg-config --exists hdf5 || test -e /usr/include/hdf5/serial/hdf5.h; }; then \
+	  apt-get update -qq && apt-get install -y -qq build-essential pkg-config libhdf5-dev; \
 	fi
 	@command -v cargo > /dev/null || { echo "cargo not found: install Rust (rustup) first" >&2; exit 1; }
 
