@@ -323,6 +323,13 @@ fn single_known_pixel_gives_a_constant() {
 }
 
 #[test]
+fn one_pixel_image_has_no_neighbours() {
+    // The toolbox's row is then the diagonal alone: (1 + alpha) x = alpha * 1.
+    let out = fill_depth_colorization(&[10, 20, 30], &[4.0f32], 1, 1, &FillOptions::default()).unwrap();
+    assert_eq!(out, vec![2.0]);
+}
+
+#[test]
 fn missing_rules_zero_ten_and_nan() {
     let (w, h) = (5, 4);
     let (rgb, _) = random_frame(w, h, 0.0, 10);
