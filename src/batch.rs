@@ -94,15 +94,48 @@ where
     T: Sync,
     F: Fn(&T) -> std::result::Result<Done, String> + Sync,
 {
+    run_inner(items, id, what, quiet, true, work)
+}
+
+/// As [`run`], one item at a time (for work that is parallel inside, such as
+/// a network forward pass, where concurrent items would only multiply memory).
+pub fn run_sequential<T, F>(
+    items: &[T],
+    id: impl Fn(&T) -> String + Sync,
+    what: &str,
+    quiet: bool,
+    work: F,
+) -> BatchReport
+where
+    T: Sync,
+    F: Fn(&T) -> std::result::Result<Done, String> + Sync,
+{
+    run_inner(items, id, what, quiet, false, work)
+}
+
+fn run_inner<T, F>(
+    items: &[T],
+    id: impl Fn(&T) -> String + Sync,
+    what: &str,
+    quiet: bool,
+    parallel: bool,
+    work: F,
+) -> BatchReport
+where
+    T: Sync,
+    F: Fn(&T) -> std::result::Result<Done, String> + Sync,
+{
     let bar = crate::progress::bar(items.len(), what, quiet);
-    let outcomes: Vec<std::result::Result<Done, String>> = items
-        .par_iter()
-        .map(|item| {
-            let r = work(item);
-            bar.inc(1);
-            r
-        })
-        .collect();
+    let one = |item: &T| {
+        let r = work(item);
+        bar.inc(1);
+        r
+    };
+    let outcomes: Vec<std::result::Result<Done, String>> = if parallel {
+        items.par_iter().map(one).collect()
+    } else {
+        items.iter().map(one).collect()
+    };
     bar.finish_and_clear();
     let mut report = BatchReport::default();
     for (item, r) in items.iter().zip(outcomes) {

@@ -32,6 +32,10 @@ enum Command {
     Resize(cmd::resize::ResizeArgs),
     /// Cut RGB images and depth maps to an evaluation crop (eigen-nyu, garg, kb, ...).
     Crop(cmd::crop::CropArgs),
+    /// Predict depth with the P3Depth network (official test framing for NYU/KITTI).
+    Infer(cmd::infer::InferArgs),
+    /// Convert a .ckpt/.pth/.safetensors checkpoint to .safetensors.
+    ConvertCheckpoint(cmd::convert_checkpoint::ConvertArgs),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +46,8 @@ fn main() -> ExitCode {
         Command::Nyu(args) => cmd::nyu::run(args),
         Command::Resize(args) => cmd::resize::run(args),
         Command::Crop(args) => cmd::crop::run(args),
+        Command::Infer(args) => cmd::infer::run(args),
+        Command::ConvertCheckpoint(args) => cmd::convert_checkpoint::run(args),
     };
     match outcome {
         Ok(cmd::Outcome::Success) => ExitCode::SUCCESS,

@@ -1,6 +1,8 @@
 //! One module per subcommand: its arguments (with the `--help` text) and `run`.
+pub mod convert_checkpoint;
 pub mod crop;
 pub mod eval;
+pub mod infer;
 pub mod inpaint;
 pub mod nyu;
 pub mod resize;

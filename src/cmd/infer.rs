@@ -1,0 +1,268 @@
+//! `p3d-tools infer`: run P3Depth on images, with the official test framing.
+use crate::cmd::Outcome;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use p3d_core::{load_model_auto, map_to_vec, offsets_to_vecs, Device, P3Depth, P3DepthConfig};
+use p3d_tools::batch::{self, Done, Shard};
+use p3d_tools::infer::{offsets_to_rgb, write_channels_npy, write_unit_png, Framing};
+use p3d_tools::io::{read_rgb, write_atomically, write_depth, write_npy_f32, DepthFormat, DepthScale};
+use p3d_tools::DepthMap;
+use std::path::{Path, PathBuf};
+
+const AFTER_HELP: &str = "\
+Examples:
+  # NYU test images (480x640): Eigen crop in, 480x640 out with 0 outside the crop:
+  p3d-tools infer --checkpoint p3depth_nyu.ckpt --input nyu/test --out pred/nyu --dataset nyu
+  p3d-tools eval --dataset nyu --gt nyu/test --pred pred/nyu
+  # A BTS split file (rgb paths relative to --root), KITTI-benchmark crop, 1/256 m PNGs:
+  p3d-tools infer --checkpoint kitti.safetensors --input eigen_test_files_with_gt.txt --root kitti \\
+      --out pred/kitti --dataset kitti
+  # One image, float output, with confidence, offsets and planes saved too:
+  p3d-tools infer --checkpoint w.pth --input room.jpg --out room.npy --save confidence,offsets,planes
+
+Checkpoints: .ckpt (PyTorch Lightning), .pth (a state dict, plain or wrapped) and
+.safetensors, with `net.`, `module.` or no key prefix; the backbone depth and the
+multi-scale guidance are read from the weights. Extras (--save) are written at the
+network's output resolution beside the output file, or under --extras-dir for a
+batch: NAME.confidence.{png,npy}, NAME.offsets.{npy,png} (H x W x 2, normalised
+grid units; colour wheel), NAME.planes.npy (H x W x 4: p q r s), NAME.init.EXT.
+Batch mode loads the model once, skips existing outputs, and lists failures.
+CUDA: build with `cargo build --release --features cuda` and pass --device cuda.";
+
+/// Predict depth with the P3Depth network.
+#[derive(Args, Debug)]
+#[command(after_help = AFTER_HELP)]
+pub struct InferArgs {
+    /// Weights: .ckpt, .pth or .safetensors trained with the official code.
+    #[arg(long, value_name = "W")]
+    checkpoint: PathBuf,
+    /// An image, a directory of images, or a list (BTS split file or CSV with an rgb column).
+    #[arg(long, value_name = "IMG|DIR|LIST")]
+    input: PathBuf,
+    /// Output file (one image) or directory (mirrors the input paths).
+    #[arg(long, value_name = "FILE|DIR")]
+    out: PathBuf,
+    /// Framing of the official test scripts: nyu, kitti, or none (the whole image).
+    #[arg(long, value_enum, default_value = "none")]
+    dataset: Framing,
+    /// For a list: the folder its paths are relative to (default: the list's folder).
+    #[arg(long, value_name = "DIR")]
+    root: Option<PathBuf>,
+    /// MAX_DEPTH of the model (default: nyu/none 10, kitti 80).
+    #[arg(long, value_name = "M")]
+    max_depth: Option<f64>,
+    /// ITERATIVE_REFINEMENT steps of the offset field.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    refinement_steps: usize,
+    /// Output format for directories and lists (a single --out file uses its extension).
+    #[arg(long, value_enum, default_value = "png")]
+    format: DepthFormat,
+    /// PNG values per metre (default: kitti 256, else 1000).
+    #[arg(long, value_name = "S")]
+    depth_scale: Option<f32>,
+    /// Extra outputs, comma-separated: confidence, offsets, planes, init.
+    #[arg(long, value_delimiter = ',', value_name = "LIST")]
+    save: Vec<Extra>,
+    /// Where batch extras go (default: OUT_extras beside OUT).
+    #[arg(long, value_name = "DIR")]
+    extras_dir: Option<PathBuf>,
+    /// cpu, or cuda (needs a build with --features cuda).
+    #[arg(long, default_value = "cpu", value_name = "DEV")]
+    device: String,
+    /// Process only every N-th item starting at I (0-based), e.g. --shard 1/4.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<Shard>,
+    /// Recompute outputs that already exist.
+    #[arg(long)]
+    overwrite: bool,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Extra {
+    Confidence,
+    Offsets,
+    Planes,
+    Init,
+}
+
+const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+
+struct Job {
+    input: PathBuf,
+    output: PathBuf,
+    /// Extras are written as `extras_stem.confidence.png` etc.
+    extras_stem: PathBuf,
+}
+
+pub fn run(args: InferArgs) -> Result<Outcome> {
+    let device = match args.device.as_str() {
+        "cpu" => Device::Cpu,
+        "cuda" => cuda_device()?,
+        other => bail!("--device is cpu or cuda, got {other:?}"),
+    };
+    let mut cfg = match args.dataset {
+        Framing::Kitti => P3DepthConfig::kitti(),
+        _ => P3DepthConfig::nyu(),
+    };
+    cfg.max_depth = args.max_depth.unwrap_or(args.dataset.max_depth());
+    cfg.iterative_refinement = args.refinement_steps;
+    let jobs = plan(&args)?;
+    let model = load_model_auto(&args.checkpoint, &cfg, &device)
+        .with_context(|| format!("loading {}", args.checkpoint.display()))?;
+    let scale = DepthScale::png(args.depth_scale.unwrap_or(args.dataset.png_scale()));
+    let report = batch::run_sequential(
+        &jobs,
+        |j| j.input.display().to_string(),
+        "infer",
+        args.quiet,
+        |job| {
+            if job.output.exists() && !args.overwrite {
+                return Ok(Done::Skipped);
+            }
+            predict(&model, &args, job, scale).map_err(|e| format!("{e:#}"))?;
+            Ok(Done::Written)
+        },
+    );
+    if jobs.len() > 1 || !report.failed.is_empty() {
+        report.print("infer");
+    }
+    if jobs.len() == 1 && !report.failed.is_empty() {
+        bail!("{}", report.failed[0].1);
+    }
+    Ok(if report.failed.is_empty() {
+        Outcome::Success
+    } else {
+        Outcome::SomeFailed
+    })
+}
+
+#[cfg(feature = "cuda")]
+fn cuda_device() -> Result<Device> {
+    Ok(Device::new_cuda(0)?)
+}
+
+#[cfg(not(feature = "cuda"))]
+fn cuda_device() -> Result<Device> {
+    bail!("this p3d-tools was built without CUDA; rebuild with `cargo build --release --features cuda`")
+}
+
+/// Inputs and where each one's outputs go.
+fn plan(args: &InferArgs) -> Result<Vec<Job>> {
+    let input = &args.input;
+    let ext = args.format.extension();
+    let extras_root = args.extras_dir.clone().unwrap_or_else(|| {
+        let name = args
+            .out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        args.out.with_file_name(format!("{name}_extras"))
+    });
+    let batch_job = |src: PathBuf, rel: &Path| Job {
+        input: src,
+        output: args.out.join(rel).with_extension(ext),
+        extras_stem: extras_root.join(rel).with_extension(""),
+    };
+    let mut jobs = if input.is_dir() {
+        let files = p3d_tools::io::list_files(input, &IMAGE_EXTENSIONS)?;
+        if files.is_empty() {
+            bail!("{}: no .png or .jpg images in this directory", input.display());
+        }
+        files.iter().map(|rel| batch_job(input.join(rel), rel)).collect()
+    } else if is_list(input) {
+        let items = batch::read_list(input)?;
+        let root = args
+            .root
+            .clone()
+            .unwrap_or_else(|| input.parent().unwrap_or(Path::new(".")).to_path_buf());
+        items
+            .iter()
+            .map(|it| batch_job(root.join(&it.rgb), Path::new(&it.rgb)))
+            .collect()
+    } else if input.is_file() {
+        let output = if args.out.is_dir() {
+            args.out
+                .join(input.file_stem().unwrap_or_default())
+                .with_extension(ext)
+        } else {
+            DepthFormat::from_path(&args.out)?;
+            args.out.clone()
+        };
+        vec![Job {
+            input: input.clone(),
+            extras_stem: output.with_extension(""),
+            output,
+        }]
+    } else {
+        bail!("{}: no such file or directory", input.display());
+    };
+    if let Some(shard) = args.shard {
+        jobs = shard.select(jobs);
+    }
+    Ok(jobs)
+}
+
+fn is_list(path: &Path) -> bool {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    path.is_file() && matches!(ext.as_deref(), Some("txt" | "csv"))
+}
+
+fn predict(model: &P3Depth, args: &InferArgs, job: &Job, scale: DepthScale) -> Result<()> {
+    let rgb = read_rgb(&job.input)?;
+    let place = args
+        .dataset
+        .placement(rgb.height() as usize, rgb.width() as usize)
+        .with_context(|| job.input.display().to_string())?;
+    let cut = place.cut(&rgb)?;
+    let out = model
+        .infer_rgb8(cut.as_raw(), cut.height() as usize, cut.width() as usize)
+        .with_context(|| job.input.display().to_string())?;
+    let (h, w, depth) = map_to_vec(&out.depth_final)?;
+    let depth = place.place(&DepthMap::new(w, h, depth)?)?;
+    write_depth(&job.output, &depth, scale)?;
+
+    let stem = job.extras_stem.to_string_lossy().into_owned();
+    let path = |suffix: &str| PathBuf::from(format!("{stem}.{suffix}"));
+    for extra in &args.save {
+        match extra {
+            Extra::Confidence => {
+                let Some(conf) = &out.confidence else {
+                    bail!("--save confidence: this model fuses without a confidence (USE_CONFIDENCE 0)");
+                };
+                let (h, w, c) = map_to_vec(conf)?;
+                write_unit_png(&path("confidence.png"), &c, w, h)?;
+                write_atomically(&path("confidence.npy"), |f| {
+                    write_npy_f32(f, &[h, w], c.iter().copied())
+                })?;
+            }
+            Extra::Offsets => {
+                let (h, w, dx, dy) = offsets_to_vecs(&out.offset_refined)?;
+                write_channels_npy(&path("offsets.npy"), &[&dx, &dy], w, h)?;
+                let max_len = model.config().offset_threshold as f32;
+                let img = offsets_to_rgb(&dx, &dy, w, h, max_len);
+                p3d_tools::io::write_rgb(&path("offsets.png"), &img)?;
+            }
+            Extra::Planes => {
+                let maps: Vec<(usize, usize, Vec<f32>)> = [&out.p, &out.q, &out.r, &out.s]
+                    .iter()
+                    .map(|t| map_to_vec(t))
+                    .collect::<Result<_, _>>()?;
+                let (h, w) = (maps[0].0, maps[0].1);
+                let chans: Vec<&[f32]> = maps.iter().map(|m| m.2.as_slice()).collect();
+                write_channels_npy(&path("planes.npy"), &chans, w, h)?;
+            }
+            Extra::Init => {
+                let (h, w, d) = map_to_vec(&out.depth_init)?;
+                let ext = job.output.extension().and_then(|e| e.to_str()).unwrap_or("png");
+                write_depth(&path(&format!("init.{ext}")), &DepthMap::new(w, h, d)?, scale)?;
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,264 @@
+//! `p3d-tools infer` and `convert-checkpoint` end to end, on the deterministic
+//! test weights `p3d-testweights-v1` (a full ResNet-101 P3Depth, built from
+//! the golden file's BatchNorm tensors, no large file shipped).
+mod common;
+use common::*;
+use p3d_core::{map_to_vec, Device, P3DepthConfig};
+use p3d_tools::io::{read_depth, read_npy_f64, DepthScale};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// The test weights as a .safetensors file, written once per test run.
+fn weights() -> &'static Path {
+    static FILE: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    &FILE
+        .get_or_init(|| {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("testweights.safetensors");
+            let sd = p3d_core::testweights_from_file(
+                fixtures().join("model/p3depth_forward.safetensors"),
+                &P3DepthConfig::nyu(),
+            )
+            .unwrap();
+            p3d_core::weights::save_safetensors(&sd, &path).unwrap();
+            (dir, path)
+        })
+        .1
+}
+
+/// A smooth synthetic RGB image (the network only needs plausible pixels).
+fn image(path: &Path, w: u32, h: u32) {
+    let img = image::RgbImage::from_fn(w, h, |x, y| {
+        image::Rgb([(x * 255 / w) as u8, (y * 255 / h) as u8, ((x + y) % 256) as u8])
+    });
+    img.save(path).unwrap();
+}
+
+#[test]
+fn none_framing_equals_the_library_forward_and_saves_extras() {
+    let dir = tempfile::tempdir().unwrap();
+    let (img, out) = (dir.path().join("room.png"), dir.path().join("room.npy"));
+    image(&img, 140, 106);
+    let o = run(&[
+        "infer",
+        "--quiet",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        p(&img),
+        "--out",
+        p(&out),
+        "--save",
+        "confidence,offsets,planes,init",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let got = read_depth(&out, DepthScale::png(1000.0)).unwrap();
+    assert_eq!(got.shape(), (106, 140), "resized back to the input size");
+    // The same forward through the library, at the network's 108x140 output.
+    let model = p3d_core::load_model_auto(weights(), &P3DepthConfig::nyu(), &Device::Cpu).unwrap();
+    let rgb = p3d_tools::io::read_rgb(&img).unwrap();
+    let fwd = model.infer_rgb8(rgb.as_raw(), 106, 140).unwrap();
+    let (h, w, want) = map_to_vec(&fwd.depth_final).unwrap();
+    assert_eq!((h, w), (108, 140));
+    let want =
+        p3d_tools::infer::resize_nearest_legacy(&p3d_tools::DepthMap::new(w, h, want).unwrap(), 106, 140);
+    assert_eq!(got, want);
+    // Depth is 1 / clamp(disparity, 1 / MAX_DEPTH): in (0, 10] up to f32 rounding.
+    let bad: Vec<f32> = got
+        .data()
+        .iter()
+        .copied()
+        .filter(|v| !(*v > 0.0 && *v <= 10.0 + 1e-5))
+        .take(5)
+        .collect();
+    assert!(bad.is_empty(), "depths outside (0, 10]: {bad:?}");
+    // Extras at the network's resolution.
+    let (shape, off) = read_npy_f64(&dir.path().join("room.offsets.npy")).unwrap();
+    assert_eq!(shape, vec![108, 140, 2]);
+    assert!(off.iter().all(|v| v.abs() <= 2.0));
+    assert_eq!(
+        read_npy_f64(&dir.path().join("room.planes.npy")).unwrap().0,
+        vec![108, 140, 4]
+    );
+    let (shape, conf) = read_npy_f64(&dir.path().join("room.confidence.npy")).unwrap();
+    assert_eq!(shape, vec![108, 140]);
+    assert!(conf.iter().all(|c| (0.0..=1.0).contains(c)));
+    for f in ["room.confidence.png", "room.offsets.png", "room.init.npy"] {
+        assert!(dir.path().join(f).exists(), "{f}");
+    }
+}
+
+#[test]
+fn nyu_framing_is_scored_by_eval_directly() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    std::fs::create_dir_all(input.join("scene")).unwrap();
+    image(&input.join("scene/rgb_00001.png"), 640, 480);
+    std::fs::write(input.join("scene/broken.png"), b"nope").unwrap();
+    let out = dir.path().join("pred");
+    let args = [
+        "infer",
+        "--quiet",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        p(&input),
+        "--out",
+        p(&out),
+        "--dataset",
+        "nyu",
+    ];
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(1), "one bad image: {}", stderr(&o));
+    assert!(
+        stderr(&o).contains("broken.png") && stderr(&o).contains("1 written"),
+        "{}",
+        stderr(&o)
+    );
+    let pred = read_depth(&out.join("scene/rgb_00001.png"), DepthScale::png(1000.0)).unwrap();
+    assert_eq!(pred.shape(), (480, 640));
+    assert_eq!(pred.get(44, 300), 0.0, "no prediction outside the Eigen crop");
+    assert_eq!(pred.get(471, 300), 0.0);
+    assert!(pred.get(45, 41) > 0.0 && pred.get(470, 600) > 0.0);
+    // A rerun skips the finished image.
+    let o = run(&args);
+    assert!(stderr(&o).contains("1 skipped"), "{}", stderr(&o));
+    // eval takes the output as it is: a gt equal to the prediction scores perfectly.
+    let gt = dir.path().join("gt/scene");
+    std::fs::create_dir_all(&gt).unwrap();
+    std::fs::copy(out.join("scene/rgb_00001.png"), gt.join("sync_depth_00001.png")).unwrap();
+    let j = run_json(
+        &[
+            "eval",
+            "--quiet",
+            "--dataset",
+            "nyu",
+            "--protocol",
+            "bts",
+            "--gt",
+            p(&dir.path().join("gt")),
+            "--pred",
+            p(&out),
+            "--json",
+            "-",
+        ],
+        0,
+    );
+    assert_eq!(j["metrics"]["abs_rel"], 0.0);
+    // Valid = inside the crop and below the 10 m cap (random test weights saturate many pixels at 10 m).
+    let valid = (45..471)
+        .flat_map(|r| (41..601).map(move |c| (r, c)))
+        .filter(|&(r, c)| pred.get(r, c) < 10.0)
+        .count();
+    assert!(valid > 0);
+    assert_eq!(j["valid_pixels"].as_u64().unwrap(), valid as u64);
+}
+
+#[test]
+fn bad_inputs_are_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = dir.path().join("small.png");
+    image(&img, 20, 20);
+    let out = dir.path().join("o.png");
+    let o = run(&[
+        "infer",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        p(&img),
+        "--out",
+        p(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("small.png") && stderr(&o).to_lowercase().contains("small"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists());
+    // Not 480x640 for --dataset nyu.
+    let o = run(&[
+        "infer",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        p(&img),
+        "--out",
+        p(&out),
+        "--dataset",
+        "nyu",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("480x640"), "{}", stderr(&o));
+    // A truncated checkpoint.
+    let bytes = std::fs::read(fixtures().join("model/lightning_like.ckpt")).unwrap();
+    let trunc = dir.path().join("trunc.ckpt");
+    std::fs::write(&trunc, &bytes[..bytes.len() / 3]).unwrap();
+    let o = run(&[
+        "infer",
+        "--checkpoint",
+        p(&trunc),
+        "--input",
+        p(&img),
+        "--out",
+        p(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("trunc.ckpt"), "{}", stderr(&o));
+    // --device cuda without the feature.
+    let o = run(&[
+        "infer",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        p(&img),
+        "--out",
+        p(&out),
+        "--device",
+        "cuda",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("cuda"), "{}", stderr(&o));
+}
+
+#[test]
+fn convert_checkpoint_writes_what_the_ckpt_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("w.safetensors");
+    let o = run(&[
+        "convert-checkpoint",
+        p(&fixtures().join("model/lightning_like.ckpt")),
+        p(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let got = p3d_core::read_state_dict(&out).unwrap();
+    let want =
+        p3d_core::read_state_dict(fixtures().join("model/lightning_like.expected.safetensors")).unwrap();
+    // The converter drops the buffers a model does not load (net.coords, num_batches_tracked).
+    let loadable = |k: &str| !k.ends_with("num_batches_tracked") && !k.ends_with("coords");
+    let want: Vec<_> = want.iter().filter(|(k, _)| loadable(k)).collect();
+    assert_eq!(got.len(), want.len(), "{:?}", got.keys().collect::<Vec<_>>());
+    for (k, v) in want {
+        let key = k.strip_prefix("net.").unwrap_or(k);
+        let g = got
+            .get(key)
+            .or_else(|| got.get(k))
+            .unwrap_or_else(|| panic!("{k} missing"));
+        assert_eq!(g.dims(), v.dims(), "{k}");
+        let (a, b) = (
+            g.flatten_all().unwrap().to_dtype(p3d_core::DType::F64).unwrap(),
+            v.flatten_all().unwrap().to_dtype(p3d_core::DType::F64).unwrap(),
+        );
+        assert_eq!(a.to_vec1::<f64>().unwrap(), b.to_vec1::<f64>().unwrap(), "{k}");
+    }
+    let o = run(&[
+        "convert-checkpoint",
+        p(&fixtures().join("model/lightning_like.ckpt")),
+        p(&dir.path().join("w.bin")),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}
