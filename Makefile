@@ -25,7 +25,8 @@ test: deps
 	$(CARGO) test --release --workspace
 
 # A real job on data the repo ships: the golden NYU and KITTI frames under
-# every protocol, with JSON, per-image CSV and a per-scene Parquet summary.
+# every protocol, with JSON, per-image CSV and a per-scene Parquet summary;
+# then the dense fill of a real NYU frame and its Eigen crop.
 demo: build
 	@mkdir -p demo-out
 	$(BIN) eval --dataset nyu --protocol all \
@@ -35,6 +36,9 @@ demo: build
 	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_kb --json demo-out/kitti-garg.json
 	$(BIN) eval --dataset kitti --split eigen --protocol bts \
 	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_kb
+	$(BIN) inpaint --rgb fixtures/inpaint/nyu/rgb_00000.png \
+	  --depth fixtures/inpaint/nyu/raw_depth_00000.png --out demo-out/filled_00000.png
+	$(BIN) crop --quiet --overwrite --crop eigen-nyu demo-out/filled_00000.png demo-out/filled_00000_eigen.png
 	@echo "demo outputs in demo-out/"
 
 bench: build

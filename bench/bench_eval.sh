@@ -25,7 +25,8 @@ if [ ! -d "$OUT/gt" ] || [ "$(ls "$OUT/gt" | wc -l)" -ne "$N" ]; then
 fi
 # Same numbers from both first (the numpy script checks itself against the golden).
 "$VENV/bin/python" bench/eval_bts_numpy.py fixtures/eval/nyu/gt fixtures/eval/nyu/pred --check fixtures/eval/expected.json
-"$BIN" eval --quiet --dataset nyu --protocol bts --gt "$OUT/gt" --pred "$OUT/pred" --json - | head -c 300; echo
+"$BIN" eval --quiet --dataset nyu --protocol bts --gt "$OUT/gt" --pred "$OUT/pred" --json bench/out/eval_rust.json > /dev/null
+"$VENV/bin/python" -c "import json; print('p3d-tools on', '$N', 'pairs:', json.load(open('bench/out/eval_rust.json'))['metrics'])"
 
 echo "machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p')"
 # Warm the page cache so both read from memory; unset the OpenBLAS overrides
