@@ -3,6 +3,7 @@
 //!
 //! Data flows one way: files -> [`io`] decoders -> [`DepthMap`] in memory ->
 //! an operation ([`crop`], [`inpaint`], [`eval`]) -> [`report`] / [`io`] encoders.
+pub mod adapt;
 pub mod batch;
 pub mod crop;
 pub mod depth;
@@ -14,11 +15,13 @@ pub mod io;
 pub mod metrics;
 pub mod nyu;
 pub mod pairs;
+pub mod pointcloud;
 pub mod progress;
 pub mod protocol;
 pub mod report;
 pub mod resize;
 pub mod scaling;
+pub mod viz;
 
 pub use depth::{DepthMap, Rect};
 pub use error::{Error, Result};

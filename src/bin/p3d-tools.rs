@@ -36,6 +36,12 @@ enum Command {
     Infer(cmd::infer::InferArgs),
     /// Convert a .ckpt/.pth/.safetensors checkpoint to .safetensors.
     ConvertCheckpoint(cmd::convert_checkpoint::ConvertArgs),
+    /// Normalize a zero-shot test set (ScanNet, SUN-RGBD, DIODE, ETH3D, NYU, KITTI) to one layout.
+    Adapt(cmd::adapt::AdaptArgs),
+    /// Back-project a depth map with its RGB to a coloured PLY point cloud.
+    Pointcloud(cmd::pointcloud::PointcloudArgs),
+    /// Colour-mapped depth, error maps and RGB | GT | prediction | error strips.
+    Viz(cmd::viz::VizArgs),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +54,9 @@ fn main() -> ExitCode {
         Command::Crop(args) => cmd::crop::run(args),
         Command::Infer(args) => cmd::infer::run(args),
         Command::ConvertCheckpoint(args) => cmd::convert_checkpoint::run(args),
+        Command::Adapt(args) => cmd::adapt::run(args),
+        Command::Pointcloud(args) => cmd::pointcloud::run(args),
+        Command::Viz(args) => cmd::viz::run(args),
     };
     match outcome {
         Ok(cmd::Outcome::Success) => ExitCode::SUCCESS,

@@ -1,11 +1,14 @@
 //! One module per subcommand: its arguments (with the `--help` text) and `run`.
+pub mod adapt;
 pub mod convert_checkpoint;
 pub mod crop;
 pub mod eval;
 pub mod infer;
 pub mod inpaint;
 pub mod nyu;
+pub mod pointcloud;
 pub mod resize;
+pub mod viz;
 
 /// Exit status of a command that ran to its end.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -1,0 +1,1 @@
+//! Zero-shot dataset adapters (in progress).

@@ -1,0 +1,1 @@
+//! Back-projection to coloured point clouds (in progress).

@@ -1,0 +1,1 @@
+//! Colour-mapped depth, error maps and strips (in progress).
