@@ -11,6 +11,13 @@
 # since other work on a shared 2-core machine inflates individual runs.
 #
 # Results: one JSON object per run in bench/out/infer.jsonl, and a summary table.
+#
+# Recorded (2026-12-13, this project's 2-core x86_64 AVX-512 machine, shared with other
+# builds, load average ~2-3; best of 2 rounds x 3 forwards; candle = p3d-core with the
+# default unfolded BatchNorm, torch = 2.15.0 CPU):
+#   426x560   candle 3.25 s (CPU 5.0 s, peak RSS 732 MiB)  torch 2.07 s (CPU 4.2 s, 1291 MiB)
+#   352x1216  candle 5.24 s (CPU 9.1 s, peak RSS 1097 MiB) torch 3.78 s (CPU 7.5 s, 1591 MiB)
+#   ratio candle/torch: wall 1.57 / 1.38, CPU time 1.21 / 1.21, peak RSS 0.57 / 0.69
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

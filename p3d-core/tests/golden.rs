@@ -85,7 +85,10 @@ fn outputs(out: &P3DepthOutput) -> Vec<(&'static str, &Tensor)> {
 /// by 2.7e-3 = 2.6e-4 relative, and the reference f32 run is 3.0e-3 from the same f64 run;
 /// an f64-accumulating port that rounds to f32 where PyTorch does still lands 2.9e-3 from
 /// the reference). The reference's own rounding noise is therefore above 1e-4 relative
-/// and no port that does not replicate oneDNN's summation order can meet it. These bounds
+/// and no port that does not replicate oneDNN's summation order can meet it; PyTorch
+/// itself does (bench/p3depth_torch.py on torch 2.15 CPU with the same p3d-testweights-v1
+/// matches layer4 bit for bit and everything before the resampling to 5e-5 relative,
+/// which also confirms the generated weights). These bounds
 /// are 2-4x the differences measured on this machine (the summation order of the
 /// matrix products depends on the CPU's SIMD width); the head test above checks the
 /// geometry with the tight bounds, and the numbers printed here are in the report.
