@@ -9,7 +9,8 @@
 #   --repeat N  Rust steady-state repetitions (default 7)
 #   --batch N   frames in the Rust batch run (default 8)
 # Environment: PYTHON (default bench/.venv/bin/python, created with numpy+scipy+pillow
-# if missing), CARGO_TARGET_DIR (default: cargo's), PY_REPEAT (python repetitions, 1).
+# if missing), CARGO_TARGET_DIR (default: cargo's), PY_REPEAT (python repetitions, 1),
+# INPAINT_BENCH_BIN (use this inpaint_bench binary instead of building it).
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -49,8 +50,11 @@ echo "== python/scipy port (assembly in a Python loop, as the MATLAB code; solve
     --expect "$fx/nyu/filled_00000.npy" --repeat "${PY_REPEAT:-1}" | tee "$out/py_nyu.json"
 
 echo "== rust (p3d_tools::inpaint, $(nproc) threads)"
-cargo build --release --quiet --example inpaint_bench
-bin="${CARGO_TARGET_DIR:-$root/target}/release/examples/inpaint_bench"
+bin="${INPAINT_BENCH_BIN:-}"
+if [[ -z "$bin" ]]; then
+    cargo build --release --quiet --example inpaint_bench
+    bin="${CARGO_TARGET_DIR:-$root/target}/release/examples/inpaint_bench"
+fi
 "$bin" "${rust_args[@]}" "$fx" | tee "$out/rust.txt"
 
 echo "== summary"
