@@ -1,12 +1,495 @@
-//! `p3d-tools viz` (in progress).
+//! `p3d-tools viz`: colour-mapped depth PNGs, error maps and
+//! `RGB | GT | prediction | error` strips. The pictures are made by
+//! `p3d_tools::viz`; this file reads, pairs and writes.
 use crate::cmd::Outcome;
-use anyhow::{bail, Result};
-use clap::Args;
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use image::Rgb;
+use p3d_tools::batch::{self, BatchReport, Done, PICTURE_EXTENSIONS};
+use p3d_tools::io::{list_files, read_depth, read_rgb, DepthScale};
+use p3d_tools::pairs::{last_digits, DEPTH_EXTENSIONS};
+use p3d_tools::viz::{
+    colourise, colourise_error, error_map, hstack, parse_hex_colour, percentile_range, range_text,
+    with_colour_bar, write_png, Cmap, Range,
+};
+use p3d_tools::DepthMap;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 
-/// (in progress)
+const AFTER_HELP: &str = "\
+Examples:
+  p3d-tools viz depth pred/00012.npy pred_00012.png --range 0,10 --colorbar
+  p3d-tools viz depth nyu/test vis/gt --per-image --cmap magma
+  p3d-tools viz error --gt nyu/test/00012.png --pred pred/00012.npy --out err_00012.png
+  p3d-tools viz strip --rgb-dir nyu/rgb --gt-dir nyu/gt --pred-dir pred --ids 00012,00045 --out strips
+
+Every picture is an 8-bit RGB PNG, written atomically, with its colour range in
+tEXt chunks (p3d-range = MIN,MAX, p3d-cmap, p3d-unit). Invalid pixels (0, negative
+or non-finite depth; no ground truth in an error map) get --invalid-color.";
+
+/// Colour-mapped depth, error maps and RGB | GT | prediction | error strips.
 #[derive(Args, Debug)]
-pub struct VizArgs {}
+#[command(after_help = AFTER_HELP)]
+pub struct VizArgs {
+    #[command(subcommand)]
+    what: VizCommand,
+}
 
-pub fn run(_args: VizArgs) -> Result<Outcome> {
-    bail!("viz: not built yet")
+#[derive(Subcommand, Debug)]
+enum VizCommand {
+    /// Colour-map depth files (one file, or a tree mirrored to PNGs).
+    Depth(DepthArgs),
+    /// Colour-map the per-pixel abs_rel error |gt - pred| / gt.
+    Error(ErrorArgs),
+    /// One PNG per id: RGB | GT | prediction | error, GT and prediction on one range.
+    Strip(StripArgs),
+}
+
+/// Options every picture shares.
+#[derive(Args, Debug)]
+struct Look {
+    /// Colour of invalid pixels, RRGGBB hex, e.g. --invalid-color 000000.
+    #[arg(long, value_name = "RRGGBB", default_value = "808080", value_parser = parse_hex_colour)]
+    invalid_color: Rgb<u8>,
+    /// PNG depth values per metre (NYU, ScanNet: 1000; KITTI: 256); .npy/.exr/.pfm are
+    /// metres. E.g. --depth-scale 256.
+    #[arg(long, value_name = "S", default_value_t = 1000.0)]
+    depth_scale: f32,
+}
+
+const DEPTH_HELP: &str = "\
+Examples:
+  # One map, fixed 0..10 m (the default), turbo, with a colour bar:
+  p3d-tools viz depth pred/00012.npy pred_00012.png --colorbar
+  # A tree of KITTI ground truths (PNG / 256), each on its own 2nd-98th percentile range:
+  p3d-tools viz depth kitti/gt vis/kitti_gt --per-image --depth-scale 256 --cmap magma
+  # A fixed range shared by all pictures, black holes:
+  p3d-tools viz depth pred/ vis/pred --range 0.5,8 --invalid-color 000000
+
+A directory IN is mirrored under OUT (a.npy -> OUT/a.png); outputs that exist are
+skipped (--overwrite recomputes); a bad file is listed and makes the exit status 1.
+A value maps to t = (v - MIN) / (MAX - MIN), clamped to 0..1 (a constant map under
+--per-image: t = 0.5). The range is stored in the PNG's tEXt (p3d-range) and drawn as
+tick labels on the --colorbar.";
+
+/// Colour-map depth maps to PNGs.
+#[derive(Args, Debug)]
+#[command(after_help = DEPTH_HELP)]
+struct DepthArgs {
+    /// A depth file (.png 16-bit, .npy, .exr, .pfm) or a directory tree of them, e.g. pred/.
+    input: PathBuf,
+    /// The PNG to write, or (for a directory IN, or an existing directory) the folder, e.g. vis/.
+    output: PathBuf,
+    /// The colour map, e.g. --cmap magma.
+    #[arg(long, value_enum, default_value = "turbo")]
+    cmap: Cmap,
+    /// Fixed range MIN,MAX in metres shared by all pictures (default 0,10), e.g. --range 0,80.
+    #[arg(long, value_name = "MIN,MAX", conflicts_with = "per_image")]
+    range: Option<Range>,
+    /// Each picture on its own range: the 2nd to 98th percentile of its valid pixels.
+    #[arg(long)]
+    per_image: bool,
+    /// Append a vertical colour bar with tick labels (metres) on the right.
+    #[arg(long)]
+    colorbar: bool,
+    #[command(flatten)]
+    look: Look,
+    /// Recompute PNGs that already exist (directory mode).
+    #[arg(long)]
+    overwrite: bool,
+    /// Files in parallel, e.g. -j 2.
+    #[arg(short = 'j', long, value_name = "N")]
+    jobs: Option<usize>,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+const ERROR_HELP: &str = "\
+Examples:
+  p3d-tools viz error --gt nyu/test/00012.png --pred pred/00012.npy --out err_00012.png
+  p3d-tools viz error --gt gt.png --pred pred.png --out err.png --max-error 0.25 --colorbar
+
+The error is abs_rel |g - p| / g where the ground truth is valid (finite, > 0),
+coloured over 0..--max-error (0 = the colour map's first colour, larger errors
+saturate); no ground truth -> --invalid-color; a non-finite prediction where the
+ground truth is valid counts as the largest error. GT and prediction must have
+the same size.";
+
+/// Colour-map the per-pixel abs_rel error of a prediction.
+#[derive(Args, Debug)]
+#[command(after_help = ERROR_HELP)]
+struct ErrorArgs {
+    /// The ground-truth depth, e.g. --gt nyu/test/00012.png.
+    #[arg(long, value_name = "GT")]
+    gt: PathBuf,
+    /// The predicted depth (same size), e.g. --pred pred/00012.npy.
+    #[arg(long, value_name = "PRED")]
+    pred: PathBuf,
+    /// The PNG to write, e.g. --out err_00012.png.
+    #[arg(long, value_name = "OUT.png")]
+    out: PathBuf,
+    /// The abs_rel at the top of the colour map, e.g. --max-error 0.25.
+    #[arg(long, value_name = "E", default_value_t = 0.5)]
+    max_error: f32,
+    /// The colour map, e.g. --cmap inferno.
+    #[arg(long, value_enum, default_value = "magma")]
+    cmap: Cmap,
+    /// Append a vertical colour bar (abs_rel) on the right.
+    #[arg(long)]
+    colorbar: bool,
+    #[command(flatten)]
+    look: Look,
+}
+
+const STRIP_HELP: &str = "\
+Examples:
+  p3d-tools viz strip --rgb-dir nyu/rgb --gt-dir nyu/gt --pred-dir pred --ids 00012,00045 --out strips
+  # the ids of a BTS split file (first column, extension dropped):
+  p3d-tools viz strip --rgb-dir sync --gt-dir sync --pred-dir pred \\
+      --list nyudepthv2_test_files_with_gt.txt --out strips --range 0,10
+
+Files are found by id in each folder: the relative path without extension
+(bathroom/rgb_00045), else the same folder and last run of digits in the file
+name (rgb_00045 meets sync_depth_00045), else the digits alone where unique.
+GT and prediction share one range: --range, or the GT's 2nd-98th percentile.
+Each strip is OUT/ID.png, 4 x the image width; RGB, GT and prediction must have
+one size.";
+
+/// Side-by-side strips: RGB | GT | prediction | error.
+#[derive(Args, Debug)]
+#[command(after_help = STRIP_HELP)]
+struct StripArgs {
+    /// The folder of RGB images, e.g. --rgb-dir nyu/rgb.
+    #[arg(long, value_name = "DIR")]
+    rgb_dir: PathBuf,
+    /// The folder of ground-truth depth maps, e.g. --gt-dir nyu/gt.
+    #[arg(long, value_name = "DIR")]
+    gt_dir: PathBuf,
+    /// The folder of predicted depth maps, e.g. --pred-dir pred/nyu.
+    #[arg(long, value_name = "DIR")]
+    pred_dir: PathBuf,
+    /// Comma-separated ids, e.g. --ids 00012,bathroom/rgb_00045.
+    #[arg(
+        long,
+        value_name = "ID,..",
+        value_delimiter = ',',
+        required_unless_present = "list",
+        conflicts_with = "list"
+    )]
+    ids: Vec<String>,
+    /// A file of ids, one per line (a split file's first column works), e.g. --list ids.txt.
+    #[arg(long, value_name = "FILE")]
+    list: Option<PathBuf>,
+    /// The folder for the strips (OUT/ID.png), e.g. --out strips.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Depth colour map, e.g. --cmap viridis.
+    #[arg(long, value_enum, default_value = "turbo")]
+    cmap: Cmap,
+    /// Fixed depth range MIN,MAX in metres for GT and prediction, e.g. --range 0,10.
+    #[arg(long, value_name = "MIN,MAX")]
+    range: Option<Range>,
+    /// The abs_rel at the top of the error colour map, e.g. --max-error 0.25.
+    #[arg(long, value_name = "E", default_value_t = 0.5)]
+    max_error: f32,
+    /// Error colour map, e.g. --error-cmap inferno.
+    #[arg(long, value_enum, default_value = "magma")]
+    error_cmap: Cmap,
+    #[command(flatten)]
+    look: Look,
+    /// Recompute strips that already exist.
+    #[arg(long)]
+    overwrite: bool,
+    /// Strips in parallel, e.g. -j 2.
+    #[arg(short = 'j', long, value_name = "N")]
+    jobs: Option<usize>,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+pub fn run(args: VizArgs) -> Result<Outcome> {
+    match args.what {
+        VizCommand::Depth(a) => run_depth(a),
+        VizCommand::Error(a) => run_error(a),
+        VizCommand::Strip(a) => run_strip(a),
+    }
+}
+
+fn outcome(report: &BatchReport, what: &str) -> Outcome {
+    report.print(what);
+    if report.failed.is_empty() {
+        Outcome::Success
+    } else {
+        Outcome::SomeFailed
+    }
+}
+
+fn check_scale(s: f32) -> Result<()> {
+    if !(s.is_finite() && s > 0.0) {
+        bail!("--depth-scale must be > 0; got {s}");
+    }
+    Ok(())
+}
+
+fn run_depth(a: DepthArgs) -> Result<Outcome> {
+    check_scale(a.look.depth_scale)?;
+    let scale = DepthScale::png(a.look.depth_scale);
+    let fixed = a.range.unwrap_or(Range { min: 0.0, max: 10.0 });
+    let one = |input: &Path, out: &Path| -> Result<Range, String> {
+        let map = read_depth(input, scale).map_err(|e| e.to_string())?;
+        let range = if a.per_image {
+            percentile_range(&map, 2.0, 98.0)
+                .ok_or_else(|| format!("{}: no valid pixel for a per-image range", input.display()))?
+        } else {
+            fixed
+        };
+        let mut img = colourise(&map, range, a.cmap, a.look.invalid_color);
+        if a.colorbar {
+            img = with_colour_bar(&img, range, a.cmap);
+        }
+        write_png(out, &img, &range_text(range, a.cmap, "m")).map_err(|e| e.to_string())?;
+        Ok(range)
+    };
+    if a.input.is_file() {
+        let out = if a.output.is_dir() {
+            a.output
+                .join(Path::new(a.input.file_name().unwrap_or_default()).with_extension("png"))
+        } else {
+            a.output.clone()
+        };
+        let range = one(&a.input, &out).map_err(anyhow::Error::msg)?;
+        println!(
+            "{}: {} over {}..{} m",
+            out.display(),
+            a.cmap.name(),
+            range.min,
+            range.max
+        );
+        return Ok(Outcome::Success);
+    }
+    if !a.input.is_dir() {
+        bail!("{}: no such file or directory", a.input.display());
+    }
+    let files = list_files(&a.input, &DEPTH_EXTENSIONS)?;
+    if files.is_empty() {
+        bail!(
+            "{}: no depth files (.png, .npy, .exr, .pfm) in this directory",
+            a.input.display()
+        );
+    }
+    let jobs: Vec<(PathBuf, PathBuf)> = files
+        .iter()
+        .map(|rel| (a.input.join(rel), a.output.join(rel).with_extension("png")))
+        .collect();
+    batch::set_threads(a.jobs);
+    let report = batch::run(
+        &jobs,
+        |(i, _)| i.display().to_string(),
+        "viz depth",
+        a.quiet,
+        |(i, o)| {
+            if o.exists() && !a.overwrite {
+                return Ok(Done::Skipped);
+            }
+            one(i, o).map(|_| Done::Written)
+        },
+    );
+    Ok(outcome(&report, "viz depth"))
+}
+
+fn check_max_error(e: f32) -> Result<()> {
+    if !(e.is_finite() && e > 0.0) {
+        bail!("--max-error must be > 0; got {e}");
+    }
+    Ok(())
+}
+
+/// Reads GT and prediction and computes the error map; errors name the files.
+fn read_error(gt: &Path, pred: &Path, scale: DepthScale) -> Result<(DepthMap, DepthMap, DepthMap), String> {
+    let g = read_depth(gt, scale).map_err(|e| e.to_string())?;
+    let p = read_depth(pred, scale).map_err(|e| e.to_string())?;
+    let err = error_map(&g, &p).map_err(|e| format!("{} vs {}: {e}", gt.display(), pred.display()))?;
+    Ok((g, p, err))
+}
+
+fn run_error(a: ErrorArgs) -> Result<Outcome> {
+    check_scale(a.look.depth_scale)?;
+    check_max_error(a.max_error)?;
+    let (_, _, err) =
+        read_error(&a.gt, &a.pred, DepthScale::png(a.look.depth_scale)).map_err(anyhow::Error::msg)?;
+    let range = Range {
+        min: 0.0,
+        max: a.max_error,
+    };
+    let mut img = colourise_error(&err, a.max_error, a.cmap, a.look.invalid_color);
+    if a.colorbar {
+        img = with_colour_bar(&img, range, a.cmap);
+    }
+    write_png(&a.out, &img, &range_text(range, a.cmap, "abs_rel"))?;
+    println!(
+        "{}: abs_rel, {} over 0..{}",
+        a.out.display(),
+        a.cmap.name(),
+        a.max_error
+    );
+    Ok(Outcome::Success)
+}
+
+/// The files of one folder, found by id (see STRIP_HELP).
+struct Folder {
+    root: PathBuf,
+    by_stem: HashMap<String, PathBuf>,
+    by_folder_digits: HashMap<String, Vec<PathBuf>>,
+    by_digits: HashMap<String, Vec<PathBuf>>,
+}
+
+fn stem_id(rel: &Path) -> String {
+    rel.with_extension("").to_string_lossy().replace('\\', "/")
+}
+
+fn folder_key(rel: &Path, digits: &str) -> String {
+    let parent = rel
+        .parent()
+        .map(|p| p.to_string_lossy().replace('\\', "/"))
+        .unwrap_or_default();
+    format!("{parent}/{digits}")
+}
+
+impl Folder {
+    fn index(root: &Path, extensions: &[&str]) -> Result<Folder> {
+        if !root.is_dir() {
+            bail!("{}: not a directory", root.display());
+        }
+        let mut f = Folder {
+            root: root.to_path_buf(),
+            by_stem: HashMap::new(),
+            by_folder_digits: HashMap::new(),
+            by_digits: HashMap::new(),
+        };
+        for rel in list_files(root, extensions)? {
+            if let Some(d) = last_digits(&rel) {
+                f.by_folder_digits
+                    .entry(folder_key(&rel, &d))
+                    .or_default()
+                    .push(rel.clone());
+                f.by_digits.entry(d).or_default().push(rel.clone());
+            }
+            f.by_stem.insert(stem_id(&rel), rel);
+        }
+        Ok(f)
+    }
+
+    fn find(&self, id: &str) -> Result<PathBuf, String> {
+        let rel = Path::new(id);
+        for key in [id.to_string(), stem_id(rel)] {
+            if let Some(p) = self.by_stem.get(&key) {
+                return Ok(self.root.join(p));
+            }
+        }
+        let none = || format!("{}: no file for id {id:?}", self.root.display());
+        let digits = last_digits(rel).ok_or_else(none)?;
+        for hits in [
+            self.by_folder_digits.get(&folder_key(rel, &digits)),
+            self.by_digits.get(&digits),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            match hits.as_slice() {
+                [one] => return Ok(self.root.join(one)),
+                [] => {}
+                many => {
+                    return Err(format!(
+                        "{}: id {id:?} is ambiguous ({} files end in {digits}, e.g. {})",
+                        self.root.display(),
+                        many.len(),
+                        many[0].display()
+                    ))
+                }
+            }
+        }
+        Err(none())
+    }
+}
+
+/// Ids from a file: one per line, first whitespace-separated column, extension
+/// dropped; blank lines and `#` comments skipped.
+fn read_ids(path: &Path) -> Result<Vec<String>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    Ok(text
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|t| !t.starts_with('#'))
+        .map(|t| stem_id(Path::new(t)))
+        .collect())
+}
+
+fn run_strip(a: StripArgs) -> Result<Outcome> {
+    check_scale(a.look.depth_scale)?;
+    check_max_error(a.max_error)?;
+    let ids: Vec<String> = match &a.list {
+        Some(list) => read_ids(list)?,
+        None => a
+            .ids
+            .iter()
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+            .collect(),
+    };
+    if ids.is_empty() {
+        bail!("no ids to draw (give --ids or a non-empty --list)");
+    }
+    let rgb_dir = Folder::index(&a.rgb_dir, &PICTURE_EXTENSIONS)?;
+    let gt_dir = Folder::index(&a.gt_dir, &DEPTH_EXTENSIONS)?;
+    let pred_dir = Folder::index(&a.pred_dir, &DEPTH_EXTENSIONS)?;
+    let scale = DepthScale::png(a.look.depth_scale);
+    batch::set_threads(a.jobs);
+    let report = batch::run(
+        &ids,
+        |id| id.clone(),
+        "viz strip",
+        a.quiet,
+        |id| {
+            let out = a.out.join(format!("{id}.png"));
+            if out.exists() && !a.overwrite {
+                return Ok(Done::Skipped);
+            }
+            let (rgb_path, gt_path, pred_path) = (rgb_dir.find(id)?, gt_dir.find(id)?, pred_dir.find(id)?);
+            let rgb = read_rgb(&rgb_path).map_err(|e| e.to_string())?;
+            let (gt, pred, err) = read_error(&gt_path, &pred_path, scale)?;
+            if (rgb.width() as usize, rgb.height() as usize) != (gt.width(), gt.height()) {
+                return Err(format!(
+                    "{}: the RGB image is {}x{} (WxH) but the ground truth {} is {}x{}",
+                    rgb_path.display(),
+                    rgb.width(),
+                    rgb.height(),
+                    gt_path.display(),
+                    gt.width(),
+                    gt.height()
+                ));
+            }
+            let range = a
+                .range
+                .or_else(|| percentile_range(&gt, 2.0, 98.0))
+                .or_else(|| percentile_range(&pred, 2.0, 98.0))
+                .unwrap_or(Range { min: 0.0, max: 10.0 });
+            let inv = a.look.invalid_color;
+            let panels = [
+                rgb,
+                colourise(&gt, range, a.cmap, inv),
+                colourise(&pred, range, a.cmap, inv),
+                colourise_error(&err, a.max_error, a.error_cmap, inv),
+            ];
+            let strip = hstack(&panels.iter().collect::<Vec<_>>()).map_err(|e| e.to_string())?;
+            let mut text = range_text(range, a.cmap, "m");
+            text.push(("p3d-error-range".into(), format!("0,{}", a.max_error)));
+            text.push(("p3d-error-cmap".into(), a.error_cmap.name().into()));
+            text.push(("p3d-panels".into(), "rgb|gt|pred|abs_rel".into()));
+            write_png(&out, &strip, &text).map_err(|e| e.to_string())?;
+            Ok(Done::Written)
+        },
+    );
+    Ok(outcome(&report, "viz strip"))
 }
