@@ -12,6 +12,7 @@ use crate::crop::{kb_window, KB_HEIGHT, KB_WIDTH};
 use crate::depth::{DepthMap, Rect};
 use crate::metrics::{Metrics, Precision};
 use crate::protocol::{Dataset, EvalConfig, KbHandling};
+use crate::scaling::Scaling;
 use serde::Serialize;
 use std::borrow::Cow;
 
@@ -116,8 +117,8 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
                     nan += 1;
                 }
             }
-            g.push(gv as f64);
-            pr.push(pv as f64);
+            g.push(gv);
+            pr.push(pv);
         }
     }
     if g.is_empty() {
@@ -136,36 +137,67 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         ));
     }
 
-    let (scale, shift) = p.scaling.fit(&g, &pr).ok_or_else(|| {
+    // Scaling fits in f64 on the f32 values; the f64 copies also serve the
+    // float64 protocols' arithmetic, and the identity needs none.
+    let widen = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let wide = (p.scaling != Scaling::None || p.precision == Precision::F64).then(|| (widen(&g), widen(&pr)));
+    let (scale, shift) = match (&wide, p.scaling) {
+        (_, Scaling::None) => Some((1.0, 0.0)),
+        (Some((g64, p64)), s) => s.fit(g64, p64),
+        (None, _) => unreachable!("widened whenever scaling is on"),
+    }
+    .ok_or_else(|| {
         format!(
             "{} scaling is undefined for this image (zero, constant or non-finite prediction)",
             p.scaling.name()
         )
     })?;
-    for v in pr.iter_mut() {
-        let mut x = match p.precision {
-            Precision::F32 => ((*v as f32) * (scale as f32) + (shift as f32)) as f64,
-            Precision::F64 => *v * scale + shift,
-        };
-        if p.clip_after_scaling {
-            x = x.clamp(cfg.min_depth, cfg.max_depth);
-            if p.precision == Precision::F32 {
-                x = clip(x as f32, min, max) as f64;
-            }
-        }
-        if let Some(floor) = p.final_floor {
-            x = x.max(floor);
-        }
-        *v = x;
-    }
-    if let Some(bad) = pr.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
-        return Err(format!(
+    let undefined = |bad: f64| {
+        format!(
             "prediction is {bad} at a valid pixel after the {} protocol's clipping and scaling; \
              metrics would be undefined",
             p.name
-        ));
-    }
-    let metrics = Metrics::compute(&g, &pr, p.precision);
+        )
+    };
+    let metrics = match p.precision {
+        // float32 arrays: scale, clip and floor in f32, as numpy/torch do.
+        Precision::F32 => {
+            let identity = (scale, shift) == (1.0, 0.0) && !p.clip_after_scaling && p.final_floor.is_none();
+            if !identity {
+                let (s, t) = (scale as f32, shift as f32);
+                for v in pr.iter_mut() {
+                    let mut x = *v * s + t;
+                    if p.clip_after_scaling {
+                        x = clip(x, min, max);
+                    }
+                    if let Some(floor) = p.final_floor {
+                        x = x.max(floor as f32);
+                    }
+                    *v = x;
+                }
+            }
+            if let Some(bad) = pr.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                return Err(undefined(*bad as f64));
+            }
+            Metrics::compute_f32(&g, &pr)
+        }
+        Precision::F64 => {
+            let (g64, mut p64) = wide.expect("widened for float64");
+            for x in p64.iter_mut() {
+                *x = *x * scale + shift;
+                if p.clip_after_scaling {
+                    *x = x.clamp(cfg.min_depth, cfg.max_depth);
+                }
+                if let Some(floor) = p.final_floor {
+                    *x = x.max(floor);
+                }
+            }
+            if let Some(bad) = p64.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                return Err(undefined(*bad));
+            }
+            Metrics::compute(&g64, &p64, Precision::F64)
+        }
+    };
     Ok(ImageScore {
         valid_pixels: g.len(),
         metrics: if p.float32_results {

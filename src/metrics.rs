@@ -83,6 +83,20 @@ impl Metrics {
         Metrics::from_values(self.values().map(|v| v as f32 as f64))
     }
 
+    /// The suite on float32 pixels, as reference code on float32 arrays gets it:
+    /// float metrics are float32 scalars, deltas (means of bool arrays) float64.
+    pub fn compute_f32(gt: &[f32], pred: &[f32]) -> Metrics {
+        assert_eq!(gt.len(), pred.len());
+        assert!(!gt.is_empty(), "metrics need at least one valid pixel");
+        let m = accumulate(gt, pred);
+        Metrics {
+            d1: m.d1,
+            d2: m.d2,
+            d3: m.d3,
+            ..m.rounded_to_f32()
+        }
+    }
+
     /// Computes the suite on paired valid pixels. `gt` must be > 0 and `pred`
     /// finite and > 0 (the caller's protocol guarantees both); empty input is
     /// the caller's error, not a NaN here.
@@ -93,16 +107,7 @@ impl Metrics {
             Precision::F32 => {
                 let g: Vec<f32> = gt.iter().map(|&v| v as f32).collect();
                 let p: Vec<f32> = pred.iter().map(|&v| v as f32).collect();
-                let m = accumulate(&g, &p);
-                // Float metrics are float32 scalars in the reference; deltas
-                // are the mean of a bool array, float64.
-                let r = m.rounded_to_f32();
-                Metrics {
-                    d1: m.d1,
-                    d2: m.d2,
-                    d3: m.d3,
-                    ..r
-                }
+                Metrics::compute_f32(&g, &p)
             }
             Precision::F64 => accumulate(gt, pred),
         }
