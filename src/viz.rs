@@ -232,37 +232,43 @@ pub fn hstack(images: &[&RgbImage]) -> Result<RgbImage> {
 const BAR_BACKGROUND: Rgb<u8> = Rgb([255, 255, 255]);
 const BAR_INK: Rgb<u8> = Rgb([0, 0, 0]);
 
-/// "Nice" tick values (1, 2 or 5 x 10^k apart, about 5 of them) within the
-/// range, always including both ends; and the decimals their labels need.
-pub fn ticks(range: Range) -> (Vec<f32>, usize) {
+/// Tick values with their labels: both ends of the range, and between them
+/// the multiples of a "nice" step (1, 2 or 5 x 10^k, about 5 intervals).
+/// Interior labels use the step's decimals; the ends are printed with up to
+/// `max(2, step decimals)` decimals, trailing zeros dropped.
+pub fn ticks(range: Range) -> Vec<(f32, String)> {
     let (lo, hi) = (range.min as f64, range.max as f64);
+    let trim = |s: String| {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    };
     if !(hi > lo) {
-        return (vec![range.min], 2);
+        return vec![(range.min, trim(format!("{lo:.2}")))];
     }
-    let raw = (hi - lo) / 4.0;
+    let raw = (hi - lo) / 5.0;
     let mag = 10f64.powf(raw.log10().floor());
     let step = [1.0, 2.0, 5.0, 10.0]
         .iter()
         .map(|m| m * mag)
-        .find(|s| *s >= raw)
+        .find(|s| *s >= raw * (1.0 - 1e-6)) // f32 ends: 0.05f32 / 5 is a hair above 0.01
         .unwrap_or(10.0 * mag);
     let decimals = (-step.log10().floor()).max(0.0) as usize;
-    let mut v = vec![lo];
-    let mut t = (lo / step).ceil() * step;
-    while t < hi - step * 0.25 {
-        if t > lo + step * 0.25 {
-            v.push(t);
+    let end_decimals = decimals.max(2);
+    let mut v = vec![(range.min, trim(format!("{lo:.end_decimals$}")))];
+    let eps = step * 1e-6;
+    let mut k = (lo / step).ceil();
+    while k * step < hi - eps {
+        let t = k * step;
+        if t > lo + eps {
+            v.push((t as f32, format!("{t:.decimals$}")));
         }
-        t += step;
+        k += 1.0;
     }
-    v.push(hi);
-    let end_decimals = |x: f64| {
-        // the ends are printed with enough digits to be read back closely
-        let s = format!("{x:.3}");
-        s.trim_end_matches('0').split('.').nth(1).map_or(0, str::len)
-    };
-    let decimals = decimals.max(end_decimals(lo)).max(end_decimals(hi)).min(3);
-    (v.into_iter().map(|x| x as f32).collect(), decimals)
+    v.push((range.max, trim(format!("{hi:.end_decimals$}"))));
+    v
 }
 
 /// A 3x5 bitmap font for tick labels: digits, '.', '-' (rows top to bottom,
@@ -316,9 +322,8 @@ fn draw_text(img: &mut RgbImage, x: i64, y: i64, text: &str, scale: u32, ink: Rg
 /// drawn only where the bar is tall enough to hold them apart.
 pub fn colour_bar(height: u32, range: Range, cmap: Cmap) -> RgbImage {
     let scale = (height / 160).clamp(1, 4);
-    let (values, decimals) = ticks(range);
-    let labels: Vec<String> = values.iter().map(|v| format!("{v:.decimals$}")).collect();
-    let chars = labels.iter().map(|l| l.chars().count()).max().unwrap_or(1) as u32;
+    let all = ticks(range);
+    let chars = all.iter().map(|(_, l)| l.chars().count()).max().unwrap_or(1) as u32;
     let (margin, bar_w, tick_w, gap) = (4 * scale, 12 * scale, 3 * scale, 2 * scale);
     let label_w = chars * 4 * scale;
     let width = margin + bar_w + tick_w + gap + label_w + margin;
@@ -335,20 +340,37 @@ pub fn colour_bar(height: u32, range: Range, cmap: Cmap) -> RgbImage {
             img.put_pixel(x, y, c);
         }
     }
-    let glyph_h = 5 * scale;
-    // Labels need room: one glyph height plus a gap per tick.
-    let draw_labels = height >= (values.len() as u32) * (glyph_h + 2 * scale);
-    for (v, label) in values.iter().zip(&labels) {
-        let t = range.fraction(*v);
-        let y = (((1.0 - t) * (height.max(1) - 1) as f64).round() as u32).min(height.saturating_sub(1));
+    let y_of = |v: f32| {
+        let t = range.fraction(v);
+        (((1.0 - t) * (height.max(1) - 1) as f64).round() as i64).clamp(0, height as i64 - 1)
+    };
+    // Labels need one glyph height and a gap between them: the ends always
+    // stay, interior ticks too close to a kept one are left out.
+    let glyph_h = (5 * scale) as i64;
+    let spacing = glyph_h + 2 * scale as i64;
+    let (first, last) = (all[0].clone(), all[all.len() - 1].clone());
+    let mut kept = vec![first.clone()];
+    if all.len() > 1 {
+        for t in &all[1..all.len() - 1] {
+            let y = y_of(t.0);
+            let prev = y_of(kept[kept.len() - 1].0);
+            if (prev - y).abs() >= spacing && (y - y_of(last.0)).abs() >= spacing {
+                kept.push(t.clone());
+            }
+        }
+        kept.push(last);
+    }
+    let draw_labels = height as i64 >= 2 * spacing;
+    for (v, label) in &kept {
+        let y = y_of(*v);
         for x in margin + bar_w..margin + bar_w + tick_w {
-            for dy in 0..scale {
-                let yy = (y + dy).min(height - 1);
-                img.put_pixel(x, yy, BAR_INK);
+            for dy in 0..scale as i64 {
+                let yy = (y + dy).min(height as i64 - 1);
+                img.put_pixel(x, yy as u32, BAR_INK);
             }
         }
         if draw_labels {
-            let top = (y as i64 - (glyph_h / 2) as i64).clamp(0, (height - glyph_h) as i64);
+            let top = (y - glyph_h / 2).clamp(0, (height as i64 - glyph_h).max(0));
             draw_text(
                 &mut img,
                 (margin + bar_w + tick_w + gap) as i64,
@@ -419,11 +441,24 @@ mod tests {
 
     #[test]
     fn ticks_include_the_ends() {
-        let (t, d) = ticks(Range { min: 0.0, max: 10.0 });
-        assert_eq!(t, vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0]);
-        assert_eq!(d, 0);
-        let (t, _) = ticks(Range { min: 0.3, max: 0.7 });
-        assert_eq!((t[0], *t.last().unwrap()), (0.3, 0.7));
+        let labels = |r: Range| ticks(r).into_iter().map(|(_, l)| l).collect::<Vec<_>>();
+        assert_eq!(
+            labels(Range { min: 0.0, max: 10.0 }),
+            ["0", "2", "4", "6", "8", "10"]
+        );
+        assert_eq!(
+            labels(Range {
+                min: 1.714818,
+                max: 6.2379317
+            }),
+            ["1.71", "2", "3", "4", "5", "6", "6.24"]
+        );
+        assert_eq!(
+            labels(Range { min: 0.0, max: 0.5 }),
+            ["0", "0.1", "0.2", "0.3", "0.4", "0.5"]
+        );
+        let t = ticks(Range { min: 0.3, max: 0.7 });
+        assert_eq!((t[0].0, t[t.len() - 1].0), (0.3, 0.7));
     }
 
     #[test]
