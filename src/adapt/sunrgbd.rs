@@ -1,0 +1,195 @@
+//! SUN RGB-D, in either of two layouts:
+//!
+//! - **The toolbox release** (`SUNRGBD/<sensor>/<source>/<scene>/`): every
+//!   scene folder holds `image/<name>.jpg`, `depth/<name>.png` (the raw
+//!   depth; `depth_bfx/` is used only where `depth/` is missing) and
+//!   `intrinsics.txt` (3x3 K). Its PNGs are **bit-rotated**: the SUN RGB-D
+//!   toolbox's `read3dPoints` computes `d = bitor(bitshift(raw, -3),
+//!   bitshift(raw, 16 - 3))` (u16, the high bits wrapping away), metres =
+//!   d / 1000, and then sets depth > 8 m to 8 m. This adapter does exactly
+//!   that (so 0 stays 0 = invalid, and far readings become 8 m, as the toolbox
+//!   has them). Ids are the scene folder relative to the root
+//!   (`kv1/NYUdata/NYU0001`), with `/<name>` added where a folder holds
+//!   several images. The toolbox back-projects with 1-based pixel
+//!   coordinates (`meshgrid(1:W)`), so cx, cy are converted to 0-based (-1).
+//! - **The flat 5050-image test set** (`ROOT/rgb/[rgb/]<n>.jpg` with
+//!   `ROOT/gt/[gt/]<n>.png` or `ROOT/depth/<n>.png`, paired by name): plain
+//!   PNGs, metres = raw / 10000, no cap. It carries no intrinsics: give
+//!   `--intrinsics`, else fx = fy = 518.8579 (Kinect v1) and cx, cy = W/2, H/2
+//!   are written as an approximation (noted in the summary). Ids are the names.
+//!
+//! The encoding follows the layout (scene folders: rotated; flat: plain10k);
+//! `--sunrgbd-encoding` overrides it.
+use super::{read_k_matrix, read_rgb, read_u16_png, Discovery, Frame, Item, Options};
+use crate::error::{Error, Result};
+use crate::DepthMap;
+use std::path::PathBuf;
+
+/// How a SUN RGB-D depth PNG encodes metres.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Encoding {
+    /// The toolbox release: `((raw >> 3) | (raw << 13)) / 1000`, > 8 m set to 8 m.
+    Rotated,
+    /// The flat test set: `raw / 10000`.
+    Plain10k,
+}
+
+/// The toolbox's far cap: depth beyond it is set to it.
+pub const TOOLBOX_CAP_M: f32 = 8.0;
+
+/// Metres from one stored value.
+pub fn decode(raw: u16, encoding: Encoding) -> f32 {
+    match encoding {
+        Encoding::Rotated => {
+            let d = (raw >> 3) | raw.wrapping_shl(13);
+            (d as f32 / 1000.0).min(TOOLBOX_CAP_M)
+        }
+        Encoding::Plain10k => raw as f32 / 10000.0,
+    }
+}
+
+const EXPECTED: &str = "expected SUN RGB-D scene folders <sensor>/<source>/<scene>/{image/<name>.jpg, depth/<name>.png, intrinsics.txt}, or the flat test layout rgb/<n>.jpg + gt/<n>.png";
+
+const KINECT_V1_FOCAL: f64 = 518.8579;
+
+pub fn discover(opts: &Options) -> Result<Discovery> {
+    let root = &opts.root;
+    if let Some(d) = discover_flat(opts)? {
+        return Ok(d);
+    }
+    let mut d = Discovery::default();
+    let mut stack = vec![PathBuf::new()];
+    let mut scenes = Vec::new();
+    while let Some(rel) = stack.pop() {
+        let dir = root.join(&rel);
+        if dir.join("intrinsics.txt").is_file() && dir.join("image").is_dir() {
+            scenes.push(rel);
+            continue;
+        }
+        for sub in super::subdirs(&dir)? {
+            stack.push(rel.join(sub));
+        }
+    }
+    scenes.sort();
+    if scenes.is_empty() {
+        return Err(Error::format(
+            root,
+            format!("no SUN RGB-D scene found; {EXPECTED}"),
+        ));
+    }
+    let encoding = opts.sunrgbd_encoding.unwrap_or(Encoding::Rotated);
+    for rel in scenes {
+        let dir = root.join(&rel);
+        let scene = rel.to_string_lossy().replace('\\', "/");
+        let k = match read_k_matrix(&dir.join("intrinsics.txt")) {
+            Ok(k) => crate::resize::Intrinsics {
+                cx: k.cx - 1.0,
+                cy: k.cy - 1.0,
+                ..k
+            },
+            Err(e) => {
+                d.failed.push((scene, e));
+                continue;
+            }
+        };
+        let depth_dir = if dir.join("depth").is_dir() {
+            dir.join("depth")
+        } else {
+            dir.join("depth_bfx")
+        };
+        let images = super::files_with(&dir.join("image"), &["jpg", "jpeg", "png"])?;
+        let depths = if depth_dir.is_dir() {
+            super::files_with(&depth_dir, &["png"])?
+        } else {
+            Vec::new()
+        };
+        for img in &images {
+            // One image and one depth per folder, as the toolbox reads them
+            // (their names may differ); otherwise paired by name.
+            let depth = if images.len() == 1 && depths.len() == 1 {
+                depths[0].clone()
+            } else {
+                format!("{}.png", super::stem(img))
+            };
+            d.items.push(Item {
+                id: if images.len() == 1 {
+                    scene.clone()
+                } else {
+                    format!("{scene}/{}", super::stem(img))
+                },
+                rgb: dir.join("image").join(img),
+                depth: depth_dir.join(depth),
+                k: Some(k),
+                encoding: Some(encoding),
+                ..Item::default()
+            });
+        }
+    }
+    Ok(d)
+}
+
+/// The flat test layout, if the root has it.
+fn discover_flat(opts: &Options) -> Result<Option<Discovery>> {
+    let root = &opts.root;
+    let pick =
+        |names: &[&str]| -> Option<PathBuf> { names.iter().map(|n| root.join(n)).find(|p| p.is_dir()) };
+    let (Some(rgb_dir), Some(depth_dir)) = (pick(&["rgb/rgb", "rgb"]), pick(&["gt/gt", "gt", "depth"]))
+    else {
+        return Ok(None);
+    };
+    let encoding = opts.sunrgbd_encoding.unwrap_or(Encoding::Plain10k);
+    let mut d = Discovery::default();
+    for img in super::files_with(&rgb_dir, &["jpg", "jpeg", "png"])? {
+        let name = super::stem(&img);
+        d.items.push(Item {
+            id: name.clone(),
+            rgb: rgb_dir.join(&img),
+            depth: depth_dir.join(format!("{name}.png")),
+            focal: Some(KINECT_V1_FOCAL),
+            encoding: Some(encoding),
+            ..Item::default()
+        });
+    }
+    if d.items.is_empty() {
+        return Err(Error::format(
+            &rgb_dir,
+            format!("no images in the flat SUN RGB-D layout; {EXPECTED}"),
+        ));
+    }
+    if opts.intrinsics.is_none() {
+        d.notes.push(format!(
+            "the flat SUN RGB-D layout has no intrinsics: fx = fy = {KINECT_V1_FOCAL}, cx, cy = W/2, H/2 written as an approximation (give --intrinsics to set them)"
+        ));
+    }
+    Ok(Some(d))
+}
+
+pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> {
+    let encoding = item.encoding.unwrap_or(Encoding::Rotated);
+    let raw = read_u16_png(&item.depth)?;
+    let depth = decode_map(&raw, encoding);
+    let rgb = read_rgb(&item.rgb)?;
+    Ok(Frame { rgb, depth })
+}
+
+fn decode_map(raw: &DepthMap, encoding: Encoding) -> DepthMap {
+    let data = raw.data().iter().map(|&v| decode(v as u16, encoding)).collect();
+    DepthMap::new(raw.width(), raw.height(), data).expect("same size")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rotation_matches_the_toolbox() {
+        // 1234 mm stored rotated: raw = (d << 3) | (d >> 13).
+        let d: u16 = 1234;
+        let raw = (d << 3) | (d >> 13);
+        assert_eq!(decode(raw, Encoding::Rotated), 1.234);
+        assert_eq!(decode(0, Encoding::Rotated), 0.0);
+        let far: u16 = 9000;
+        assert_eq!(decode((far << 3) | (far >> 13), Encoding::Rotated), 8.0);
+        assert_eq!(decode(12345, Encoding::Plain10k), 1.2345);
+    }
+}
