@@ -21,7 +21,8 @@ Examples:
   p3d-tools viz depth pred/00012.npy pred_00012.png --range 0,10 --colorbar
   p3d-tools viz depth nyu/test vis/gt --per-image --cmap magma
   p3d-tools viz error --gt nyu/test/00012.png --pred pred/00012.npy --out err_00012.png
-  p3d-tools viz strip --rgb-dir nyu/rgb --gt-dir nyu/gt --pred-dir pred --ids 00012,00045 --out strips
+  p3d-tools viz strip --rgb-dir nyu/rgb --gt-dir nyu/gt --pred-dir pred \\
+      --ids 00012,00045 --out strips
 
 Every picture is an 8-bit RGB PNG, written atomically, with its colour range in
 tEXt chunks (p3d-range = MIN,MAX, p3d-cmap, p3d-unit). Invalid pixels (0, negative
@@ -144,7 +145,8 @@ struct ErrorArgs {
 
 const STRIP_HELP: &str = "\
 Examples:
-  p3d-tools viz strip --rgb-dir nyu/rgb --gt-dir nyu/gt --pred-dir pred --ids 00012,00045 --out strips
+  p3d-tools viz strip --rgb-dir nyu/rgb --gt-dir nyu/gt --pred-dir pred \\
+      --ids 00012,00045 --out strips
   # the ids of a BTS split file (first column, extension dropped):
   p3d-tools viz strip --rgb-dir sync --gt-dir sync --pred-dir pred \\
       --list nyudepthv2_test_files_with_gt.txt --out strips --range 0,10
