@@ -563,11 +563,13 @@ fn eth3d_reads_raw_float_depth_of_the_image_size() {
     std::fs::write(
         calib.join("images.txt"),
         "# Image list with two lines of data per image:\n#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n#   POINTS2D[] as (X, Y, POINT3D_ID)\n\
-         1 0.9 0.1 0.1 0.1 1.0 2.0 3.0 0 dslr_images_undistorted/DSC_0286.JPG\n10.5 20.5 -1 11.5 21.5 7\n\
-         2 0.9 0.1 0.1 0.1 1.0 2.0 3.0 0 dslr_images_undistorted/DSC_0287.JPG\n\n",
+         1 0.9 0.1 0.1 0.1 1.0 2.0 3.0 0 dslr_images_undistorted/DSC_0286.JPG\n10.5 20.5 -1 11.5 21.5 7 1.5 2.5 -1 3.5 4.5 -1\n\
+         2 0.9 0.1 0.1 0.1 1.0 2.0 3.0 0 dslr_images_undistorted/DSC_0287.JPG\n\n\
+         3 0.9 0.1 0.1 0.1 1.0 2.0 3.0 0 dslr_images_undistorted/DSC_0288.JPG\n\
+         4 0.9 0.1 0.1 0.1 1.0 2.0 3.0 0 dslr_images_undistorted/DSC_0289.JPG\n",
     )
     .unwrap();
-    for n in ["DSC_0286", "DSC_0287"] {
+    for n in ["DSC_0286", "DSC_0287", "DSC_0288", "DSC_0289"] {
         save_rgb(
             &scene.join(format!("images/dslr_images_undistorted/{n}.JPG")),
             &rgb_image(W, H),
@@ -582,7 +584,9 @@ fn eth3d_reads_raw_float_depth_of_the_image_size() {
         7 => f32::NAN,
         _ => depth_mm(b) as f32 / 1000.0,
     });
-    std::fs::write(gt.join("DSC_0286.JPG"), &depth).unwrap();
+    for n in ["DSC_0286", "DSC_0288", "DSC_0289"] {
+        std::fs::write(gt.join(format!("{n}.JPG")), &depth).unwrap();
+    }
     // The second is truncated: a failure naming the file.
     std::fs::write(gt.join("DSC_0287.JPG"), &depth[..depth.len() - 8]).unwrap();
     let err = adapt(
@@ -603,9 +607,12 @@ fn eth3d_reads_raw_float_depth_of_the_image_size() {
         "{err}"
     );
     let want = |b: usize| if (5..=7).contains(&b) { 0 } else { depth_mm(b) };
-    check_frame(&out, "courtyard/DSC_0286", want, centres, 3);
+    assert!(err.contains("3 written") && err.contains("1 failed"), "{err}");
+    for id in ["courtyard/DSC_0286", "courtyard/DSC_0288", "courtyard/DSC_0289"] {
+        check_frame(&out, id, want, centres, 3);
+    }
     let m = manifest(&out);
-    assert_eq!(m.len(), 1);
+    assert_eq!(m.len(), 3);
     // COLMAP pixel-corner principal point -> pixel centres, halved.
     assert_k(&m["courtyard/DSC_0286"], [50.0, 50.5, 32.0, 24.0]);
     assert_eq!(m["courtyard/DSC_0286"]["source"], "eth3d");

@@ -107,10 +107,21 @@ fn scene_items(scene: &str, dir: &Path) -> std::result::Result<Vec<Item>, String
             k_size: Some(size),
             ..Item::default()
         });
-        n += 2;
+        // Skip the 2-D points line, unless it was left out (the next line is an image).
+        n += if lines.get(n + 1).is_some_and(|l| is_image_line(l)) {
+            1
+        } else {
+            2
+        };
     }
     items.sort_by(|a, b| a.id.cmp(&b.id));
     Ok(items)
+}
+
+/// An images.txt image line (ends with the image NAME), not a 2-D points line.
+fn is_image_line(line: &str) -> bool {
+    let cols: Vec<&str> = line.split_whitespace().collect();
+    cols.len() >= 10 && cols[9].parse::<f64>().is_err()
 }
 
 /// cameras.txt: camera id -> (pixel-centre intrinsics, WIDTH x HEIGHT).
