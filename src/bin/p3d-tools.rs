@@ -6,6 +6,11 @@ use std::process::ExitCode;
 #[path = "../cmd/mod.rs"]
 mod cmd;
 
+/// mimalloc keeps freed image-sized buffers for reuse instead of returning them
+/// to the kernel (glibc's default), which made page faults a fifth of `eval`'s time.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Data preparation, evaluation and inference for monocular depth estimation
 /// (P3Depth, CVPR 2022): numbers that match the published code bases.
 #[derive(Parser, Debug)]
