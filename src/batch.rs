@@ -41,6 +41,35 @@ impl Shard {
     }
 }
 
+/// The flags every batch command shares (`#[command(flatten)]` them).
+#[derive(clap::Args, Clone, Copy, Debug, Default)]
+pub struct BatchFlags {
+    /// Process only every N-th item starting at I (0-based), e.g. --shard 0/4 on Slurm
+    /// array task 0 of 4.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
+    /// Recompute outputs that already exist (a rerun skips them by default).
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Items processed in parallel (default: all cores), e.g. -j 2.
+    #[arg(short = 'j', long, value_name = "N")]
+    pub jobs: Option<usize>,
+    /// No progress bar.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+impl BatchFlags {
+    /// Applies `-j` to the thread pool and `--shard` to the items.
+    pub fn prepare<T>(&self, items: Vec<T>) -> Vec<T> {
+        set_threads(self.jobs);
+        match self.shard {
+            Some(shard) => shard.select(items),
+            None => items,
+        }
+    }
+}
+
 /// What one item's work came to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Done {
@@ -254,9 +283,8 @@ pub const PICTURE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "npy", "exr", "
 pub fn map_tree<F>(
     input: &Path,
     output: &Path,
-    overwrite: bool,
+    flags: &BatchFlags,
     what: &str,
-    quiet: bool,
     work: F,
 ) -> Result<BatchReport>
 where
@@ -281,6 +309,8 @@ where
     } else {
         return Err(Error::io(input, std::io::ErrorKind::NotFound.into()));
     };
+    let pairs = flags.prepare(pairs);
+    let (overwrite, quiet) = (flags.overwrite, flags.quiet);
     Ok(run(
         &pairs,
         |(i, _)| i.display().to_string(),

@@ -5,7 +5,7 @@ use crate::cmd::Outcome;
 use anyhow::{Context, Result};
 use clap::Args;
 use p3d_tools::adapt::{self, sunrgbd::Encoding, Options, RunConfig, Source};
-use p3d_tools::batch::Shard;
+use p3d_tools::batch::BatchFlags;
 use p3d_tools::resize::{parse_size, Intrinsics};
 use std::path::PathBuf;
 
@@ -98,18 +98,8 @@ pub struct AdaptArgs {
     /// (for the flat SUN RGB-D layout, which has none), e.g. --intrinsics 529.5,529.5,365,265.
     #[arg(long, value_name = "FX,FY,CX,CY")]
     intrinsics: Option<Intrinsics>,
-    /// Process only every N-th frame starting at I (0-based), e.g. --shard 0/4.
-    #[arg(long, value_name = "I/N")]
-    shard: Option<Shard>,
-    /// Frames converted in parallel (default: all cores), e.g. -j 4.
-    #[arg(short = 'j', long, value_name = "N")]
-    jobs: Option<usize>,
-    /// No progress bar.
-    #[arg(short, long)]
-    quiet: bool,
-    /// Reconvert frames whose outputs already exist.
-    #[arg(long)]
-    overwrite: bool,
+    #[command(flatten)]
+    batch: BatchFlags,
 }
 
 pub fn run(args: AdaptArgs) -> Result<Outcome> {
@@ -122,7 +112,7 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
     if args.depth_root.is_some() && args.dataset != Source::Kitti {
         anyhow::bail!("--depth-root applies to kitti only");
     }
-    p3d_tools::batch::set_threads(args.jobs);
+    p3d_tools::batch::set_threads(args.batch.jobs);
     let opts = Options {
         root: args.root.clone(),
         list: args.list,
@@ -134,9 +124,9 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
     let cfg = RunConfig {
         out: args.out.clone(),
         size: args.size,
-        shard: args.shard,
-        overwrite: args.overwrite,
-        quiet: args.quiet,
+        shard: args.batch.shard,
+        overwrite: args.batch.overwrite,
+        quiet: args.batch.quiet,
     };
     let name = args.dataset.name();
     let summary = adapt::run(args.dataset, &opts, &cfg)

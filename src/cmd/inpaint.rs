@@ -3,7 +3,7 @@
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use p3d_tools::batch::{self, Done, ListItem, Shard};
+use p3d_tools::batch::{self, BatchFlags, Done, ListItem};
 use p3d_tools::inpaint::{FillOptions, FillSolver};
 use p3d_tools::io::{read_depth, read_rgb, write_depth, DepthFormat, DepthScale};
 use p3d_tools::DepthMap;
@@ -62,18 +62,8 @@ pub struct InpaintArgs {
     /// Copy measured depths back into known pixels (a deviation from the toolbox).
     #[arg(long)]
     paste_known: bool,
-    /// Batch: process only every N-th item starting at I (0-based), e.g. --shard 0/4.
-    #[arg(long, value_name = "I/N")]
-    shard: Option<Shard>,
-    /// Batch: recompute outputs that already exist.
-    #[arg(long)]
-    overwrite: bool,
-    /// Frames filled in parallel (each 640x480 fill holds ~0.3 GB while it runs).
-    #[arg(short = 'j', long, value_name = "N")]
-    jobs: Option<usize>,
-    /// No progress bar.
-    #[arg(short, long)]
-    quiet: bool,
+    #[command(flatten)]
+    batch: BatchFlags,
 }
 
 /// One solver (ordering and symbolic analysis) per image size, shared by all
@@ -109,10 +99,7 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
         bail!("give --rgb, --depth and --out for one frame, or --list, --root and --out-dir for a batch");
     };
     let mut items = batch::read_list(list).with_context(|| format!("reading {}", list.display()))?;
-    if let Some(shard) = args.shard {
-        items = shard.select(items);
-    }
-    batch::set_threads(args.jobs);
+    items = args.batch.prepare(items);
     // Frames in parallel, each fill on one thread: no synchronisation inside a
     // fill, and one set of work buffers per worker.
     let parallel_fill = items.len() == 1;
@@ -125,12 +112,12 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
         &items,
         |i| i.id.clone(),
         "inpaint",
-        args.quiet,
+        args.batch.quiet,
         |item| {
             let (Some(depth), Some(out)) = (&item.depth, out_path(item)) else {
                 return Err("the list gives no depth for this frame".into());
             };
-            if out.exists() && !args.overwrite {
+            if out.exists() && !args.batch.overwrite {
                 return Ok(Done::Skipped);
             }
             fill_one(

@@ -3,7 +3,7 @@
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use p3d_tools::batch::{self, Done, Shard};
+use p3d_tools::batch::{self, BatchFlags, Done};
 use p3d_tools::io::{read_depth, read_rgb, DepthScale};
 use p3d_tools::pointcloud::{back_project, read_manifest, write_ply_file, ManifestRow, Options};
 use p3d_tools::resize::Intrinsics;
@@ -69,18 +69,8 @@ pub struct PointcloudArgs {
     /// Keep every K-th row and column (rows and columns 0, K, 2K, ...), e.g. --stride 4.
     #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     stride: u32,
-    /// Manifest mode: process only every N-th row starting at I (0-based), e.g. --shard 0/4.
-    #[arg(long, value_name = "I/N")]
-    shard: Option<Shard>,
-    /// Manifest mode: recompute PLYs that already exist.
-    #[arg(long)]
-    overwrite: bool,
-    /// Frames converted in parallel, e.g. -j 2.
-    #[arg(short = 'j', long, value_name = "N")]
-    jobs: Option<usize>,
-    /// No progress bar.
-    #[arg(short, long)]
-    quiet: bool,
+    #[command(flatten)]
+    batch: BatchFlags,
 }
 
 /// One frame: the files, the camera and the options that apply to it.
@@ -150,18 +140,15 @@ pub fn run(args: PointcloudArgs) -> Result<Outcome> {
             args.out.display()
         );
     }
-    if let Some(shard) = args.shard {
-        rows = shard.select(rows);
-    }
-    batch::set_threads(args.jobs);
+    rows = args.batch.prepare(rows);
     let report = batch::run(
         &rows,
         |r| r.id.clone(),
         "pointcloud",
-        args.quiet,
+        args.batch.quiet,
         |row| {
             let out = args.out.join(format!("{}.ply", row.id));
-            if out.exists() && !args.overwrite {
+            if out.exists() && !args.batch.overwrite {
                 return Ok(Done::Skipped);
             }
             convert(&frame_of(row, flag_scale, flag_max), stride, &out)?;

@@ -5,7 +5,7 @@ use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use image::Rgb;
-use p3d_tools::batch::{self, BatchReport, Done, PICTURE_EXTENSIONS};
+use p3d_tools::batch::{self, BatchFlags, BatchReport, Done, PICTURE_EXTENSIONS};
 use p3d_tools::io::{list_files, read_depth, read_rgb, DepthScale};
 use p3d_tools::pairs::{last_digits, DEPTH_EXTENSIONS};
 use p3d_tools::viz::{
@@ -95,15 +95,8 @@ struct DepthArgs {
     colorbar: bool,
     #[command(flatten)]
     look: Look,
-    /// Recompute PNGs that already exist (directory mode).
-    #[arg(long)]
-    overwrite: bool,
-    /// Files in parallel, e.g. -j 2.
-    #[arg(short = 'j', long, value_name = "N")]
-    jobs: Option<usize>,
-    /// No progress bar.
-    #[arg(short, long)]
-    quiet: bool,
+    #[command(flatten)]
+    batch: BatchFlags,
 }
 
 const ERROR_HELP: &str = "\
@@ -200,15 +193,8 @@ struct StripArgs {
     error_cmap: Cmap,
     #[command(flatten)]
     look: Look,
-    /// Recompute strips that already exist.
-    #[arg(long)]
-    overwrite: bool,
-    /// Strips in parallel, e.g. -j 2.
-    #[arg(short = 'j', long, value_name = "N")]
-    jobs: Option<usize>,
-    /// No progress bar.
-    #[arg(short, long)]
-    quiet: bool,
+    #[command(flatten)]
+    batch: BatchFlags,
 }
 
 pub fn run(args: VizArgs) -> Result<Outcome> {
@@ -285,14 +271,14 @@ fn run_depth(a: DepthArgs) -> Result<Outcome> {
         .iter()
         .map(|rel| (a.input.join(rel), a.output.join(rel).with_extension("png")))
         .collect();
-    batch::set_threads(a.jobs);
+    let jobs = a.batch.prepare(jobs);
     let report = batch::run(
         &jobs,
         |(i, _)| i.display().to_string(),
         "viz depth",
-        a.quiet,
+        a.batch.quiet,
         |(i, o)| {
-            if o.exists() && !a.overwrite {
+            if o.exists() && !a.batch.overwrite {
                 return Ok(Done::Skipped);
             }
             one(i, o).map(|_| Done::Written)
@@ -447,15 +433,15 @@ fn run_strip(a: StripArgs) -> Result<Outcome> {
     let gt_dir = Folder::index(&a.gt_dir, &DEPTH_EXTENSIONS)?;
     let pred_dir = Folder::index(&a.pred_dir, &DEPTH_EXTENSIONS)?;
     let scale = DepthScale::png(a.look.depth_scale);
-    batch::set_threads(a.jobs);
+    let ids = a.batch.prepare(ids);
     let report = batch::run(
         &ids,
         |id| id.clone(),
         "viz strip",
-        a.quiet,
+        a.batch.quiet,
         |id| {
             let out = a.out.join(format!("{id}.png"));
-            if out.exists() && !a.overwrite {
+            if out.exists() && !a.batch.overwrite {
                 return Ok(Done::Skipped);
             }
             let (rgb_path, gt_path, pred_path) = (rgb_dir.find(id)?, gt_dir.find(id)?, pred_dir.find(id)?);
