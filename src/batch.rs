@@ -256,24 +256,6 @@ pub fn read_list(path: &Path) -> Result<Vec<ListItem>> {
     Ok(out)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn shards_partition_the_items() {
-        let s: Shard = "1/3".parse().unwrap();
-        assert_eq!(s.select((0..10).collect()), vec![1, 4, 7]);
-        assert!("3/3".parse::<Shard>().is_err());
-        assert!("1".parse::<Shard>().is_err());
-        assert!("0/0".parse::<Shard>().is_err());
-        let all: Vec<usize> = (0..4)
-            .flat_map(|i| Shard { index: i, count: 4 }.select((0..10).collect()))
-            .collect();
-        assert_eq!(all.len(), 10);
-    }
-}
-
 /// Image and depth extensions that tree-walking commands pick up.
 pub const PICTURE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "npy", "exr", "pfm", "bmp"];
 
@@ -323,4 +305,22 @@ where
             work(i, o).map(|_| Done::Written)
         },
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_the_items() {
+        let s: Shard = "1/3".parse().unwrap();
+        assert_eq!(s.select((0..10).collect()), vec![1, 4, 7]);
+        assert!("3/3".parse::<Shard>().is_err());
+        assert!("1".parse::<Shard>().is_err());
+        assert!("0/0".parse::<Shard>().is_err());
+        let all: Vec<usize> = (0..4)
+            .flat_map(|i| Shard { index: i, count: 4 }.select((0..10).collect()))
+            .collect();
+        assert_eq!(all.len(), 10);
+    }
 }

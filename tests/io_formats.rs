@@ -54,7 +54,7 @@ fn png_round_trips_to_the_millimetre_and_clamps() {
 /// A Fortran-ordered float32 .npy written byte by byte (numpy's layout).
 fn fortran_npy(path: &Path) {
     let mut header = "{'descr': '<f4', 'fortran_order': True, 'shape': (2, 3), }".to_string();
-    while (10 + header.len() + 1) % 64 != 0 {
+    while !(10 + header.len() + 1).is_multiple_of(64) {
         header.push(' ');
     }
     header.push('\n');

@@ -290,7 +290,7 @@ fn resize_depth_never_blends_and_mirrors_trees() {
         after.data().iter().all(|v| values.contains(&v.to_bits())),
         "only source values appear"
     );
-    assert!(after.data().iter().any(|&v| v == 0.0), "holes stay holes");
+    assert!(after.data().contains(&0.0), "holes stay holes");
     let c = read_rgb(&out.join("a/c.png")).unwrap();
     assert_eq!((c.width(), c.height()), (333, 250));
     // Intrinsics scale with the image.

@@ -125,7 +125,10 @@ fn is_image_line(line: &str) -> bool {
 }
 
 /// cameras.txt: camera id -> (pixel-centre intrinsics, WIDTH x HEIGHT).
-fn read_cameras(path: &Path) -> std::result::Result<HashMap<u64, (Intrinsics, (usize, usize))>, String> {
+/// COLMAP camera id -> (intrinsics, the camera's (width, height)).
+type Cameras = HashMap<u64, (Intrinsics, (usize, usize))>;
+
+fn read_cameras(path: &Path) -> std::result::Result<Cameras, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut out = HashMap::new();
     for line in text.lines().map(str::trim) {

@@ -21,6 +21,9 @@ use crate::resize::Intrinsics;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+/// A drive's rectified intrinsics and the size they belong to, if its calibration was found.
+type Calibration = Option<(Intrinsics, Option<(usize, usize)>)>;
+
 pub fn discover(opts: &Options) -> Result<Discovery> {
     let root = &opts.root;
     let Some(list) = &opts.list else {
@@ -30,7 +33,7 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
         ));
     };
     let depth_root = opts.depth_root.clone().unwrap_or_else(|| root.clone());
-    let mut calibs: HashMap<(String, String), Option<(Intrinsics, Option<(usize, usize)>)>> = HashMap::new();
+    let mut calibs: HashMap<(String, String), Calibration> = HashMap::new();
     let mut d = Discovery::default();
     let mut approximated = 0usize;
     for li in read_list(list)? {
@@ -56,10 +59,9 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
                 "image_02".to_string(),
             ),
         };
-        let calib = calibs
+        let calib = *calibs
             .entry((date.clone(), cam.clone()))
-            .or_insert_with(|| read_calib(&root.join(&date).join("calib_cam_to_cam.txt"), &cam))
-            .clone();
+            .or_insert_with(|| read_calib(&root.join(&date).join("calib_cam_to_cam.txt"), &cam));
         if calib.is_none() {
             approximated += 1;
         }

@@ -553,7 +553,7 @@ pub(crate) fn files_with(dir: &Path, exts: &[&str]) -> Result<Vec<String>> {
             out.push(name);
         }
     }
-    out.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+    out.sort_by_key(|a| natural_key(a));
     Ok(out)
 }
 

@@ -185,11 +185,11 @@ mod tests {
     fn rotation_matches_the_toolbox() {
         // 1234 mm stored rotated: raw = (d << 3) | (d >> 13).
         let d: u16 = 1234;
-        let raw = (d << 3) | (d >> 13);
+        let raw = d.rotate_left(3);
         assert_eq!(decode(raw, Encoding::Rotated), 1.234);
         assert_eq!(decode(0, Encoding::Rotated), 0.0);
         let far: u16 = 9000;
-        assert_eq!(decode((far << 3) | (far >> 13), Encoding::Rotated), 8.0);
+        assert_eq!(decode(far.rotate_left(3), Encoding::Rotated), 8.0);
         assert_eq!(decode(12345, Encoding::Plain10k), 1.2345);
     }
 }
