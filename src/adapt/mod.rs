@@ -40,9 +40,12 @@
 pub mod diode;
 pub mod eth3d;
 pub mod kitti;
+pub mod manifest;
 pub mod nyu;
 pub mod scannet;
 pub mod sunrgbd;
+
+pub use manifest::{read_manifest, ManifestRow};
 
 use crate::batch::{self, BatchReport, Done, Shard};
 use crate::depth::DepthMap;

@@ -3,9 +3,10 @@
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use p3d_tools::adapt::{read_manifest, ManifestRow};
 use p3d_tools::batch::{self, BatchFlags, Done};
 use p3d_tools::io::{read_depth, read_rgb, DepthScale};
-use p3d_tools::pointcloud::{back_project, read_manifest, write_ply_file, ManifestRow, Options};
+use p3d_tools::pointcloud::{back_project, write_ply_file, Options};
 use p3d_tools::resize::Intrinsics;
 use std::path::{Path, PathBuf};
 
