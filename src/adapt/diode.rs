@@ -26,10 +26,7 @@ const EXPECTED: &str = "expected DIODE scans <split>/indoors/scene_*/scan_*/<nam
 
 pub fn discover(opts: &Options) -> Result<Discovery> {
     let root = &opts.root;
-    let root_kind = root
-        .canonicalize()
-        .ok()
-        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
+    let root_kind = super::folder_name(root);
     let files = crate::io::list_files(root, &["npy"])?;
     let mut d = Discovery::default();
     let mut outdoor_left = 0usize;

@@ -25,21 +25,7 @@ const EXPECTED: &str = "expected ETH3D scenes <scene>/dslr_calibration_undistort
 
 pub fn discover(opts: &Options) -> Result<Discovery> {
     let root = &opts.root;
-    let calib = |dir: &Path| dir.join("dslr_calibration_undistorted");
-    let scenes: Vec<(String, std::path::PathBuf)> = if calib(root).is_dir() {
-        let name = root
-            .canonicalize()
-            .ok()
-            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-            .unwrap_or_else(|| "scene".into());
-        vec![(name, root.clone())]
-    } else {
-        super::subdirs(root)?
-            .into_iter()
-            .map(|s| (s.clone(), root.join(s)))
-            .filter(|(_, p)| calib(p).is_dir())
-            .collect()
-    };
+    let scenes = super::scenes(root, |dir| dir.join("dslr_calibration_undistorted").is_dir())?;
     if scenes.is_empty() {
         return Err(Error::format(root, format!("no ETH3D scene found; {EXPECTED}")));
     }

@@ -529,6 +529,29 @@ pub fn read_k_matrix(path: &Path) -> std::result::Result<Intrinsics, String> {
 }
 
 /// Sorted names of the entries of `dir` that are directories.
+/// The scenes under `root`: `root` itself when `is_scene(root)` (named after its
+/// folder), else every sub-folder for which `is_scene` holds, as (name, path).
+pub(crate) fn scenes(root: &Path, is_scene: impl Fn(&Path) -> bool) -> Result<Vec<(String, PathBuf)>> {
+    if is_scene(root) {
+        return Ok(vec![(
+            folder_name(root).unwrap_or_else(|| "scene".into()),
+            root.to_path_buf(),
+        )]);
+    }
+    Ok(subdirs(root)?
+        .into_iter()
+        .map(|s| (s.clone(), root.join(s)))
+        .filter(|(_, p)| is_scene(p))
+        .collect())
+}
+
+/// The name of the folder `path` denotes (resolving `.` and `..`).
+pub(crate) fn folder_name(path: &Path) -> Option<String> {
+    path.canonicalize()
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+}
+
 pub(crate) fn subdirs(dir: &Path) -> Result<Vec<String>> {
     let mut out = Vec::new();
     for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {

@@ -27,20 +27,7 @@ const EXPECTED: &str =
 
 pub fn discover(opts: &Options) -> Result<Discovery> {
     let root = &opts.root;
-    let scenes: Vec<(String, std::path::PathBuf)> = if root.join("color").is_dir() {
-        let name = root
-            .canonicalize()
-            .ok()
-            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-            .unwrap_or_else(|| "scene".into());
-        vec![(name, root.clone())]
-    } else {
-        super::subdirs(root)?
-            .into_iter()
-            .map(|s| (s.clone(), root.join(s)))
-            .filter(|(_, p)| p.join("color").is_dir())
-            .collect()
-    };
+    let scenes = super::scenes(root, |dir| dir.join("color").is_dir())?;
     if scenes.is_empty() {
         return Err(Error::format(root, format!("no ScanNet scene found; {EXPECTED}")));
     }
