@@ -259,12 +259,15 @@ pub fn read_list(path: &Path) -> Result<Vec<ListItem>> {
 /// Image and depth extensions that tree-walking commands pick up.
 pub const PICTURE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "npy", "exr", "pfm", "bmp"];
 
-/// Applies `work(input, output)` to one file, or to every picture file of a
-/// tree, mirroring it under `output`. Existing outputs are skipped unless
-/// `overwrite`. Fatal only when `input` itself cannot be listed.
+/// Applies `work(input, output)` to one file, or to every file of a tree whose
+/// extension is one of `extensions`, mirroring it under `output` (with the
+/// extension replaced by `out_ext` when given). Existing outputs are skipped
+/// unless `--overwrite`. Fatal only when `input` itself cannot be listed.
 pub fn map_tree<F>(
     input: &Path,
     output: &Path,
+    extensions: &[&str],
+    out_ext: Option<&str>,
     flags: &BatchFlags,
     what: &str,
     work: F,
@@ -272,18 +275,28 @@ pub fn map_tree<F>(
 where
     F: Fn(&Path, &Path) -> std::result::Result<(), String> + Sync,
 {
+    let target = |p: std::path::PathBuf| match out_ext {
+        Some(ext) => p.with_extension(ext),
+        None => p,
+    };
     let pairs: Vec<(std::path::PathBuf, std::path::PathBuf)> = if input.is_dir() {
-        let files = crate::io::list_files(input, &PICTURE_EXTENSIONS)?;
+        let files = crate::io::list_files(input, extensions)?;
         if files.is_empty() {
-            return Err(Error::format(input, "no image or depth files in this directory"));
+            return Err(Error::format(
+                input,
+                format!(
+                    "no files with extension {} in this directory",
+                    extensions.join(", ")
+                ),
+            ));
         }
         files
             .into_iter()
-            .map(|rel| (input.join(&rel), output.join(&rel)))
+            .map(|rel| (input.join(&rel), target(output.join(&rel))))
             .collect()
     } else if input.is_file() {
         let out = if output.is_dir() {
-            output.join(input.file_name().unwrap_or_default())
+            target(output.join(input.file_name().unwrap_or_default()))
         } else {
             output.to_path_buf()
         };

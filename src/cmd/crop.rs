@@ -2,7 +2,7 @@
 use crate::cmd::Outcome;
 use anyhow::Result;
 use clap::Args;
-use p3d_tools::batch::{map_tree, BatchFlags};
+use p3d_tools::batch::{map_tree, BatchFlags, PICTURE_EXTENSIONS};
 use p3d_tools::crop::Crop;
 use p3d_tools::io::{read_picture, write_picture, DepthScale, Picture};
 use p3d_tools::resize::{crop_rgb, Intrinsics};
@@ -45,23 +45,31 @@ pub fn run(args: CropArgs) -> Result<Outcome> {
         float: 1.0,
     };
     let first_rect = std::sync::OnceLock::new();
-    let report = map_tree(&args.input, &args.output, &args.batch, "crop", |i, o| {
-        let pic = read_picture(i, scale).map_err(|e| e.to_string())?;
-        let (h, w) = match &pic {
-            Picture::Rgb(img) => (img.height() as usize, img.width() as usize),
-            Picture::Depth(m) => m.shape(),
-        };
-        let rect = args
-            .crop
-            .rect(h, w)
-            .map_err(|e| format!("{}: {e}", i.display()))?;
-        first_rect.get_or_init(|| rect);
-        let out = match &pic {
-            Picture::Rgb(img) => Picture::Rgb(crop_rgb(img, rect).map_err(|e| e.to_string())?),
-            Picture::Depth(m) => Picture::Depth(m.crop(rect).map_err(|e| e.to_string())?),
-        };
-        write_picture(o, &out, scale).map_err(|e| e.to_string())
-    })?;
+    let report = map_tree(
+        &args.input,
+        &args.output,
+        &PICTURE_EXTENSIONS,
+        None,
+        &args.batch,
+        "crop",
+        |i, o| {
+            let pic = read_picture(i, scale).map_err(|e| e.to_string())?;
+            let (h, w) = match &pic {
+                Picture::Rgb(img) => (img.height() as usize, img.width() as usize),
+                Picture::Depth(m) => m.shape(),
+            };
+            let rect = args
+                .crop
+                .rect(h, w)
+                .map_err(|e| format!("{}: {e}", i.display()))?;
+            first_rect.get_or_init(|| rect);
+            let out = match &pic {
+                Picture::Rgb(img) => Picture::Rgb(crop_rgb(img, rect).map_err(|e| e.to_string())?),
+                Picture::Depth(m) => Picture::Depth(m.crop(rect).map_err(|e| e.to_string())?),
+            };
+            write_picture(o, &out, scale).map_err(|e| e.to_string())
+        },
+    )?;
     if let (Some(k), Some(rect)) = (args.intrinsics, first_rect.get()) {
         let c = k.cropped(*rect);
         println!("{},{},{},{}", c.fx, c.fy, c.cx, c.cy);

@@ -2,7 +2,7 @@
 use crate::cmd::Outcome;
 use anyhow::Result;
 use clap::Args;
-use p3d_tools::batch::{map_tree, BatchFlags};
+use p3d_tools::batch::{map_tree, BatchFlags, PICTURE_EXTENSIONS};
 use p3d_tools::io::{read_picture, write_picture, DepthScale, Picture};
 use p3d_tools::resize::{parse_size, resize_depth, resize_rgb, Intrinsics, RgbFilter};
 use std::path::PathBuf;
@@ -54,20 +54,28 @@ pub fn run(args: ResizeArgs) -> Result<Outcome> {
     };
     let (w, h) = args.to;
     let first_size = std::sync::OnceLock::new();
-    let report = map_tree(&args.input, &args.output, &args.batch, "resize", |i, o| {
-        let pic = read_picture(i, scale).map_err(|e| e.to_string())?;
-        let out = match &pic {
-            Picture::Rgb(img) => {
-                first_size.get_or_init(|| (img.width() as usize, img.height() as usize));
-                Picture::Rgb(resize_rgb(img, w, h, args.rgb_filter))
-            }
-            Picture::Depth(map) => {
-                first_size.get_or_init(|| (map.width(), map.height()));
-                Picture::Depth(resize_depth(map, w, h))
-            }
-        };
-        write_picture(o, &out, scale).map_err(|e| e.to_string())
-    })?;
+    let report = map_tree(
+        &args.input,
+        &args.output,
+        &PICTURE_EXTENSIONS,
+        None,
+        &args.batch,
+        "resize",
+        |i, o| {
+            let pic = read_picture(i, scale).map_err(|e| e.to_string())?;
+            let out = match &pic {
+                Picture::Rgb(img) => {
+                    first_size.get_or_init(|| (img.width() as usize, img.height() as usize));
+                    Picture::Rgb(resize_rgb(img, w, h, args.rgb_filter))
+                }
+                Picture::Depth(map) => {
+                    first_size.get_or_init(|| (map.width(), map.height()));
+                    Picture::Depth(resize_depth(map, w, h))
+                }
+            };
+            write_picture(o, &out, scale).map_err(|e| e.to_string())
+        },
+    )?;
     if let Some(k) = args.intrinsics {
         if let Some(&(sw, sh)) = args.src_size.as_ref().or(first_size.get()) {
             let s = k.scaled(w as f64 / sw as f64, h as f64 / sh as f64);

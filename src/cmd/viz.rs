@@ -5,7 +5,7 @@ use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use image::Rgb;
-use p3d_tools::batch::{self, BatchFlags, BatchReport, Done, PICTURE_EXTENSIONS};
+use p3d_tools::batch::{self, map_tree, BatchFlags, BatchReport, Done, PICTURE_EXTENSIONS};
 use p3d_tools::io::{list_files, read_depth, read_rgb, DepthScale};
 use p3d_tools::pairs::{last_digits, DEPTH_EXTENSIONS};
 use p3d_tools::viz::{
@@ -257,33 +257,16 @@ fn run_depth(a: DepthArgs) -> Result<Outcome> {
         );
         return Ok(Outcome::Success);
     }
-    if !a.input.is_dir() {
-        bail!("{}: no such file or directory", a.input.display());
-    }
-    let files = list_files(&a.input, &DEPTH_EXTENSIONS)?;
-    if files.is_empty() {
-        bail!(
-            "{}: no depth files (.png, .npy, .exr, .pfm) in this directory",
-            a.input.display()
-        );
-    }
-    let jobs: Vec<(PathBuf, PathBuf)> = files
-        .iter()
-        .map(|rel| (a.input.join(rel), a.output.join(rel).with_extension("png")))
-        .collect();
-    let jobs = a.batch.prepare(jobs);
-    let report = batch::run(
-        &jobs,
-        |(i, _)| i.display().to_string(),
+    // A tree, mirrored with every file becoming a .png.
+    let report = map_tree(
+        &a.input,
+        &a.output,
+        &DEPTH_EXTENSIONS,
+        Some("png"),
+        &a.batch,
         "viz depth",
-        a.batch.quiet,
-        |(i, o)| {
-            if o.exists() && !a.batch.overwrite {
-                return Ok(Done::Skipped);
-            }
-            one(i, o).map(|_| Done::Written)
-        },
-    );
+        |i, o| one(i, o).map(|_| ()),
+    )?;
     Ok(outcome(&report, "viz depth"))
 }
 
