@@ -139,9 +139,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
         bail!("nothing to evaluate: no (ground truth, prediction) pairs were found");
     }
 
-    if let Some(n) = args.jobs {
-        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().ok();
-    }
+    p3d_tools::batch::set_threads(args.jobs);
     let bar = p3d_tools::progress::bar(pairing.pairs.len(), "eval", args.quiet);
     // Each pair is decoded once and scored under every requested protocol.
     let outcomes: Vec<(&Pair, Result<Vec<_>, String>)> = pairing

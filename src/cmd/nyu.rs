@@ -1,6 +1,6 @@
 //! `p3d-tools nyu`: the official NYU Depth v2 labeled set.
 use crate::cmd::Outcome;
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use p3d_tools::nyu::{
     extract, official_split, write_list, DepthKind, ExtractStamp, FrameStatus, LabeledSet, Numbering, Split,
@@ -154,15 +154,9 @@ fn run_extract(a: ExtractArgs) -> Result<Outcome> {
     .check_or_write(&a.out)
     .map_err(plain)?;
 
-    let mut pool = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = a.jobs {
-        pool = pool.num_threads(j);
-    }
-    let pool = pool.build().context("cannot start the worker threads")?;
+    p3d_tools::batch::set_threads(a.jobs);
     let bar = p3d_tools::progress::bar(frames.len(), "extract", a.quiet);
-    let results = pool
-        .install(|| extract(&set, &a.out, &frames, a.depths, a.numbering, &|| bar.inc(1)))
-        .map_err(plain)?;
+    let results = extract(&set, &a.out, &frames, a.depths, a.numbering, &|| bar.inc(1)).map_err(plain)?;
     bar.finish_and_clear();
 
     let mut written = 0;
