@@ -62,6 +62,42 @@ impl Crop {
     }
 }
 
+impl Crop {
+    /// The crop window as the reference evaluation code computes it on any
+    /// image size. Quirk: every code base writes the NYU crop as
+    /// `eval_mask[45:471, 41:601] = 1`, and numpy slicing clamps those bounds
+    /// to the image, so on a frame other than 480x640 (ZoeDepth's DIODE and
+    /// SUN RGB-D configs) the crop is the clamped window, not an error.
+    /// Returns the rect and whether the crop met a size it was not made for.
+    pub fn eval_rect(self, height: usize, width: usize) -> Result<(Rect, bool)> {
+        let slice = |top: usize, bottom: usize, left: usize, right: usize| {
+            let (b, r) = (bottom.min(height), right.min(width));
+            Rect {
+                top: top.min(b),
+                bottom: b,
+                left: left.min(r),
+                right: r,
+            }
+        };
+        let off_size = (height, width) != (480, 640);
+        Ok(match self {
+            Crop::EigenNyu => (slice(45, 471, 41, 601), off_size),
+            Crop::EigenNyuToolbox => (slice(44, 471, 40, 601), off_size),
+            _ => (self.rect(height, width)?, false),
+        })
+    }
+
+    /// The size of a fixed window (kb 352x1216, the NYU Eigen crop 426x560).
+    pub fn window_size(self) -> Option<(usize, usize)> {
+        match self {
+            Crop::Kb => Some((KB_HEIGHT, KB_WIDTH)),
+            Crop::EigenNyu => Some((426, 560)),
+            Crop::EigenNyuToolbox => Some((427, 561)),
+            _ => None,
+        }
+    }
+}
+
 fn fixed(height: usize, width: usize, top: usize, bottom: usize, left: usize, right: usize) -> Result<Rect> {
     if height < bottom || width < right {
         return Err(Error::Invalid(format!(
@@ -113,6 +149,20 @@ mod tests {
         assert_eq!(Crop::EigenNyu.rect(480, 640).unwrap().height(), 426);
         assert_eq!(Crop::EigenNyu.rect(480, 640).unwrap().width(), 560);
         assert!(Crop::EigenNyu.rect(426, 560).is_err());
+        // The evaluation crop clamps like numpy slicing.
+        assert_eq!(
+            Crop::EigenNyu.eval_rect(480, 640).unwrap(),
+            (r(45, 471, 41, 601), false)
+        );
+        assert_eq!(
+            Crop::EigenNyu.eval_rect(768, 1024).unwrap(),
+            (r(45, 471, 41, 601), true)
+        );
+        assert_eq!(
+            Crop::EigenNyu.eval_rect(426, 560).unwrap(),
+            (r(45, 426, 41, 560), true)
+        );
+        assert_eq!(Crop::EigenNyu.eval_rect(40, 30).unwrap().0.height(), 0);
     }
 
     #[test]

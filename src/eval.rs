@@ -1,17 +1,20 @@
 //! Scoring one (ground truth, prediction) pair under an `EvalConfig`.
 //!
 //! The whole protocol in one place, in the order the reference code runs it:
-//! 1. match frames (same size, or a 352x1216 KITTI-benchmark prediction that
-//!    is pasted into the full frame or meets a kb-cropped ground truth);
-//! 2. valid = min < gt < max, inside the crop (and the pasted window);
+//! 1. match frames: cut the ground truth to the protocol's window (kb window,
+//!    P3Depth's NYU loader crop), paste a 352x1216 KITTI prediction (BTS), or
+//!    resize a prediction of another size the way the code base does;
+//! 2. valid = gt_min < gt < gt_max, inside the crop (and the pasted window);
 //! 3. clip the prediction (protocols that clip first);
-//! 4. scale per image (none / median / mean / least squares);
+//! 4. scale per image (none / median / mean / least squares, in depth or in
+//!    disparity);
 //! 5. clip again (protocols that clip after scaling);
 //! 6. metrics on the valid pixels.
-use crate::crop::{kb_window, KB_HEIGHT, KB_WIDTH};
+use crate::crop::{KB_HEIGHT, KB_WIDTH};
 use crate::depth::{DepthMap, Rect};
 use crate::metrics::{Metrics, Precision};
-use crate::protocol::{Dataset, EvalConfig, KbHandling};
+use crate::protocol::{EvalConfig, GtWindow, ResizeRule};
+use crate::resize::{resize_bilinear_align_corners, resize_bilinear_cv2};
 use crate::scaling::Scaling;
 use serde::Serialize;
 use std::borrow::Cow;
@@ -20,6 +23,13 @@ use std::borrow::Cow;
 pub struct ImageScore {
     pub valid_pixels: usize,
     pub metrics: Metrics,
+    /// The prediction's size when the protocol resized it (worth a note: it is
+    /// rarely what the user meant).
+    #[serde(skip)]
+    pub resized_from: Option<(usize, usize)>,
+    /// The crop was applied to a size it was not made for (numpy-clamped).
+    #[serde(skip)]
+    pub crop_off_size: bool,
 }
 
 /// Why one image could not be scored (the image is reported, not averaged).
@@ -30,56 +40,91 @@ struct Frame<'a> {
     gt: Cow<'a, DepthMap>,
     pred: Cow<'a, DepthMap>,
     window: Rect,
+    resized_from: Option<(usize, usize)>,
 }
 
 fn match_frames<'a>(gt: &'a DepthMap, pred: &'a DepthMap, cfg: &EvalConfig) -> Result<Frame<'a>, ScoreError> {
-    let kb_size = (KB_HEIGHT, KB_WIDTH);
     let err = |e: crate::Error| e.to_string();
-    if gt.shape() == pred.shape() {
-        let (h, w) = gt.shape();
-        // ZoeDepth-style protocols evaluate KITTI on the kb window; a
-        // full-size prediction is cut to it together with the ground truth.
-        if cfg.dataset == Dataset::Kitti && cfg.protocol.kb == KbHandling::CropGt && gt.shape() != kb_size {
-            let kb = kb_window(h, w).map_err(err)?;
-            let (g, p) = (gt.crop(kb).map_err(err)?, pred.crop(kb).map_err(err)?);
-            return Ok(Frame {
-                gt: Cow::Owned(g),
-                pred: Cow::Owned(p),
-                window: Rect::full(KB_HEIGHT, KB_WIDTH),
-            });
+    let full = gt.shape();
+    // 1. The data loader's window: the ground truth is cut to it first (unless
+    //    it already has the window's size).
+    let cut = match cfg.window {
+        GtWindow::Cut(window) if window.window_size() != Some(full) => {
+            Some(window.rect(full.0, full.1).map_err(err)?)
         }
-        return Ok(Frame {
-            gt: Cow::Borrowed(gt),
-            pred: Cow::Borrowed(pred),
-            window: Rect::full(h, w),
-        });
-    }
+        _ => None,
+    };
+    let gt = match cut {
+        Some(rect) => Cow::Owned(gt.crop(rect).map_err(err)?),
+        None => Cow::Borrowed(gt),
+    };
     let (h, w) = gt.shape();
-    if pred.shape() == kb_size && h >= KB_HEIGHT && w >= KB_WIDTH {
-        let kb = kb_window(h, w).map_err(err)?;
-        return Ok(match cfg.protocol.kb {
-            KbHandling::Paste => Frame {
-                gt: Cow::Borrowed(gt),
-                pred: Cow::Owned(pred.paste_into(h, w, kb.top, kb.left).map_err(err)?),
-                // Pixels outside the pasted window have no prediction; with
-                // the standard crops they lie outside the crop anyway.
-                window: kb,
-            },
-            KbHandling::CropGt => Frame {
-                gt: Cow::Owned(gt.crop(kb).map_err(err)?),
-                pred: Cow::Borrowed(pred),
-                window: Rect::full(KB_HEIGHT, KB_WIDTH),
-            },
-        });
+    let full_window = Rect::full(h, w);
+    let on_gt = |pred, window, resized_from| Frame {
+        gt,
+        pred,
+        window,
+        resized_from,
+    };
+    if pred.shape() == (h, w) {
+        return Ok(on_gt(Cow::Borrowed(pred), full_window, None));
     }
-    Err(format!(
-        "size mismatch: ground truth is {}x{}, prediction is {}x{}; no protocol explains this \
-         (only a 352x1216 KITTI-benchmark prediction may differ from its ground truth)",
-        h,
-        w,
-        pred.height(),
-        pred.width()
-    ))
+    // A full-size prediction is cut with the ground truth (where the code base
+    // has no resize rule that would claim it).
+    if let (Some(rect), ResizeRule::Refuse) = (cut, cfg.protocol.resize) {
+        if pred.shape() == full {
+            return Ok(on_gt(
+                Cow::Owned(pred.crop(rect).map_err(err)?),
+                full_window,
+                None,
+            ));
+        }
+    }
+    // 2. BTS: a kb prediction goes into a zero canvas at the kb window.
+    if cfg.window == GtWindow::KbPaste
+        && pred.shape() == (KB_HEIGHT, KB_WIDTH)
+        && h >= KB_HEIGHT
+        && w >= KB_WIDTH
+    {
+        let kb = crate::crop::kb_window(h, w).map_err(err)?;
+        // Pixels outside the pasted window have no prediction; with the
+        // standard crops they lie outside the crop anyway.
+        let pasted = pred.paste_into(h, w, kb.top, kb.left).map_err(err)?;
+        return Ok(on_gt(Cow::Owned(pasted), kb, None));
+    }
+    // 3. The code base's own resize, or a refusal.
+    let from = Some(pred.shape());
+    match cfg.protocol.resize {
+        ResizeRule::BilinearAlignCorners => Ok(on_gt(
+            Cow::Owned(resize_bilinear_align_corners(pred, w, h)),
+            full_window,
+            from,
+        )),
+        ResizeRule::Disparity => {
+            let inverse = |m: &DepthMap| {
+                DepthMap::new(m.width(), m.height(), m.data().iter().map(|d| 1.0 / d).collect())
+            };
+            let disparity = resize_bilinear_cv2(&inverse(pred).map_err(err)?, w, h);
+            Ok(on_gt(
+                Cow::Owned(inverse(&disparity).map_err(err)?),
+                full_window,
+                from,
+            ))
+        }
+        ResizeRule::Refuse => Err(format!(
+            "size mismatch: ground truth is {h}x{w}{}, prediction is {}x{}; the {} protocol's code \
+             base does not resize (zoedepth and monodepth2 do; BTS pastes a 352x1216 KITTI \
+             prediction)",
+            if cut.is_some() {
+                format!(" after the {} window", cfg.window.name())
+            } else {
+                String::new()
+            },
+            pred.height(),
+            pred.width(),
+            cfg.protocol.name
+        )),
+    }
 }
 
 /// Scores one pair. Errors are per-image reasons, meant for the failure list.
@@ -87,15 +132,13 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
     let p = &cfg.protocol;
     let frame = match_frames(gt, pred, cfg)?;
     let (h, w) = frame.gt.shape();
-    let crop = cfg
-        .crop
-        .rect(h, w)
-        .map_err(|e| e.to_string())?
-        .intersect(&frame.window);
+    let (crop, crop_off_size) = cfg.crop.eval_rect(h, w).map_err(|e| e.to_string())?;
+    let crop = crop.intersect(&frame.window);
 
     // Masks and clips compare in f32, as the reference's float32 arrays do
     // (so a gt of exactly the cap, e.g. 10 m, is excluded in every protocol).
     let (min, max) = (cfg.min_depth as f32, cfg.max_depth as f32);
+    let (gt_min, gt_max) = (cfg.gt_min as f32, cfg.gt_max as f32);
     let mut g = Vec::with_capacity(crop.height() * crop.width());
     let mut pr = Vec::with_capacity(g.capacity());
     let mut nan = 0usize;
@@ -103,7 +146,7 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         let (grow, prow) = (frame.gt.row(r), frame.pred.row(r));
         for c in crop.left..crop.right {
             let gv = grow[c];
-            if !(gv > min && gv < max) {
+            if !(gv > gt_min && gv < gt_max) {
                 continue;
             }
             let mut pv = prow[c];
@@ -124,8 +167,8 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
     if g.is_empty() {
         return Err(format!(
             "no valid pixels: no ground truth in ({}, {}) m inside the {} crop ({crop})",
-            cfg.min_depth,
-            cfg.max_depth,
+            cfg.gt_min,
+            cfg.gt_max,
             cfg.crop.name()
         ));
     }
@@ -140,13 +183,27 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
     // Scaling fits in f64 on the f32 values; the f64 copies also serve the
     // float64 protocols' arithmetic, and the identity needs none.
     let widen = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
-    let wide = (p.scaling != Scaling::None || p.precision == Precision::F64).then(|| (widen(&g), widen(&pr)));
-    let (scale, shift) = match (&wide, p.scaling) {
+    let disparity = p.scaling == Scaling::LstsqDisparity;
+    let wide = (p.precision == Precision::F64
+        || !matches!(p.scaling, Scaling::None | Scaling::LstsqDisparity))
+    .then(|| (widen(&g), widen(&pr)));
+    let fit = match (&wide, p.scaling) {
         (_, Scaling::None) => Some((1.0, 0.0)),
+        // Marigold's least_square_disparity: gt disparity = 1/gt (float32)
+        // where gt > 0, fitted over the valid pixels where pred > 0 too.
+        (_, Scaling::LstsqDisparity) => {
+            let (gd, pd): (Vec<f64>, Vec<f64>) = g
+                .iter()
+                .zip(&pr)
+                .filter(|(gv, pv)| **gv > 0.0 && **pv > 0.0)
+                .map(|(gv, pv)| ((1.0 / gv) as f64, *pv as f64))
+                .unzip();
+            p.scaling.fit(&gd, &pd)
+        }
         (Some((g64, p64)), s) => s.fit(g64, p64),
-        (None, _) => unreachable!("widened whenever scaling is on"),
-    }
-    .ok_or_else(|| {
+        (None, _) => unreachable!("widened whenever depth scaling is on"),
+    };
+    let (scale, shift) = fit.ok_or_else(|| {
         format!(
             "{} scaling is undefined for this image (zero, constant or non-finite prediction)",
             p.scaling.name()
@@ -162,11 +219,18 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
     let metrics = match p.precision {
         // float32 arrays: scale, clip and floor in f32, as numpy/torch do.
         Precision::F32 => {
-            let identity = (scale, shift) == (1.0, 0.0) && !p.clip_after_scaling && p.final_floor.is_none();
+            let identity = (scale, shift) == (1.0, 0.0)
+                && !disparity
+                && !p.clip_after_scaling
+                && p.final_floor.is_none();
             if !identity {
                 let (s, t) = (scale as f32, shift as f32);
                 for v in pr.iter_mut() {
                     let mut x = *v * s + t;
+                    if disparity {
+                        // Clip the aligned disparity (no zero disparity), then depth.
+                        x = 1.0 / x.max(1e-3);
+                    }
                     if p.clip_after_scaling {
                         x = clip(x, min, max);
                     }
@@ -185,6 +249,9 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
             let (g64, mut p64) = wide.expect("widened for float64");
             for x in p64.iter_mut() {
                 *x = *x * scale + shift;
+                if disparity {
+                    *x = 1.0 / x.max(1e-3);
+                }
                 if p.clip_after_scaling {
                     *x = x.clamp(cfg.min_depth, cfg.max_depth);
                 }
@@ -205,6 +272,8 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         } else {
             metrics
         },
+        resized_from: frame.resized_from,
+        crop_off_size,
     })
 }
 

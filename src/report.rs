@@ -51,10 +51,18 @@ impl ProtocolResult {
             "reference": c.protocol.reference,
             "dataset": c.dataset.name(),
             "split": c.split.name(),
-            "min_depth": c.min_depth,
+            // min_depth: valid ground truth exceeds it; max_depth: the cap;
+            // gt_cap: valid ground truth is below it (null: no cap); pred_clip:
+            // the range the prediction is clipped to where the protocol clips.
+            "min_depth": c.gt_min,
             "max_depth": finite_or_null(c.max_depth),
+            "gt_cap": finite_or_null(c.gt_max),
+            "pred_clip": [c.min_depth, finite_or_null(c.max_depth)],
             "scale": c.protocol.scaling.name(),
             "crop": c.crop.name(),
+            "gt_window": c.window.name(),
+            "resize": c.protocol.resize,
+            "defaults_from": c.source,
             "images": self.images.len(),
             "valid_pixels": self.valid_pixels(),
             "metrics": self.mean(),
@@ -98,7 +106,7 @@ pub fn table(results: &[ProtocolResult]) -> String {
             c.protocol.name.to_string(),
             c.protocol.scaling.name().to_string(),
             c.crop.name().to_string(),
-            format!("{}-{}", c.min_depth, c.max_depth),
+            caps(c),
             r.images.len().to_string(),
             r.valid_pixels().to_string(),
         ];
@@ -109,6 +117,15 @@ pub fn table(results: &[ProtocolResult]) -> String {
         rows.push(row);
     }
     align(&rows)
+}
+
+/// The caps for the table: `1e-3-80`, plus the ground-truth range where it differs.
+fn caps(c: &crate::protocol::EvalConfig) -> String {
+    let mut s = format!("{}-{}", c.min_depth, c.max_depth);
+    if (c.gt_min, c.gt_max) != (c.min_depth, c.max_depth) {
+        s += &format!(" (gt {}-{})", c.gt_min, c.gt_max);
+    }
+    s
 }
 
 fn align(rows: &[Vec<String>]) -> String {

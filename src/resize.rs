@@ -192,6 +192,67 @@ pub fn crop_rgb(img: &RgbImage, rect: Rect) -> Result<RgbImage> {
     .to_image())
 }
 
+/// One axis of a bilinear resize: for each output index the two source
+/// indices and their weights.
+fn linear_taps(src: usize, dst: usize, align_corners: bool) -> Vec<(usize, usize, f32, f32)> {
+    (0..dst)
+        .map(|d| {
+            let (i0, frac) = if align_corners {
+                // torch F.interpolate(align_corners=True): src = d * (in-1)/(out-1), in float.
+                let scale = if dst > 1 {
+                    (src - 1) as f32 / (dst - 1) as f32
+                } else {
+                    0.0
+                };
+                let x = scale * d as f32;
+                let i0 = (x as usize).min(src - 1);
+                (i0, x - i0 as f32)
+            } else {
+                // cv2.resize INTER_LINEAR: src = (d + 0.5) * in/out - 0.5, clamped to the edges.
+                let x = ((d as f64 + 0.5) * (src as f64 / dst as f64) - 0.5) as f32;
+                let i0 = x.floor();
+                if i0 < 0.0 {
+                    (0, 0.0)
+                } else if i0 as usize >= src - 1 {
+                    (src - 1, 0.0)
+                } else {
+                    (i0 as usize, x - i0)
+                }
+            };
+            let i1 = (i0 + 1).min(src - 1);
+            (i0, i1, 1.0 - frac, frac)
+        })
+        .collect()
+}
+
+fn bilinear_depth(map: &DepthMap, width: usize, height: usize, align_corners: bool) -> DepthMap {
+    let xs = linear_taps(map.width(), width, align_corners);
+    let ys = linear_taps(map.height(), height, align_corners);
+    let mut data = Vec::with_capacity(width * height);
+    for &(y0, y1, wy0, wy1) in &ys {
+        let (r0, r1) = (map.row(y0), map.row(y1));
+        data.extend(xs.iter().map(|&(x0, x1, wx0, wx1)| {
+            let top = r0[x0] * wx0 + r0[x1] * wx1;
+            let bottom = r1[x0] * wx0 + r1[x1] * wx1;
+            top * wy0 + bottom * wy1
+        }));
+    }
+    DepthMap::new(width, height, data).expect("sizes agree")
+}
+
+/// `torch.nn.functional.interpolate(mode="bilinear", align_corners=True)` of
+/// a float32 map (what ZoeDepth's `compute_metrics` does to a prediction whose
+/// size differs from the ground truth). Holes are blended like any value.
+pub fn resize_bilinear_align_corners(map: &DepthMap, width: usize, height: usize) -> DepthMap {
+    bilinear_depth(map, width, height, true)
+}
+
+/// `cv2.resize(x, (width, height))` with the default INTER_LINEAR on a float32
+/// map: half-pixel centres, edges clamped (monodepth2 resizes its disparities so).
+pub fn resize_bilinear_cv2(map: &DepthMap, width: usize, height: usize) -> DepthMap {
+    bilinear_depth(map, width, height, false)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -234,5 +295,22 @@ mod tests {
         assert!("1,2,3".parse::<Intrinsics>().is_err());
         assert_eq!(parse_size("640x480"), Ok((640, 480)));
         assert!(parse_size("640").is_err());
+    }
+
+    #[test]
+    fn bilinear_depth_resizes_follow_torch_and_opencv() {
+        // torch: interpolate([[0, 4], [8, 12]], (3, 3), bilinear, align_corners=True).
+        let m = DepthMap::new(2, 2, vec![0.0, 4.0, 8.0, 12.0]).unwrap();
+        let t = resize_bilinear_align_corners(&m, 3, 3);
+        assert_eq!(t.data(), &[0.0, 2.0, 4.0, 4.0, 6.0, 8.0, 8.0, 10.0, 12.0]);
+        // cv2.resize(np.float32([[0, 4]]), (4, 1)) == [[0, 1, 3, 4]].
+        let row = DepthMap::new(2, 1, vec![0.0, 4.0]).unwrap();
+        assert_eq!(resize_bilinear_cv2(&row, 4, 1).data(), &[0.0, 1.0, 3.0, 4.0]);
+        // cv2 downscale 4 -> 2 samples at 0.5 and 2.5.
+        let row = DepthMap::new(4, 1, vec![0.0, 2.0, 4.0, 6.0]).unwrap();
+        assert_eq!(resize_bilinear_cv2(&row, 2, 1).data(), &[1.0, 5.0]);
+        // Same size: identity for both.
+        assert_eq!(resize_bilinear_cv2(&m, 2, 2), m);
+        assert_eq!(resize_bilinear_align_corners(&m, 2, 2), m);
     }
 }

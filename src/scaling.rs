@@ -12,6 +12,10 @@ pub enum Scaling {
     Mean,
     /// Least-squares scale and shift: argmin_{s,t} sum (s*pred + t - gt)^2.
     Lstsq,
+    /// The prediction is a disparity (MiDaS, DPT, Depth Anything): least-squares
+    /// scale and shift to 1/gt, clip >= 1e-3, then depth = 1/x (Marigold's
+    /// `least_square_disparity`).
+    LstsqDisparity,
 }
 
 impl Scaling {
@@ -21,17 +25,19 @@ impl Scaling {
             Scaling::Median => "median",
             Scaling::Mean => "mean",
             Scaling::Lstsq => "lstsq",
+            Scaling::LstsqDisparity => "lstsq-disparity",
         }
     }
 
-    /// The affine map (scale, shift) this scaling fits on the valid pixels.
-    /// `None` is returned when the fit is undefined (e.g. a zero median).
+    /// The affine map (scale, shift) this scaling fits on the valid pixels
+    /// (for `LstsqDisparity`, the caller passes disparities). `None` is
+    /// returned when the fit is undefined (e.g. a zero median).
     pub fn fit(self, gt: &[f64], pred: &[f64]) -> Option<(f64, f64)> {
         let (scale, shift) = match self {
             Scaling::None => (1.0, 0.0),
             Scaling::Median => (median(gt)? / median(pred)?, 0.0),
             Scaling::Mean => (mean(gt)? / mean(pred)?, 0.0),
-            Scaling::Lstsq => lstsq(gt, pred)?,
+            Scaling::Lstsq | Scaling::LstsqDisparity => lstsq(gt, pred)?,
         };
         (scale.is_finite() && shift.is_finite()).then_some((scale, shift))
     }

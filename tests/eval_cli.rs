@@ -349,3 +349,127 @@ fn outputs_are_complete_files() {
         .collect();
     assert!(leftovers.is_empty());
 }
+
+#[test]
+fn a_resized_prediction_is_said_on_stderr() {
+    let dir = good_dataset(1);
+    let small = DepthMap::new(320, 240, vec![2.0; 320 * 240]).unwrap();
+    write(&dir.path().join("pred/rgb_00000.png"), &small);
+    let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+    let o = run(&[
+        "eval",
+        "--dataset",
+        "nyu",
+        "--protocol",
+        "zoedepth",
+        "--json",
+        "-",
+        "--gt",
+        p(&gt),
+        "--pred",
+        p(&pred),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("note [zoedepth]: 1 prediction(s)")
+            && err.contains("align_corners=True")
+            && err.contains("240x320"),
+        "{err}"
+    );
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["images"], 1);
+}
+
+#[test]
+fn a_dataset_without_a_config_is_refused_with_what_to_pass() {
+    let dir = good_dataset(1);
+    let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+    let base = ["eval", "--quiet", "--gt", p(&gt), "--pred", p(&pred), "--dataset"];
+    let mut a = base.to_vec();
+    a.extend(["scannet", "--protocol", "bts"]);
+    let o = run(&a);
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    assert!(
+        err.contains("no configuration for scannet") && err.contains("--crop, --min-depth"),
+        "{err}"
+    );
+    // With the three flags the preset's arithmetic runs.
+    a.extend([
+        "--crop",
+        "none",
+        "--min-depth",
+        "1e-3",
+        "--max-depth",
+        "10",
+        "--json",
+        "-",
+    ]);
+    let o = run(&a);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // --protocol all runs the presets that have a config and names the rest.
+    let mut a = base.to_vec();
+    a.retain(|s| *s != "--quiet");
+    a.extend(["scannet", "--protocol", "all", "--json", "-"]);
+    let o = run(&a);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let names: Vec<_> = j["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["protocol"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(names, ["p3depth", "marigold", "marigold-disparity"]);
+    assert!(
+        stderr(&o).contains("skips p3depth-code, bts, zoedepth, monodepth2, monodepth2-benchmark"),
+        "{}",
+        stderr(&o)
+    );
+    // The generic dataset has no code-base configuration at all.
+    let mut a = base.to_vec();
+    a.extend(["generic", "--protocol", "all"]);
+    assert_eq!(run(&a).status.code(), Some(2));
+}
+
+#[test]
+fn ground_truth_range_flags_are_independent_of_the_clip() {
+    // gt 1..5 m; with --gt-max 3 only the ramp's lower part is valid, while
+    // the prediction clip stays at 10 m.
+    let dir = good_dataset(1);
+    let all = eval_dirs(dir.path(), &[], 0);
+    let capped = eval_dirs(dir.path(), &["--gt-max", "3"], 0);
+    assert!(capped["valid_pixels"].as_u64() < all["valid_pixels"].as_u64());
+    assert_eq!(capped["gt_cap"], 3.0);
+    assert_eq!(capped["pred_clip"], serde_json::json!([0.001, 10.0]));
+    let open = eval_dirs(dir.path(), &["--gt-max", "inf", "--gt-min", "0"], 0);
+    assert!(open["gt_cap"].is_null());
+    assert_eq!(open["min_depth"], 0.0);
+}
+
+#[test]
+fn help_says_where_each_default_comes_from() {
+    let o = run(&["eval", "--help"]);
+    // clap wraps the text to the terminal width.
+    let out = stdout(&o).split_whitespace().collect::<Vec<_>>().join(" ");
+    for needle in [
+        "--max_depth_eval 80 --do_kb_crop --garg_crop",
+        "eigen_benchmark",
+        "data_eth3d.yaml",
+        "diode_indoor",
+        "NYU_dataset.py",
+    ] {
+        assert!(out.contains(needle), "{needle} missing from eval --help");
+    }
+}
+
+#[test]
+fn the_readme_matrix_is_the_code() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let matrix = p3d_tools::protocol::matrix_markdown();
+    assert!(
+        readme.contains(&matrix),
+        "README's preset x dataset matrix differs from the code:\n{matrix}"
+    );
+}

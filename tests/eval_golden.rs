@@ -16,34 +16,55 @@ fn expected() -> serde_json::Map<String, Value> {
     serde_json::from_str(&text).unwrap()
 }
 
-/// The command line for a golden key: dataset/split from the key, the
-/// prediction folder the golden README names for the protocol.
+/// The command line for a golden key: the dataset from the key, the
+/// prediction folder the golden README names, and no cap or crop flag: the
+/// preset's defaults must reproduce the code base's own command. Only the two
+/// keys whose split is not the preset's default pass `--split`.
 fn args_for(key: &str) -> Vec<String> {
-    let (split_part, protocol) = key.split_once('/').unwrap();
+    let (set, protocol) = key.split_once('/').unwrap();
     let root = fixtures().join("eval");
     let mut args = vec!["eval".to_string(), "--quiet".into(), "--json".into(), "-".into()];
-    let (gt, pred) = match split_part {
-        "nyu" => {
-            args.extend(["--dataset".into(), "nyu".into()]);
-            (root.join("nyu/gt"), root.join("nyu/pred"))
+    let (dataset, gt, pred) = match set {
+        "nyu" | "diode" | "scannet" | "eth3d" => {
+            // The NYU frame stands in for the indoor zero-shot sets.
+            let pred = if protocol == "marigold-disparity" {
+                "nyu/pred_disp"
+            } else {
+                "nyu/pred"
+            };
+            (set, "nyu/gt", pred)
         }
         kitti => {
-            let split = kitti.strip_prefix("kitti-").unwrap();
-            args.extend(["--dataset".into(), "kitti".into(), "--split".into(), split.into()]);
-            let pred = if protocol == "monodepth2" {
+            let pred = if protocol.starts_with("monodepth2") {
                 "kitti/pred_full"
             } else {
                 "kitti/pred_kb"
             };
-            (root.join("kitti/gt"), root.join(pred))
+            // The table: bts, zoedepth, monodepth2 default to Garg on
+            // KITTI; p3depth, p3depth-code and marigold to Eigen.
+            let default_split = match protocol {
+                "bts" | "zoedepth" | "monodepth2" => "garg",
+                "monodepth2-benchmark" => "benchmark",
+                _ => "eigen",
+            };
+            let split = kitti.strip_prefix("kitti-").unwrap();
+            if split != default_split {
+                args.extend(["--split".into(), split.into()]);
+            }
+            ("kitti", "kitti/gt", pred)
         }
     };
-    args.extend(["--protocol".into(), protocol.into()]);
+    args.extend([
+        "--dataset".into(),
+        dataset.into(),
+        "--protocol".into(),
+        protocol.into(),
+    ]);
     args.extend([
         "--gt".into(),
-        gt.display().to_string(),
+        root.join(gt).display().to_string(),
         "--pred".into(),
-        pred.display().to_string(),
+        root.join(pred).display().to_string(),
     ]);
     args
 }
@@ -59,7 +80,10 @@ fn assert_close(what: &str, got: f64, want: f64) {
 #[test]
 fn every_golden_key_matches() {
     let expected = expected();
-    assert!(expected.len() >= 13, "the golden file lists every protocol");
+    assert!(
+        expected.len() >= 18,
+        "the golden file lists every preset x dataset case"
+    );
     for (key, want) in &expected {
         let args = args_for(key);
         let argv: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -69,11 +93,15 @@ fn every_golden_key_matches() {
             want["min_depth"].as_f64(),
             "{key}: default min depth"
         );
-        assert_eq!(
-            got["max_depth"].as_f64(),
-            want["max_depth"].as_f64(),
-            "{key}: default max depth"
-        );
+        // expected.json writes an infinite cap as "inf"; the JSON report as null.
+        let want_max = match &want["max_depth"] {
+            Value::String(s) if s == "inf" => None,
+            v => Some(v.as_f64().unwrap_or_else(|| panic!("{key}: max_depth {v}"))),
+        };
+        assert_eq!(got["max_depth"].as_f64(), want_max, "{key}: default max depth");
+        if let Some(cap) = want.get("gt_cap") {
+            assert_eq!(got["gt_cap"].as_f64(), cap.as_f64(), "{key}: ground-truth cap");
+        }
         assert_eq!(got["images"], 1, "{key}");
         for m in METRICS {
             assert_close(
@@ -140,6 +168,7 @@ fn protocol_all_equals_the_single_runs() {
         0,
     );
     let results = all["results"].as_array().unwrap();
+    // NYU: every preset but the two KITTI-only monodepth2 ones.
     assert_eq!(results.len(), 6);
     for r in results {
         let name = r["protocol"].as_str().unwrap();

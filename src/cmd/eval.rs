@@ -7,21 +7,24 @@ use p3d_tools::crop::Crop;
 use p3d_tools::eval::score;
 use p3d_tools::io::{read_depth, DepthScale};
 use p3d_tools::pairs::{pair_directories, pair_from_list, Pair, Pairing};
-use p3d_tools::protocol::{protocol, Dataset, EvalConfig, Overrides, Split, PROTOCOLS};
+use p3d_tools::protocol::{presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split};
 use p3d_tools::report::{self, Failure, ProtocolResult};
 use p3d_tools::scaling::Scaling;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
-const AFTER_HELP: &str = "\
+const EXAMPLES: &str = "\
 Examples:
   # NYU Depth v2, Eigen crop, 10 m cap, the P3Depth paper's protocol (median scaling):
   p3d-tools eval --dataset nyu --gt nyu/test --pred out/nyu
   # The same files under every published protocol, side by side:
   p3d-tools eval --dataset nyu --gt nyu/test --pred out/nyu --protocol all
-  # KITTI Eigen test, Garg crop, 50 m cap; 352x1216 predictions are pasted or
-  # the ground truth is kb-cropped, as the protocol does:
-  p3d-tools eval --dataset kitti --split garg --protocol bts --gt kitti/gt --pred out/kitti
+  # KITTI as BTS's README runs it (Garg crop, kb paste, 1e-3..80 m), with no flags:
+  p3d-tools eval --dataset kitti --protocol bts --gt kitti/gt --pred out/kitti
+  # monodepth2's eigen_benchmark split (annotated PNG ground truth, gt > 0, no crop):
+  p3d-tools eval --dataset kitti --protocol monodepth2-benchmark --gt kitti/gt --pred out/md2
+  # An affine-invariant disparity model (MiDaS, DPT, Depth Anything) on ScanNet:
+  p3d-tools eval --dataset scannet --protocol marigold-disparity --gt zs/scannet/depth --pred out/disp
   # A BTS split file, JSON for scripts, one CSV row per image:
   p3d-tools eval --dataset nyu --pairs splits/nyudepthv2_test_files_with_gt.txt \\
       --gt nyu/test --pred out/nyu --json - --per-image scores.csv
@@ -32,11 +35,21 @@ ignored), then by folder and the last run of digits in the file name
 --gt-scale / --pred-scale; NYU 1000, KITTI 256), float .exr/.npy/.pfm in metres.
 
 Exit status: 0 all images scored; 1 results written but some images failed (listed
-at the end and in the JSON under \"failed\"); 2 bad arguments or nothing to score.";
+at the end and in the JSON under \"failed\"); 2 bad arguments or nothing to score.
+
+Defaults: each preset uses its code base's own configuration for the dataset (crop,
+caps, ground-truth window); a dataset the code base has no configuration for is
+refused unless --crop, --min-depth and --max-depth are all given. --protocol all runs
+the presets that have one and names the ones it skipped. Where each default comes from:
+";
+
+fn after_help() -> String {
+    format!("{EXAMPLES}{}", sources_text())
+}
 
 /// Score depth predictions against ground truth.
 #[derive(Args, Debug)]
-#[command(after_help = AFTER_HELP)]
+#[command(after_help = after_help())]
 pub struct EvalArgs {
     /// Ground truth: a depth file or a directory tree (e.g. nyu/test).
     #[arg(long, value_name = "PATH")]
@@ -49,24 +62,36 @@ pub struct EvalArgs {
     /// splits/nyudepthv2_test_files_with_gt.txt.
     #[arg(long, value_name = "FILE")]
     pairs: Option<PathBuf>,
-    /// The dataset: sets the PNG scale and the default crop and caps.
+    /// The dataset: sets the PNG scale and picks the preset's configuration for it.
     #[arg(long, value_enum)]
     dataset: Dataset,
-    /// Crop and cap family: eigen (NYU Eigen crop / KITTI Eigen crop, 80 m),
-    /// garg (KITTI Garg crop, 50 m), none. Default: eigen for nyu and kitti,
-    /// none elsewhere.
+    /// Crop family: eigen (NYU Eigen crop / KITTI Eigen crop), garg (KITTI Garg
+    /// crop; 50 m under p3depth), none. Default: the preset's own for the dataset
+    /// (KITTI: garg for bts, zoedepth, monodepth2; eigen for p3depth, p3depth-code,
+    /// marigold), e.g. --split eigen.
     #[arg(long, value_enum)]
     split: Option<Split>,
     /// Protocol preset (p3depth, p3depth-code, bts, zoedepth, monodepth2,
-    /// marigold) or `all` to compare every preset, e.g. --protocol bts.
+    /// monodepth2-benchmark, marigold, marigold-disparity) or `all` for every
+    /// preset that has a configuration for the dataset, e.g. --protocol bts.
     #[arg(long, default_value = "p3depth", value_name = "NAME")]
     protocol: String,
-    /// Minimum valid depth in metres (overrides the preset), e.g. --min-depth 1e-3.
+    /// Lower cap in metres: the prediction clip and, unless the preset fixes it
+    /// or --gt-min is given, the valid ground-truth bound, e.g. --min-depth 1e-3.
     #[arg(long, value_name = "M")]
     min_depth: Option<f64>,
-    /// Maximum valid depth in metres (overrides the preset), e.g. --max-depth 80.
+    /// Upper cap in metres: the prediction clip and, unless the preset has no
+    /// ground-truth cap or --gt-max is given, the valid ground-truth bound, e.g. --max-depth 80.
     #[arg(long, value_name = "M")]
     max_depth: Option<f64>,
+    /// Valid ground truth must exceed this (metres), independently of the
+    /// prediction clip, e.g. --gt-min 0 (monodepth2's eigen_benchmark: gt > 0).
+    #[arg(long, value_name = "M")]
+    gt_min: Option<f64>,
+    /// Valid ground truth must be below this (metres; `inf` for no cap),
+    /// independently of the prediction clip, e.g. --gt-max inf.
+    #[arg(long, value_name = "M")]
+    gt_max: Option<f64>,
     /// Evaluation crop (overrides the split), e.g. --crop eigen-nyu-toolbox.
     #[arg(long, value_enum)]
     crop: Option<Crop>,
@@ -97,21 +122,38 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: EvalArgs) -> Result<Outcome> {
-    let split = args.split.unwrap_or(args.dataset.default_split());
     let overrides = Overrides {
+        split: args.split,
         min_depth: args.min_depth,
         max_depth: args.max_depth,
+        gt_min: args.gt_min,
+        gt_max: args.gt_max,
         crop: args.crop,
         scaling: args.scale,
     };
     let presets: Vec<_> = if args.protocol == "all" {
-        PROTOCOLS.iter().collect()
+        let (run, skipped) = presets_for(args.dataset, &overrides);
+        if !skipped.is_empty() && !args.quiet {
+            eprintln!(
+                "note: --protocol all skips {} (no configuration for {}; give --crop, --min-depth \
+                 and --max-depth to run them)",
+                skipped.join(", "),
+                args.dataset.name()
+            );
+        }
+        if run.is_empty() {
+            bail!(
+                "no preset has a configuration for dataset {}: pass --crop, --min-depth and --max-depth",
+                args.dataset.name()
+            );
+        }
+        run
     } else {
         vec![protocol(&args.protocol)?]
     };
     let configs = presets
         .into_iter()
-        .map(|p| EvalConfig::resolve(p, args.dataset, split, overrides))
+        .map(|p| EvalConfig::resolve(p, args.dataset, overrides))
         .collect::<p3d_tools::Result<Vec<_>>>()?;
     let png_scale = args.dataset.png_scale();
     let gt_scale = scale_of(args.gt_scale, png_scale);
@@ -182,6 +224,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
         }
     }
 
+    print_notes(&results);
     emit(&args, &results, &failed)?;
     for f in &failed {
         let what = f
@@ -205,6 +248,38 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
             failed.len()
         );
         Ok(Outcome::SomeFailed)
+    }
+}
+
+/// Says on stderr where a protocol resized predictions or met a crop on a
+/// size it was not made for: both are the code base's behaviour, and rarely
+/// what the user meant.
+fn print_notes(results: &[ProtocolResult]) {
+    for r in results {
+        let c = &r.config;
+        let resized: Vec<_> = r
+            .images
+            .iter()
+            .filter_map(|(id, s)| s.resized_from.map(|f| (id, f)))
+            .collect();
+        if let Some((id, (ph, pw))) = resized.first() {
+            eprintln!(
+                "note [{}]: {} prediction(s) differ in size from their ground truth and were {} \
+                 (e.g. {id}: {ph}x{pw})",
+                c.protocol.name,
+                resized.len(),
+                c.protocol.resize.describe()
+            );
+        }
+        let off = r.images.iter().filter(|(_, s)| s.crop_off_size).count();
+        if off > 0 {
+            eprintln!(
+                "note [{}]: the {} crop is defined on 480x640; on {off} image(s) of another size it \
+                 was applied as the reference code's numpy slicing does (rows 45:471, cols 41:601, clamped)",
+                c.protocol.name,
+                c.crop.name()
+            );
+        }
     }
 }
 
