@@ -11,10 +11,13 @@ CARGO := cargo
 # System packages the build needs (Debian). Safe to rerun. libhdf5-dev (serial
 # HDF5, for `nyu extract`) is found by hdf5-metno-sys through pkg-config `hdf5`
 # (hdf5-serial.pc) or its built-in /usr/include/hdf5/serial path: no HDF5_DIR needed.
+# libturbojpeg0-dev (libjpeg-turbo's TurboJPEG, for `nyu extract`'s JPEGs as OpenCV
+# writes them) is found by turbojpeg-sys through pkg-config `libturbojpeg`.
 deps:
 	@if ! command -v cc > /dev/null || ! command -v pkg-config > /dev/null \
-	    || ! { pkg-config --exists hdf5 || test -e /usr/include/hdf5/serial/hdf5.h; }; then \
-	  apt-get update -qq && apt-get install -y -qq build-essential pkg-config libhdf5-dev; \
+	    || ! { pkg-config --exists hdf5 || test -e /usr/include/hdf5/serial/hdf5.h; } \
+	    || ! pkg-config --exists libturbojpeg; then \
+	  apt-get update -qq && apt-get install -y -qq build-essential pkg-config libhdf5-dev libturbojpeg0-dev; \
 	fi
 	@command -v cargo > /dev/null || { echo "cargo not found: install Rust (rustup) first" >&2; exit 1; }
 

@@ -10,6 +10,7 @@
 //! Every reader names the file and the reason when it refuses one; none panics.
 mod atomic;
 mod exr;
+pub mod jpeg;
 mod npy;
 mod pfm;
 mod png;
