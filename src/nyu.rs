@@ -16,13 +16,26 @@
 //! (row r, col c) of frame k. Frame indices in this module are MATLAB's, 1-based,
 //! as in `splits.mat`; [`Numbering`] decides the number in the file names.
 //!
-//! [`extract`] writes `rgb_%05d.png` (8-bit RGB) and `sync_depth_%05d.png`
-//! (16-bit, millimetres, 0 = no measurement) for a list of frames, in parallel,
-//! each file atomically, skipping files that already exist.
+//! `sceneTypes` (and `scenes`) are MATLAB cells, 1 x N in HDF5: object
+//! references to `uint16` char columns (`kitchen`, `living_room`, ...).
+//!
+//! [`extract`] writes one frame's two files for a list of frames, in parallel,
+//! each file atomically, skipping files that already exist, in one of two layouts:
+//!
+//! - [`Layout::Bts`], BTS's `utils/extract_official_train_test_set_from_mat.py`,
+//!   the `official_splits/` tree that BTS, AdaBins, ZoeDepth and P3Depth evaluate
+//!   on: `{test,train}/{sceneType}/rgb_%05d.jpg` (the frame with a black boundary,
+//!   JPEG as OpenCV writes it) and `sync_depth_%05d.png` (`rawDepths` x 1000
+//!   truncated to uint16), 0-based numbers, and the lists
+//!   `nyudepthv2_{test,train}_files_with_gt.txt` ([`write_bts_list`]);
+//! - [`Layout::Flat`]: `rgb_%05d.png` (the whole frame) and `sync_depth_%05d.png`
+//!   (`round(metres * 1000)` of `depths` or `rawDepths`) in one folder, and
+//!   `nyu_labeled_{test,train}.txt` ([`write_list`]).
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
+use crate::io::jpeg::{encode_rgb_like_opencv, OPENCV_QUALITY};
 use crate::io::{write_atomically, write_depth, DepthScale};
-use hdf5::types::{FloatSize, IntSize, TypeDescriptor};
+use hdf5::types::{FloatSize, IntSize, Reference, TypeDescriptor};
 use rayon::iter::{ParallelBridge, ParallelIterator};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -52,9 +65,14 @@ impl Split {
         }
     }
 
-    /// The BTS-style list written for this split: `nyu_labeled_test.txt`.
+    /// The list that `--layout flat` writes for this split: `nyu_labeled_test.txt`.
     pub fn list_name(self) -> String {
         format!("nyu_labeled_{}.txt", self.name())
+    }
+
+    /// BTS's name for this split's list: `nyudepthv2_test_files_with_gt.txt`.
+    pub fn bts_list_name(self) -> String {
+        format!("nyudepthv2_{}_files_with_gt.txt", self.name())
     }
 }
 
@@ -71,6 +89,109 @@ pub fn official_split(split: Split) -> Vec<usize> {
                 .expect("the embedded split files hold one integer per line")
         })
         .collect()
+}
+
+/// The official split that 1-based frame `index` belongs to (`None` beyond 1449).
+pub fn split_of(index: usize) -> Option<Split> {
+    use std::sync::OnceLock;
+    static TEST: OnceLock<std::collections::HashSet<usize>> = OnceLock::new();
+    let test = TEST.get_or_init(|| official_split(Split::Test).into_iter().collect());
+    match index {
+        0 => None,
+        i if i > OFFICIAL_FRAMES => None,
+        i if test.contains(&i) => Some(Split::Test),
+        _ => Some(Split::Train),
+    }
+}
+
+/// The folder layout and conventions of [`extract`]'s output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Layout {
+    /// BTS's official_splits tree: {test,train}/SCENE_TYPE/rgb_NNNNN.jpg and
+    /// sync_depth_NNNNN.png, raw depth truncated to mm, black boundary, BTS's lists
+    Bts,
+    /// One folder: rgb_NNNNN.png (whole frame), sync_depth_NNNNN.png (filled or raw,
+    /// rounded to mm), nyu_labeled_{test,train}.txt
+    Flat,
+}
+
+impl Layout {
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::Bts => "bts",
+            Layout::Flat => "flat",
+        }
+    }
+}
+
+/// The RGB file format of [`Layout::Bts`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RgbFormat {
+    /// JPEG as OpenCV's cv2.imwrite writes it (quality 95, 4:2:0, libjpeg-turbo): BTS's files
+    Jpg,
+    /// The same pixels (black boundary included) losslessly, as 8-bit RGB PNG
+    Png,
+}
+
+impl RgbFormat {
+    /// The flag value and file extension: `jpg` or `png`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RgbFormat::Jpg => "jpg",
+            RgbFormat::Png => "png",
+        }
+    }
+}
+
+/// The pixels BTS keeps of each frame, rows 7..474 and columns 7..632 (its
+/// `image_black_boundary[7:474, 7:632, :] = image[7:474, 7:632, :]`); the rest
+/// is set to 0. On frames smaller than 480 x 640 the ranges are clipped.
+pub const BTS_KEPT_ROWS: std::ops::Range<usize> = 7..474;
+pub const BTS_KEPT_COLS: std::ops::Range<usize> = 7..632;
+
+/// Sets every pixel outside [`BTS_KEPT_ROWS`] x [`BTS_KEPT_COLS`] to black.
+pub fn black_boundary(rgb: &mut Rgb) {
+    let (w, h) = (rgb.width, rgb.height);
+    let cols = BTS_KEPT_COLS.start.min(w)..BTS_KEPT_COLS.end.min(w);
+    for (row, line) in rgb.data.chunks_exact_mut(w * 3).enumerate().take(h) {
+        if BTS_KEPT_ROWS.contains(&row) {
+            line[..cols.start * 3].fill(0);
+            line[cols.end * 3..].fill(0);
+        } else {
+            line.fill(0);
+        }
+    }
+}
+
+/// One depth value as BTS stores it: `(depth_raw * 1000.0).astype(np.uint16)`.
+/// The product is taken in the dataset's precision (`single`: float32 for the
+/// real file, since numpy keeps float32 when a float32 array meets a Python
+/// float; 30 pixels of the golden file differ from a float64 product), then
+/// cast by [`numpy_astype_u16`].
+pub fn bts_depth_mm(metres: f64, single: bool) -> u16 {
+    let mm = if single {
+        f64::from(metres as f32 * 1000.0f32)
+    } else {
+        metres * 1000.0
+    };
+    numpy_astype_u16(mm)
+}
+
+/// numpy's `astype(np.uint16)` of a float on x86-64 (numpy 1.26 and 2.x alike,
+/// checked): in range it truncates toward zero (1234.99 -> 1234, -0.7 -> 0).
+/// Out of range C leaves the cast undefined and numpy inherits what the compiler
+/// emits, a truncating conversion to int32 of which the low 16 bits are kept: so
+/// 70000.0 -> 4464 (wraps mod 65536), -1.5 -> 65535, and NaN, +-inf and
+/// |v| >= 2^31 (int32's "indefinite" 0x80000000) -> 0. The faithful mode copies
+/// that quirk here, in one place; the real `rawDepths` (0 to ~10 m) never reach it.
+pub fn numpy_astype_u16(v: f64) -> u16 {
+    if v.is_nan() || v.abs() >= 2_147_483_648.0 {
+        0
+    } else {
+        (v as i32) as u16
+    }
 }
 
 /// Which depth dataset to extract.
@@ -354,6 +475,88 @@ impl LabeledSet {
         DepthMap::new(self.width, self.height, mm)
     }
 
+    /// Frame `index` (1-based) of `rawDepths` in millimetres as BTS stores them
+    /// ([`bts_depth_mm`]: x 1000 in the file's precision, truncated to uint16).
+    pub fn read_bts_depth_mm(&self, index: usize) -> Result<DepthMap> {
+        let k = self.check_index(index)?;
+        let ds = self.depth_dataset(DepthKind::Raw)?;
+        self.read_bts_mm(&ds, k)
+    }
+
+    fn read_bts_mm(&self, ds: &hdf5::Dataset, k: usize) -> Result<DepthMap> {
+        let single = ds.dtype().map(|t| t.size() == 4).unwrap_or(true);
+        let metres = self.read_plane_f64(ds, DepthKind::Raw, k)?;
+        let mm = metres
+            .iter()
+            .map(|&m| f32::from(bts_depth_mm(m, single)))
+            .collect();
+        DepthMap::new(self.width, self.height, mm)
+    }
+
+    /// The `sceneTypes` string of every frame, in frame order (entry k-1 for
+    /// frame k): BTS's scene folder names. The dataset must exist and hold one
+    /// object reference per frame (else an error naming the file); an entry that
+    /// does not resolve to a char array, or is no usable folder name, is an `Err`
+    /// with the reason, so that only that frame fails.
+    pub fn scene_types(&self) -> Result<Vec<std::result::Result<String, String>>> {
+        let name = "sceneTypes";
+        if !self.file.link_exists(name) {
+            return Err(Error::format(
+                &self.path,
+                "no dataset `sceneTypes` (each frame's scene type, BTS's folder names): \
+                 --layout bts needs it; is this nyu_depth_v2_labeled.mat? (--layout flat does without)",
+            ));
+        }
+        let ds = self
+            .file
+            .dataset(name)
+            .map_err(|e| Error::format(&self.path, format!("dataset `{name}`: {e}")))?;
+        check_type(&self.path, &ds, name, "object references (a MATLAB cell)", |t| {
+            matches!(t, TypeDescriptor::Reference(Reference::Object))
+        })?;
+        let shape = ds.shape();
+        let count: usize = shape.iter().product();
+        if count != self.frames || shape.iter().filter(|&&d| d != 1).count() > 1 {
+            return Err(Error::format(
+                &self.path,
+                format!(
+                    "dataset `{name}` has HDF5 shape {shape:?}; expected 1 x {} (one entry per frame of `images`)",
+                    self.frames
+                ),
+            ));
+        }
+        let refs = ds
+            .read_raw::<hdf5::ObjectReference1>()
+            .map_err(|e| Error::format(&self.path, format!("dataset `{name}`: {e}")))?;
+        Ok(refs.iter().map(|r| self.char_array(r)).collect())
+    }
+
+    /// A referenced MATLAB char array (uint16 UTF-16 code units) as a folder name.
+    fn char_array(&self, r: &hdf5::ObjectReference1) -> std::result::Result<String, String> {
+        let ds = match self.file.dereference(r) {
+            Ok(hdf5::ReferencedObject::Dataset(ds)) => ds,
+            Ok(_) => return Err("`sceneTypes` entry is not a dataset".into()),
+            Err(e) => return Err(format!("`sceneTypes` entry does not resolve: {e}")),
+        };
+        let units = ds
+            .read_raw::<u16>()
+            .map_err(|e| format!("`sceneTypes` entry is not a uint16 char array: {e}"))?;
+        let text =
+            String::from_utf16(&units).map_err(|_| "`sceneTypes` entry is not valid UTF-16".to_string())?;
+        if text.is_empty()
+            || text == "."
+            || text == ".."
+            || text
+                .chars()
+                .any(|c| c == '/' || c == '\\' || c.is_whitespace() || c.is_control())
+        {
+            return Err(format!(
+                "scene type {text:?} cannot be a folder name in BTS's lists (empty, `.`/`..`, a slash or whitespace)"
+            ));
+        }
+        Ok(text)
+    }
+
     /// One H x W plane of a depth dataset, row-major, as float64 (a float32 file
     /// converts exactly).
     fn read_plane_f64(&self, ds: &hdf5::Dataset, kind: DepthKind, k: usize) -> Result<Vec<f64>> {
@@ -447,69 +650,117 @@ pub struct FrameResult {
     pub status: FrameStatus,
 }
 
+/// Where one frame's two files go.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Target {
+    /// The 1-based frame.
+    pub index: usize,
+    pub rgb: PathBuf,
+    pub depth: PathBuf,
+}
+
+/// [`Layout::Flat`]'s files: `out/rgb_NNNNN.png`, `out/sync_depth_NNNNN.png`.
+pub fn flat_targets(out: &Path, frames: &[usize], numbering: Numbering) -> Vec<Target> {
+    frames
+        .iter()
+        .map(|&index| Target {
+            index,
+            rgb: out.join(numbering.rgb_name(index)),
+            depth: out.join(numbering.depth_name(index)),
+        })
+        .collect()
+}
+
+/// [`Layout::Bts`]'s files of 1-based frame `index` (named with the 0-based
+/// number, BTS's `%05d % i`): `out/{split}/{scene}/rgb_NNNNN.{jpg,png}` and
+/// `.../sync_depth_NNNNN.png`.
+pub fn bts_target(out: &Path, index: usize, split: Split, scene: &str, rgb: RgbFormat) -> Target {
+    let dir = out.join(split.name()).join(scene);
+    let n = index - 1;
+    Target {
+        index,
+        rgb: dir.join(format!("rgb_{n:05}.{}", rgb.name())),
+        depth: dir.join(format!("sync_depth_{n:05}.png")),
+    }
+}
+
+/// How [`extract`] turns a frame into its two files.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Encoding {
+    /// [`Layout::Flat`]: the whole frame as PNG; `round(metres * 1000)` of the chosen depths.
+    Flat(DepthKind),
+    /// [`Layout::Bts`]: the black boundary, JPEG (as OpenCV) or PNG; `rawDepths`
+    /// by [`bts_depth_mm`].
+    Bts(RgbFormat),
+}
+
+impl Encoding {
+    fn depth_kind(self) -> DepthKind {
+        match self {
+            Encoding::Flat(kind) => kind,
+            Encoding::Bts(_) => DepthKind::Raw,
+        }
+    }
+}
+
 /// One frame as read, waiting to be encoded: `None` where the file exists already.
-struct Job {
-    index: usize,
+struct Job<'a> {
+    pos: usize,
+    target: &'a Target,
     rgb: Option<Result<Rgb>>,
     depth: Option<Result<DepthMap>>,
 }
 
-/// Writes `rgb_*.png` and `sync_depth_*.png` into `out` for each 1-based frame in
-/// `frames`. A file that exists already is kept (reruns resume); every file is
-/// written atomically, so an interrupted run leaves no partial file.
+/// Writes each target's RGB and depth file. A file that exists already is kept
+/// (reruns resume); every file is written atomically, so an interrupted run
+/// leaves no partial file; missing folders are created.
 ///
-/// One thread reads the frames in order (the HDF5 library serializes its calls)
-/// and the rayon pool encodes and writes them. `on_frame` is called once per
-/// frame when it is done. Results come back in the order of `frames`.
+/// One thread reads the frames in the order of `targets` (give them in file
+/// order: the file is then read in one pass; the HDF5 library serializes its
+/// calls anyway) and the rayon pool encodes and writes them. `on_frame` is
+/// called once per frame when it is done. Results come back in the order of
+/// `targets`; a frame that fails does not stop the others.
 pub fn extract(
     set: &LabeledSet,
-    out: &Path,
-    frames: &[usize],
-    kind: DepthKind,
-    numbering: Numbering,
+    targets: &[Target],
+    encoding: Encoding,
     on_frame: &(dyn Fn() + Sync),
 ) -> Result<Vec<FrameResult>> {
-    let depth_ds = set.depth_dataset(kind)?;
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
-    let paths = |index: usize| {
-        (
-            out.join(numbering.rgb_name(index)),
-            out.join(numbering.depth_name(index)),
-        )
-    };
+    let depth_ds = set.depth_dataset(encoding.depth_kind())?;
     let in_flight = 2 * rayon::current_num_threads() + 2;
     let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(in_flight);
-    let mut results: Vec<FrameResult> = std::thread::scope(|s| {
+    let mut results: Vec<(usize, FrameResult)> = std::thread::scope(|s| {
         let depth_ds = &depth_ds;
         let reader = s.spawn(move || {
             let mut done = Vec::new();
-            for &index in frames {
+            for (pos, target) in targets.iter().enumerate() {
+                let index = target.index;
                 let k = match set.check_index(index) {
                     Ok(k) => k,
                     Err(e) => {
-                        done.push(FrameResult {
-                            index,
-                            status: FrameStatus::Failed(e.to_string()),
-                        });
+                        let status = FrameStatus::Failed(e.to_string());
+                        done.push((pos, FrameResult { index, status }));
                         on_frame();
                         continue;
                     }
                 };
-                let (rgb_path, depth_path) = paths(index);
-                let need_rgb = !rgb_path.exists();
-                let need_depth = !depth_path.exists();
+                let need_rgb = !target.rgb.exists();
+                let need_depth = !target.depth.exists();
                 if !need_rgb && !need_depth {
-                    done.push(FrameResult {
-                        index,
-                        status: FrameStatus::Skipped,
-                    });
+                    let status = FrameStatus::Skipped;
+                    done.push((pos, FrameResult { index, status }));
                     on_frame();
                     continue;
                 }
+                let depth = need_depth.then(|| match encoding {
+                    Encoding::Flat(kind) => set.read_mm(depth_ds, kind, k),
+                    Encoding::Bts(_) => set.read_bts_mm(depth_ds, k),
+                });
                 let job = Job {
-                    index,
+                    pos,
+                    target,
                     rgb: need_rgb.then(|| set.read_rgb(index)),
-                    depth: need_depth.then(|| set.read_mm(depth_ds, kind, k)),
+                    depth,
                 };
                 if tx.send(job).is_err() {
                     break;
@@ -517,43 +768,62 @@ pub fn extract(
             }
             done
         });
-        let mut written: Vec<FrameResult> = rx
+        let mut written: Vec<(usize, FrameResult)> = rx
             .into_iter()
             .par_bridge()
             .map(|job| {
-                let (rgb_path, depth_path) = paths(job.index);
+                let target = job.target;
                 let mut errors = Vec::new();
                 if let Some(rgb) = job.rgb {
-                    if let Err(e) = rgb.and_then(|rgb| write_rgb_png(&rgb_path, &rgb)) {
+                    if let Err(e) = rgb.and_then(|rgb| write_frame_rgb(&target.rgb, rgb, encoding)) {
                         errors.push(e.to_string());
                     }
                 }
                 if let Some(depth) = job.depth {
-                    let written = depth.and_then(|mm| write_depth(&depth_path, &mm, DepthScale::png(1.0)));
+                    let written = depth.and_then(|mm| write_depth(&target.depth, &mm, DepthScale::png(1.0)));
                     if let Err(e) = written {
                         errors.push(e.to_string());
                     }
                 }
                 on_frame();
-                FrameResult {
-                    index: job.index,
-                    status: if errors.is_empty() {
-                        FrameStatus::Written
-                    } else {
-                        errors.dedup();
-                        FrameStatus::Failed(errors.join("; "))
+                let status = if errors.is_empty() {
+                    FrameStatus::Written
+                } else {
+                    errors.dedup();
+                    FrameStatus::Failed(errors.join("; "))
+                };
+                (
+                    job.pos,
+                    FrameResult {
+                        index: target.index,
+                        status,
                     },
-                }
+                )
             })
             .collect();
         let done = reader.join().expect("the frame reader does not panic");
         written.extend(done);
         written
     });
-    let order: std::collections::HashMap<usize, usize> =
-        frames.iter().enumerate().map(|(i, &f)| (f, i)).collect();
-    results.sort_by_key(|r| order[&r.index]);
-    Ok(results)
+    results.sort_by_key(|(pos, _)| *pos);
+    Ok(results.into_iter().map(|(_, r)| r).collect())
+}
+
+fn write_frame_rgb(path: &Path, mut rgb: Rgb, encoding: Encoding) -> Result<()> {
+    match encoding {
+        Encoding::Flat(_) => write_rgb_png(path, &rgb),
+        Encoding::Bts(format) => {
+            black_boundary(&mut rgb);
+            match format {
+                RgbFormat::Png => write_rgb_png(path, &rgb),
+                RgbFormat::Jpg => {
+                    let jpeg = encode_rgb_like_opencv(rgb.width, rgb.height, &rgb.data, OPENCV_QUALITY)
+                        .map_err(|e| Error::io(path, e))?;
+                    write_atomically(path, |f| f.write_all(&jpeg))
+                }
+            }
+        }
+    }
 }
 
 /// Writes an 8-bit RGB PNG atomically.
@@ -570,8 +840,8 @@ pub fn write_rgb_png(path: &Path, rgb: &Rgb) -> Result<()> {
     })
 }
 
-/// Writes a BTS-style split file (`rgb_%05d.png sync_depth_%05d.png 518.8579`
-/// per frame) atomically.
+/// Writes a flat split file (`rgb_%05d.png sync_depth_%05d.png 518.8579` per
+/// frame, in the order given) atomically.
 pub fn write_list(path: &Path, frames: &[usize], numbering: Numbering) -> Result<()> {
     write_atomically(path, |file| {
         for &index in frames {
@@ -581,17 +851,124 @@ pub fn write_list(path: &Path, frames: &[usize], numbering: Numbering) -> Result
     })
 }
 
+/// One frame of a BTS list: the 1-based frame and its scene folder.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct BtsEntry {
+    pub index: usize,
+    pub scene: String,
+}
+
+/// Lines of BTS's shipped `nyudepthv2_test_files_with_gt.txt` that are out of
+/// path order, as (0-based frame, the frame it directly follows), both in the
+/// same scene folder: the file is sorted by path except these 19 lines (e.g.
+/// `bathroom/rgb_00669.jpg` comes after `bathroom/rgb_00696.jpg`), for no rule
+/// we know of. The faithful order copies them; applied in this order, they turn
+/// the sorted list of the complete file into BTS's, line for line.
+const BTS_TEST_LIST_DISORDER: [(usize, usize); 19] = [
+    (669, 696),
+    (179, 279),
+    (536, 280),
+    (960, 536),
+    (1000, 960),
+    (1052, 1000),
+    (1092, 1052),
+    (1122, 1092),
+    (1150, 1122),
+    (1386, 1410),
+    (198, 570),
+    (776, 758),
+    (811, 776),
+    (844, 811),
+    (582, 1207),
+    (1247, 1208),
+    (1277, 1247),
+    (1302, 1277),
+    (37, 637),
+];
+
+/// The lines of a BTS list in BTS's order: `scene/rgb_%05d.jpg
+/// scene/sync_depth_%05d.png 518.8579` (0-based numbers; `.png` RGB names with
+/// [`RgbFormat::Png`]), sorted by path as BTS's lists are, with the shipped test
+/// list's out-of-order lines ([`BTS_TEST_LIST_DISORDER`]) moved where BTS has
+/// them when both frames of a pair are listed in the same scene.
+pub fn bts_list_lines(entries: &[BtsEntry], rgb: RgbFormat) -> Vec<String> {
+    let mut rows: Vec<(String, usize, String)> = entries
+        .iter()
+        .map(|e| {
+            let n = e.index - 1;
+            let line = format!(
+                "{s}/rgb_{n:05}.{ext} {s}/sync_depth_{n:05}.png {FOCAL}",
+                s = e.scene,
+                ext = rgb.name()
+            );
+            (line, n, e.scene.clone())
+        })
+        .collect();
+    rows.sort();
+    rows.dedup();
+    for (moved, after) in BTS_TEST_LIST_DISORDER {
+        let Some(from) = rows.iter().position(|r| r.1 == moved) else {
+            continue;
+        };
+        let Some(anchor) = rows.iter().position(|r| r.1 == after && r.2 == rows[from].2) else {
+            continue;
+        };
+        let row = rows.remove(from);
+        let anchor = if anchor > from { anchor - 1 } else { anchor };
+        rows.insert(anchor + 1, row);
+    }
+    rows.into_iter().map(|r| r.0).collect()
+}
+
+/// Writes a BTS list ([`bts_list_lines`]) atomically, every line ending in a
+/// newline as in the golden lists (BTS's shipped test list lacks the final one).
+pub fn write_bts_list(path: &Path, entries: &[BtsEntry], rgb: RgbFormat) -> Result<()> {
+    let lines = bts_list_lines(entries, rgb);
+    write_atomically(path, |file| {
+        for line in &lines {
+            writeln!(file, "{line}")?;
+        }
+        Ok(())
+    })
+}
+
 /// What a previous run into the same folder extracted (`nyu_extract.json`), so
-/// that a rerun with other options does not silently mix depth kinds or numberings.
+/// that a rerun with other options does not silently mix layouts, depth kinds,
+/// RGB formats or numberings. (Stamps written before `--layout` existed are
+/// flat extractions with PNG RGB.)
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ExtractStamp {
     pub frames: usize,
+    #[serde(default = "flat")]
+    pub layout: Layout,
     pub depths: DepthKind,
+    #[serde(default = "png")]
+    pub rgb: RgbFormat,
     pub numbering: Numbering,
+}
+
+fn flat() -> Layout {
+    Layout::Flat
+}
+
+fn png() -> RgbFormat {
+    RgbFormat::Png
 }
 
 impl ExtractStamp {
     pub const FILE: &'static str = "nyu_extract.json";
+
+    /// The options as flags: `--layout bts --rgb jpg` or `--layout flat --depths raw --numbering bts`.
+    pub fn flags(&self) -> String {
+        match self.layout {
+            Layout::Bts => format!("--layout bts --rgb {}", self.rgb.name()),
+            Layout::Flat => format!(
+                "--layout flat --depths {} --numbering {}",
+                self.depths.name(),
+                self.numbering.name()
+            ),
+        }
+    }
 
     /// Refuses when `out` holds a stamp that disagrees with `self`; writes it otherwise.
     pub fn check_or_write(&self, out: &Path) -> Result<()> {
@@ -602,22 +979,21 @@ impl ExtractStamp {
                     .map_err(|e| Error::format(&path, format!("not an extraction stamp: {e}")))?;
                 if old != *self {
                     return Err(Error::Invalid(format!(
-                        "{} was extracted with {} frames, --depths {}, --numbering {} and this run asks \
-                         for {} frames, --depths {}, --numbering {}: its existing files would be kept and \
-                         mixed with new ones; use another --out or delete {}",
+                        "{} was extracted from a {}-frame file with {} and this run asks for a {}-frame \
+                         file with {}: its existing files would be kept and mixed with new ones; use \
+                         another --out or delete {}",
                         out.display(),
                         old.frames,
-                        old.depths.name(),
-                        old.numbering.name(),
+                        old.flags(),
                         self.frames,
-                        self.depths.name(),
-                        self.numbering.name(),
+                        self.flags(),
                         out.display()
                     )));
                 }
                 Ok(())
             }
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
                 let json = serde_json::to_string_pretty(self).expect("the stamp serializes");
                 write_atomically(&path, |f| writeln!(f, "{json}"))
             }
@@ -650,6 +1026,129 @@ mod tests {
         assert_eq!(
             Numbering::Bts.list_line(46),
             "rgb_00045.png sync_depth_00045.png 518.8579"
+        );
+    }
+
+    #[test]
+    fn astype_u16_truncates_and_wraps_like_numpy() {
+        // Values from numpy 1.26.4 / 2.4 on x86-64: np.array([...]).astype(np.uint16).
+        let cases = [
+            (1234.99, 1234),
+            (0.999, 0),
+            (-0.7, 0),
+            (65535.9, 65535),
+            (65536.0, 0),
+            (70000.0, 4464),
+            (-1.5, 65535),
+            (3e9, 0),
+            (f64::NAN, 0),
+            (f64::INFINITY, 0),
+            (f64::NEG_INFINITY, 0),
+        ];
+        for (v, want) in cases {
+            assert_eq!(numpy_astype_u16(v), want, "{v}");
+        }
+    }
+
+    #[test]
+    fn bts_depth_multiplies_in_the_file_precision() {
+        // 0.7f32 * 1000 rounds to 700 in float32 but is 699.99998... in float64
+        // (numpy: 700 for the float32 array, 699 after .astype(np.float64)).
+        let m = f64::from(0.7f32);
+        assert_eq!(bts_depth_mm(m, true), 700);
+        assert_eq!(bts_depth_mm(m, false), 699);
+        assert_eq!(bts_depth_mm(0.0, true), 0);
+        assert_eq!(bts_depth_mm(2.5, true), 2500);
+    }
+
+    #[test]
+    fn black_boundary_keeps_rows_7_to_473_and_cols_7_to_631() {
+        let (w, h) = (640, 480);
+        let mut rgb = Rgb {
+            width: w,
+            height: h,
+            data: vec![200; w * h * 3],
+        };
+        black_boundary(&mut rgb);
+        for (row, col, kept) in [
+            (6, 100, false),
+            (7, 7, true),
+            (473, 631, true),
+            (474, 100, false),
+            (100, 6, false),
+            (100, 632, false),
+            (0, 0, false),
+            (479, 639, false),
+        ] {
+            let want = if kept { [200; 3] } else { [0; 3] };
+            assert_eq!(rgb.pixel(row, col), want, "row {row} col {col}");
+        }
+        let kept = rgb.data.iter().filter(|&&v| v == 200).count();
+        assert_eq!(kept, (474 - 7) * (632 - 7) * 3);
+        // A frame smaller than the boundary is all black, not a panic.
+        let mut tiny = Rgb {
+            width: 4,
+            height: 3,
+            data: vec![9; 36],
+        };
+        black_boundary(&mut tiny);
+        assert!(tiny.data.iter().all(|&v| v == 0));
+    }
+
+    #[test]
+    fn split_of_follows_the_official_split() {
+        assert_eq!(split_of(1), Some(Split::Test));
+        assert_eq!(split_of(3), Some(Split::Train));
+        let test = official_split(Split::Test);
+        let counted = (1..=OFFICIAL_FRAMES)
+            .filter(|&i| split_of(i) == Some(Split::Test))
+            .collect::<Vec<_>>();
+        assert_eq!(counted, test);
+        assert_eq!(split_of(0), None);
+        assert_eq!(split_of(1450), None);
+    }
+
+    #[test]
+    fn bts_list_is_sorted_by_path_with_the_shipped_disorder() {
+        let e = |index, scene: &str| BtsEntry {
+            index,
+            scene: scene.into(),
+        };
+        let entries = [
+            e(6, "living_room"),
+            e(4, "kitchen"),
+            e(1, "office_kitchen"),
+            e(2, "office"),
+        ];
+        assert_eq!(
+            bts_list_lines(&entries, RgbFormat::Jpg),
+            [
+                "kitchen/rgb_00003.jpg kitchen/sync_depth_00003.png 518.8579",
+                "living_room/rgb_00005.jpg living_room/sync_depth_00005.png 518.8579",
+                "office/rgb_00001.jpg office/sync_depth_00001.png 518.8579",
+                "office_kitchen/rgb_00000.jpg office_kitchen/sync_depth_00000.png 518.8579",
+            ]
+        );
+        // bathroom 669 follows 696 as in BTS's file, when both are there and in one scene.
+        let names = |entries: &[BtsEntry]| -> Vec<String> {
+            bts_list_lines(entries, RgbFormat::Png)
+                .iter()
+                .map(|l| l.split(' ').next().unwrap().to_string())
+                .collect()
+        };
+        let three = [e(670, "bathroom"), e(697, "bathroom"), e(698, "bathroom")];
+        assert_eq!(
+            names(&three),
+            [
+                "bathroom/rgb_00696.png",
+                "bathroom/rgb_00669.png",
+                "bathroom/rgb_00697.png"
+            ]
+        );
+        let other_scene = [e(670, "bathroom"), e(697, "kitchen")];
+        assert_eq!(
+            names(&other_scene),
+            ["bathroom/rgb_00669.png", "kitchen/rgb_00696.png"]
         );
     }
 }

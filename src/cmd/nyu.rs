@@ -3,41 +3,59 @@ use crate::cmd::Outcome;
 use anyhow::{bail, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use p3d_tools::nyu::{
-    extract, official_split, write_list, DepthKind, ExtractStamp, FrameStatus, LabeledSet, Numbering, Split,
-    OFFICIAL_FRAMES,
+    bts_target, extract, flat_targets, official_split, split_of, write_bts_list, write_list, BtsEntry,
+    DepthKind, Encoding, ExtractStamp, FrameResult, FrameStatus, LabeledSet, Layout, Numbering, RgbFormat,
+    Split, Target, OFFICIAL_FRAMES,
 };
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 
 const EXTRACT_AFTER_HELP: &str = "\
 Examples:
-  # The 654 official test frames, toolbox-filled depth, BTS file names:
-  p3d-tools nyu extract nyu_depth_v2_labeled.mat --out nyu/test
-  # Raw Kinect depth (0 = no measurement) for the 795 training frames:
-  p3d-tools nyu extract nyu_depth_v2_labeled.mat --out nyu/train-raw --split train --depths raw
-  # Every frame, both split lists, files numbered 1..1449 as in MATLAB:
-  p3d-tools nyu extract nyu_depth_v2_labeled.mat --out nyu/all --split all --numbering matlab
-  # Then score predictions named like the extracted RGB files:
-  p3d-tools eval --dataset nyu --pairs nyu/test/nyu_labeled_test.txt --gt nyu/test --pred out/nyu
+  # BTS's official_splits tree (what BTS, AdaBins, ZoeDepth and P3Depth evaluate on),
+  # both splits in one pass over the file:
+  p3d-tools nyu extract nyu_depth_v2_labeled.mat --out nyu/official_splits
+  # ...then score with BTS's own split file (paths relative to the test folder):
+  p3d-tools eval --dataset nyu --gt nyu/official_splits/test --pred out/nyu \\
+      --pairs nyu/official_splits/nyudepthv2_test_files_with_gt.txt
+  # The same pixels without JPEG loss (black boundary included), test split only:
+  p3d-tools nyu extract nyu_depth_v2_labeled.mat --out nyu/bts-png --rgb png --split test
+  # One flat folder, toolbox-filled depth rounded to mm, whole frames as PNG:
+  p3d-tools nyu extract nyu_depth_v2_labeled.mat --out nyu/test --layout flat
+  # Flat, raw Kinect depth, the training frames, files numbered 1..1449 as in MATLAB:
+  p3d-tools nyu extract nyu_depth_v2_labeled.mat --out nyu/train-raw --layout flat \\
+      --split train --depths raw --numbering matlab
 
-Output in --out: rgb_NNNNN.png (8-bit RGB, 480x640), sync_depth_NNNNN.png (16-bit,
-millimetres = round(metres * 1000) clamped to 0..65535, 0 = no measurement),
-nyu_labeled_{test,train}.txt (`rgb_NNNNN.png sync_depth_NNNNN.png 518.8579` per
-frame, BTS's split-file format, listing the frames whose two files exist) and
-nyu_extract.json (the options, checked on a rerun).
+--layout bts (default) writes exactly what BTS's
+utils/extract_official_train_test_set_from_mat.py writes:
+  {test,train}/SCENE_TYPE/sync_depth_NNNNN.png  16-bit, rawDepths x 1000 (float32)
+      truncated to uint16 as numpy's astype does (0 = no measurement)
+  {test,train}/SCENE_TYPE/rgb_NNNNN.jpg  the frame with everything outside rows
+      7..473, columns 7..631 set to black, JPEG as OpenCV's cv2.imwrite writes it
+      (quality 95, 4:2:0, libjpeg-turbo); rgb_NNNNN.png with --rgb png
+  nyudepthv2_{test,train}_files_with_gt.txt  `SCENE_TYPE/rgb_NNNNN.jpg
+      SCENE_TYPE/sync_depth_NNNNN.png 518.8579` per frame, in BTS's order (sorted by
+      path; for the complete file the test list equals BTS's shipped one line for line)
+NNNNN is the 0-based frame number (MATLAB frame k is NNNNN = k-1) and SCENE_TYPE the
+frame's sceneTypes entry (kitchen, living_room, ...); the file needs `sceneTypes`.
 
-Frames: MATLAB's images(r, c, :, k) is pixel (row r, col c) of frame k. The split is
-the toolbox's splits.mat (1-based indices, 654 test / 795 train, built in). With
---numbering bts (default) frame k is written as NNNNN = k-1, the names in BTS's
-nyudepthv2_test_files_with_gt.txt; with --numbering matlab NNNNN = k.
+--layout flat writes into --out itself: rgb_NNNNN.png (8-bit RGB, the whole frame),
+sync_depth_NNNNN.png (16-bit, millimetres = round(metres * 1000) clamped to
+0..65535, 0 = no measurement) and nyu_labeled_{test,train}.txt (`rgb_NNNNN.png
+sync_depth_NNNNN.png 518.8579` per frame).
+
+Both: the lists name the frames whose two files exist; nyu_extract.json records the
+options. The split is the toolbox's splits.mat (1-based indices, 654 test / 795
+train, built in). MATLAB's images(r, c, :, k) is pixel (row r, col c) of frame k.
 
 Reruns: files that exist are kept, so an interrupted run resumes; a rerun into the
-same --out with another --depths or --numbering is refused.
+same --out with other options is refused.
 
 Exit status: 0 every frame written or already present; 1 some frames failed or the
 file lacks frames that the official split names (a file with fewer than 1449 frames:
 the frames it has are extracted and listed, the rest reported); 2 the file is missing,
-not HDF5 / MATLAB v7.3, or lacks the `images` or the chosen depth dataset.";
+not HDF5 / MATLAB v7.3, lacks `images`, the depth dataset or (--layout bts)
+`sceneTypes`, or the flags contradict each other.";
 
 /// NYU Depth v2 tools.
 #[derive(Args, Debug)]
@@ -48,7 +66,8 @@ pub struct NyuArgs {
 
 #[derive(Subcommand, Debug)]
 enum NyuCommand {
-    /// Extract RGB and depth PNGs and the official split lists from nyu_depth_v2_labeled.mat.
+    /// Extract RGB, depth and the official split lists from nyu_depth_v2_labeled.mat
+    /// (by default BTS's official_splits tree).
     Extract(ExtractArgs),
 }
 
@@ -59,34 +78,45 @@ enum SplitArg {
     Test,
     /// The 795 official training frames.
     Train,
-    /// Every frame of the file, and both lists.
+    /// Both splits (--layout flat: every frame of the file), and both lists.
     All,
 }
 
-/// Extract RGB and depth PNGs and the official split lists from the labeled set.
+/// Extract RGB, depth and the official split lists from the labeled set.
 #[derive(Args, Debug)]
 #[command(after_help = EXTRACT_AFTER_HELP)]
 pub struct ExtractArgs {
     /// The labeled set (MATLAB v7.3 = HDF5, 2.8 GB), e.g. nyu_depth_v2_labeled.mat.
     #[arg(value_name = "FILE.mat")]
     mat: PathBuf,
-    /// Output directory (created if missing), e.g. --out nyu/test.
+    /// Output directory (created if missing), e.g. --out nyu/official_splits.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Frames to extract: the official test or train split, or all (every frame,
-    /// both lists), e.g. --split all.
-    #[arg(long, value_enum, default_value = "test")]
-    split: SplitArg,
-    /// Depth to write: filled (`depths`, the toolbox's colorization fill) or raw
-    /// (`rawDepths`, 0 where the Kinect measured nothing), e.g. --depths raw.
-    #[arg(long, value_enum, default_value = "filled")]
-    depths: DepthKind,
-    /// File numbers: bts (0-based: frame 1 is rgb_00000.png, as BTS and the code bases
-    /// using its split files) or matlab (1-based: frame 1 is rgb_00001.png), e.g.
-    /// --numbering matlab.
+    /// Output layout: bts (BTS's official_splits tree, the ground truth the papers
+    /// report on) or flat (one folder of PNGs: whole frames, depth rounded to mm), e.g.
+    /// --layout flat.
     #[arg(long, value_enum, default_value = "bts")]
-    numbering: Numbering,
-    /// Worker threads for encoding PNGs (default: all cores), e.g. -j 4.
+    layout: Layout,
+    /// --layout bts only: RGB as jpg (BTS's files, as OpenCV encodes them) or png (the
+    /// same pixels, lossless); default jpg, e.g. --rgb png.
+    #[arg(long, value_enum)]
+    rgb: Option<RgbFormat>,
+    /// Frames to extract: the official test or train split, or all (both splits;
+    /// with --layout flat every frame of the file). Default: all for --layout bts,
+    /// test for --layout flat, e.g. --split test.
+    #[arg(long, value_enum)]
+    split: Option<SplitArg>,
+    /// --layout flat only: depth to write, filled (`depths`, the toolbox's colorization
+    /// fill; default) or raw (`rawDepths`, 0 where the Kinect measured nothing), e.g.
+    /// --depths raw.
+    #[arg(long, value_enum)]
+    depths: Option<DepthKind>,
+    /// --layout flat only: file numbers, bts (0-based: frame 1 is rgb_00000.png, as BTS
+    /// and the code bases using its split files; default) or matlab (1-based: frame 1
+    /// is rgb_00001.png), e.g. --numbering matlab.
+    #[arg(long, value_enum)]
+    numbering: Option<Numbering>,
+    /// Worker threads for encoding (default: all cores), e.g. -j 4.
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
     /// No progress bar.
@@ -101,10 +131,58 @@ pub fn run(args: NyuArgs) -> Result<Outcome> {
 }
 
 fn run_extract(a: ExtractArgs) -> Result<Outcome> {
+    match a.layout {
+        Layout::Bts => {
+            if let Some(d) = a.depths {
+                bail!(
+                    "--depths {} applies to --layout flat: BTS's tree always holds rawDepths x 1000 \
+                     truncated to uint16 (add --layout flat to choose the depths)",
+                    d.name()
+                );
+            }
+            if let Some(n) = a.numbering {
+                bail!(
+                    "--numbering {} applies to --layout flat: BTS's tree numbers files from 0 \
+                     (add --layout flat to choose the numbering)",
+                    n.name()
+                );
+            }
+        }
+        Layout::Flat => {
+            if let Some(r) = a.rgb {
+                bail!(
+                    "--rgb {} applies to --layout bts: --layout flat writes the whole frame as PNG",
+                    r.name()
+                );
+            }
+        }
+    }
+    let stamp = ExtractStamp {
+        frames: 0,
+        layout: a.layout,
+        depths: match a.layout {
+            Layout::Bts => DepthKind::Raw,
+            Layout::Flat => a.depths.unwrap_or(DepthKind::Filled),
+        },
+        rgb: match a.layout {
+            Layout::Bts => a.rgb.unwrap_or(RgbFormat::Jpg),
+            Layout::Flat => RgbFormat::Png,
+        },
+        numbering: a.numbering.unwrap_or(Numbering::Bts),
+    };
+    let split_arg = a.split.unwrap_or(match a.layout {
+        Layout::Bts => SplitArg::All,
+        Layout::Flat => SplitArg::Test,
+    });
+
     let set = LabeledSet::open(&a.mat).map_err(plain)?;
-    set.check_depth(a.depths).map_err(plain)?;
+    set.check_depth(stamp.depths).map_err(plain)?;
+    let scenes = match a.layout {
+        Layout::Bts => Some(set.scene_types().map_err(plain)?),
+        Layout::Flat => None,
+    };
     let n = set.frame_count();
-    let splits: &[Split] = match a.split {
+    let splits: &[Split] = match split_arg {
         SplitArg::Test => &[Split::Test],
         SplitArg::Train => &[Split::Train],
         SplitArg::All => &[Split::Test, Split::Train],
@@ -123,17 +201,26 @@ fn run_extract(a: ExtractArgs) -> Result<Outcome> {
         })
         .filter(|(_, v)| !v.is_empty())
         .collect();
-    let frames: Vec<usize> = match a.split {
-        SplitArg::All => (1..=n).collect(),
-        _ => official_split(splits[0])
-            .into_iter()
-            .filter(|&i| i <= n)
-            .collect(),
+    // In file order, so that the file is read in one pass.
+    let frames: Vec<usize> = match (split_arg, a.layout) {
+        (SplitArg::All, Layout::Flat) => (1..=n).collect(),
+        _ => {
+            let mut f: Vec<usize> = splits
+                .iter()
+                .flat_map(|&s| official_split(s))
+                .filter(|&i| i <= n)
+                .collect();
+            f.sort_unstable();
+            f
+        }
     };
     if n > OFFICIAL_FRAMES {
+        let what = match a.layout {
+            Layout::Bts => "frames beyond it are in neither split and are not extracted",
+            Layout::Flat => "the official split indexes the latter",
+        };
         eprintln!(
-            "warning: {} has {n} frames, the official labeled set {OFFICIAL_FRAMES}: \
-             the official split indexes the latter",
+            "warning: {} has {n} frames, the official labeled set {OFFICIAL_FRAMES}: {what}",
             a.mat.display()
         );
     }
@@ -146,18 +233,45 @@ fn run_extract(a: ExtractArgs) -> Result<Outcome> {
         );
     }
 
-    ExtractStamp {
-        frames: n,
-        depths: a.depths,
-        numbering: a.numbering,
-    }
-    .check_or_write(&a.out)
-    .map_err(plain)?;
+    // Where each frame goes; under --layout bts a frame whose scene type is
+    // unusable fails alone.
+    let mut failed_early: Vec<FrameResult> = Vec::new();
+    let targets: Vec<Target> = match &scenes {
+        None => flat_targets(&a.out, &frames, stamp.numbering),
+        Some(scenes) => frames
+            .iter()
+            .filter_map(|&index| {
+                let split = split_of(index).expect("frames are official indices");
+                match &scenes[index - 1] {
+                    Ok(scene) => Some(bts_target(&a.out, index, split, scene, stamp.rgb)),
+                    Err(reason) => {
+                        failed_early.push(FrameResult {
+                            index,
+                            status: FrameStatus::Failed(reason.clone()),
+                        });
+                        None
+                    }
+                }
+            })
+            .collect(),
+    };
+
+    let stamp = ExtractStamp { frames: n, ..stamp };
+    stamp.check_or_write(&a.out).map_err(plain)?;
 
     p3d_tools::batch::set_threads(a.jobs);
+    let encoding = match a.layout {
+        Layout::Bts => Encoding::Bts(stamp.rgb),
+        Layout::Flat => Encoding::Flat(stamp.depths),
+    };
     let bar = p3d_tools::progress::bar(frames.len(), "extract", a.quiet);
-    let results = extract(&set, &a.out, &frames, a.depths, a.numbering, &|| bar.inc(1)).map_err(plain)?;
+    for _ in &failed_early {
+        bar.inc(1);
+    }
+    let mut results = extract(&set, &targets, encoding, &|| bar.inc(1)).map_err(plain)?;
     bar.finish_and_clear();
+    results.extend(failed_early);
+    results.sort_by_key(|r| r.index);
 
     let mut written = 0;
     let mut skipped = 0;
@@ -175,19 +289,37 @@ fn run_extract(a: ExtractArgs) -> Result<Outcome> {
         present.insert(r.index);
     }
     eprintln!(
-        "extract: {} -> {}: {written} written, {skipped} skipped (already there), {} failed \
-         (--depths {}, --numbering {})",
+        "extract: {} -> {}: {written} written, {skipped} skipped (already there), {} failed ({})",
         a.mat.display(),
         a.out.display(),
         failed.len(),
-        a.depths.name(),
-        a.numbering.name()
+        stamp.flags()
     );
     for &s in splits {
         let official = official_split(s);
         let listed: Vec<usize> = official.iter().copied().filter(|i| present.contains(i)).collect();
-        let path = a.out.join(s.list_name());
-        write_list(&path, &listed, a.numbering).map_err(plain)?;
+        let path = match &scenes {
+            None => {
+                let path = a.out.join(s.list_name());
+                write_list(&path, &listed, stamp.numbering).map_err(plain)?;
+                path
+            }
+            Some(scenes) => {
+                let entries: Vec<BtsEntry> = listed
+                    .iter()
+                    .filter_map(|&index| {
+                        let scene = scenes[index - 1].as_ref().ok()?;
+                        Some(BtsEntry {
+                            index,
+                            scene: scene.clone(),
+                        })
+                    })
+                    .collect();
+                let path = a.out.join(s.bts_list_name());
+                write_bts_list(&path, &entries, stamp.rgb).map_err(plain)?;
+                path
+            }
+        };
         eprintln!(
             "{}: {} of the {} frames of the official {} split",
             path.display(),
@@ -197,11 +329,16 @@ fn run_extract(a: ExtractArgs) -> Result<Outcome> {
         );
     }
 
+    let names: HashMap<usize, String> = targets
+        .iter()
+        .map(|t| {
+            let rel = t.rgb.strip_prefix(&a.out).unwrap_or(&t.rgb);
+            (t.index, rel.display().to_string())
+        })
+        .collect();
     for (index, reason) in &failed {
-        eprintln!(
-            "failed: frame {index} ({}): {reason}",
-            a.numbering.rgb_name(*index)
-        );
+        let name = names.get(index).map(String::as_str).unwrap_or("no file");
+        eprintln!("failed: frame {index} ({name}): {reason}");
     }
     for (s, missing) in &beyond {
         eprintln!(
