@@ -1151,4 +1151,12 @@ mod tests {
             ["bathroom/rgb_00669.png", "kitchen/rgb_00696.png"]
         );
     }
+
+    #[test]
+    fn stamps_from_before_layouts_read_as_flat() {
+        let old: ExtractStamp =
+            serde_json::from_str(r#"{"frames": 3, "depths": "filled", "numbering": "bts"}"#).unwrap();
+        assert_eq!((old.layout, old.rgb), (Layout::Flat, RgbFormat::Png));
+        assert_eq!(old.flags(), "--layout flat --depths filled --numbering bts");
+    }
 }
