@@ -859,38 +859,37 @@ pub struct BtsEntry {
 }
 
 /// Lines of BTS's shipped `nyudepthv2_test_files_with_gt.txt` that are out of
-/// path order, as (0-based frame, the frame it directly follows), both in the
-/// same scene folder: the file is sorted by path except these 19 lines (e.g.
+/// path order, as (scene folder, 0-based frame, the frame it directly follows): the file is sorted by path except these 19 lines (e.g.
 /// `bathroom/rgb_00669.jpg` comes after `bathroom/rgb_00696.jpg`), for no rule
 /// we know of. The faithful order copies them; applied in this order, they turn
 /// the sorted list of the complete file into BTS's, line for line.
-const BTS_TEST_LIST_DISORDER: [(usize, usize); 19] = [
-    (669, 696),
-    (179, 279),
-    (536, 280),
-    (960, 536),
-    (1000, 960),
-    (1052, 1000),
-    (1092, 1052),
-    (1122, 1092),
-    (1150, 1122),
-    (1386, 1410),
-    (198, 570),
-    (776, 758),
-    (811, 776),
-    (844, 811),
-    (582, 1207),
-    (1247, 1208),
-    (1277, 1247),
-    (1302, 1277),
-    (37, 637),
+const BTS_TEST_LIST_DISORDER: [(&str, usize, usize); 19] = [
+    ("bathroom", 669, 696),
+    ("bedroom", 179, 279),
+    ("bedroom", 536, 280),
+    ("bedroom", 960, 536),
+    ("bedroom", 1000, 960),
+    ("bedroom", 1052, 1000),
+    ("bedroom", 1092, 1052),
+    ("bedroom", 1122, 1092),
+    ("bedroom", 1150, 1122),
+    ("dining_room", 1386, 1410),
+    ("kitchen", 198, 570),
+    ("kitchen", 776, 758),
+    ("kitchen", 811, 776),
+    ("kitchen", 844, 811),
+    ("living_room", 582, 1207),
+    ("living_room", 1247, 1208),
+    ("living_room", 1277, 1247),
+    ("living_room", 1302, 1277),
+    ("office", 37, 637),
 ];
 
 /// The lines of a BTS list in BTS's order: `scene/rgb_%05d.jpg
 /// scene/sync_depth_%05d.png 518.8579` (0-based numbers; `.png` RGB names with
 /// [`RgbFormat::Png`]), sorted by path as BTS's lists are, with the shipped test
 /// list's out-of-order lines ([`BTS_TEST_LIST_DISORDER`]) moved where BTS has
-/// them when both frames of a pair are listed in the same scene.
+/// them when both frames of a pair are listed in BTS's scene for them.
 pub fn bts_list_lines(entries: &[BtsEntry], rgb: RgbFormat) -> Vec<String> {
     let mut rows: Vec<(String, usize, String)> = entries
         .iter()
@@ -906,11 +905,13 @@ pub fn bts_list_lines(entries: &[BtsEntry], rgb: RgbFormat) -> Vec<String> {
         .collect();
     rows.sort();
     rows.dedup();
-    for (moved, after) in BTS_TEST_LIST_DISORDER {
-        let Some(from) = rows.iter().position(|r| r.1 == moved) else {
+    // Only where both frames carry the scene they have in BTS's list (the
+    // real file's sceneTypes): other files are plainly sorted.
+    for (scene, moved, after) in BTS_TEST_LIST_DISORDER {
+        let Some(from) = rows.iter().position(|r| r.1 == moved && r.2 == scene) else {
             continue;
         };
-        let Some(anchor) = rows.iter().position(|r| r.1 == after && r.2 == rows[from].2) else {
+        let Some(anchor) = rows.iter().position(|r| r.1 == after && r.2 == scene) else {
             continue;
         };
         let row = rows.remove(from);

@@ -955,3 +955,23 @@ fn full_size_file_with_default_flags_gives_btss_test_list() {
     assert!(out.join("test/bathroom/rgb_00045.jpg").exists());
     assert!(out.join("train/bedroom/sync_depth_00002.png").exists());
 }
+
+/// BTS's out-of-order lines belong to the real file's scenes: a file whose
+/// frames carry other scenes gets a plainly sorted list.
+#[test]
+fn other_scenes_give_a_plainly_sorted_list() {
+    use p3d_tools::nyu::{bts_list_lines, BtsEntry, RgbFormat};
+    let (_, _, official) = shipped_test_list();
+    let entries: Vec<BtsEntry> = official
+        .iter()
+        .map(|&k| BtsEntry {
+            index: k,
+            scene: format!("scene_{}", k % 3),
+        })
+        .collect();
+    let lines = bts_list_lines(&entries, RgbFormat::Jpg);
+    let mut sorted = lines.clone();
+    sorted.sort();
+    assert_eq!(lines, sorted);
+    assert_eq!(lines.len(), 654);
+}
