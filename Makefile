@@ -19,6 +19,8 @@ deps:
 	    || ! pkg-config --exists libturbojpeg; then \
 	  apt-get update -qq && apt-get install -y -qq build-essential pkg-config libhdf5-dev libturbojpeg0-dev; \
 	fi
+	@# Headless Chromium renders `eval --report` pages in the report test.
+	@command -v chromium > /dev/null || { apt-get update -qq && apt-get install -y -qq chromium; }
 	@command -v cargo > /dev/null || { echo "cargo not found: install Rust (rustup) first" >&2; exit 1; }
 
 build: deps

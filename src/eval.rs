@@ -12,10 +12,14 @@
 //! 6. metrics on the valid pixels.
 use crate::crop::{KB_HEIGHT, KB_WIDTH};
 use crate::depth::{DepthMap, Rect};
+use crate::io::{read_depth, DepthScale};
 use crate::metrics::{Metrics, Precision};
+use crate::pairs::{Pair, Pairing};
 use crate::protocol::{EvalConfig, GtWindow, ResizeRule};
+use crate::report::{Failure, ProtocolResult};
 use crate::resize::{resize_bilinear_align_corners, resize_bilinear_cv2};
 use crate::scaling::Scaling;
+use rayon::prelude::*;
 use serde::Serialize;
 use std::borrow::Cow;
 
@@ -275,6 +279,69 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         resized_from: frame.resized_from,
         crop_off_size,
     })
+}
+
+/// Scores every pair of `pairing` under every config: each pair is decoded
+/// once, pairs in parallel. Ground truths without a prediction, unreadable
+/// files and images a protocol cannot score are the failures.
+pub fn score_pairing(
+    pairing: &Pairing,
+    configs: &[EvalConfig],
+    gt_scale: DepthScale,
+    pred_scale: DepthScale,
+    quiet: bool,
+) -> (Vec<ProtocolResult>, Vec<Failure>) {
+    let mut failed: Vec<Failure> = pairing
+        .missing
+        .iter()
+        .map(|m| Failure {
+            id: m.id.clone(),
+            protocol: None,
+            gt: Some(m.path.clone()),
+            pred: None,
+            reason: m.reason.clone(),
+        })
+        .collect();
+    let bar = crate::progress::bar(pairing.pairs.len(), "eval", quiet);
+    let load = |pair: &Pair| -> Result<(DepthMap, DepthMap), String> {
+        let gt = read_depth(&pair.gt, gt_scale).map_err(|e| e.to_string())?;
+        let pred = read_depth(&pair.pred, pred_scale).map_err(|e| e.to_string())?;
+        Ok((gt, pred))
+    };
+    let outcomes: Vec<(&Pair, Result<Vec<_>, String>)> = pairing
+        .pairs
+        .par_iter()
+        .map(|pair| {
+            let scored =
+                load(pair).map(|(gt, pred)| configs.iter().map(|cfg| score(&gt, &pred, cfg)).collect());
+            bar.inc(1);
+            (pair, scored)
+        })
+        .collect();
+    bar.finish_and_clear();
+
+    let mut results: Vec<ProtocolResult> = configs.iter().map(|c| ProtocolResult::new(c.clone())).collect();
+    for (pair, outcome) in outcomes {
+        let fail = |protocol: Option<&str>, reason: String| Failure {
+            id: pair.id.clone(),
+            protocol: protocol.map(str::to_string),
+            gt: Some(pair.gt.clone()),
+            pred: Some(pair.pred.clone()),
+            reason,
+        };
+        match outcome {
+            Err(reason) => failed.push(fail(None, reason)),
+            Ok(scores) => {
+                for (result, s) in results.iter_mut().zip(scores) {
+                    match s {
+                        Ok(s) => result.images.push((pair.id.clone(), s)),
+                        Err(reason) => failed.push(fail(Some(result.config.protocol.name), reason)),
+                    }
+                }
+            }
+        }
+    }
+    (results, failed)
 }
 
 /// `pred[pred < min] = min; pred[pred > max] = max; pred[isinf] = max`, in

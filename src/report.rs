@@ -29,9 +29,42 @@ pub struct ProtocolResult {
     pub config: EvalConfig,
     /// (image id, score), sorted by id.
     pub images: Vec<(String, ImageScore)>,
+    /// Percentile bootstrap intervals of the means, when asked for.
+    pub ci: Option<Bootstrap>,
+}
+
+/// `--bootstrap N --ci C --seed S` and the interval it gave for each metric.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bootstrap {
+    pub replicates: usize,
+    pub ci: f64,
+    pub seed: u64,
+    pub bounds: [(f64, f64); 9],
 }
 
 impl ProtocolResult {
+    pub fn new(config: EvalConfig) -> Self {
+        ProtocolResult {
+            config,
+            images: Vec::new(),
+            ci: None,
+        }
+    }
+
+    /// Adds the percentile bootstrap interval of every metric's mean.
+    pub fn bootstrap(&mut self, replicates: usize, ci: f64, seed: u64) {
+        if self.images.is_empty() {
+            return;
+        }
+        let rows: Vec<[f64; 9]> = self.images.iter().map(|(_, s)| s.metrics.values()).collect();
+        self.ci = Some(Bootstrap {
+            replicates,
+            ci,
+            seed,
+            bounds: crate::stats::bootstrap_mean_ci(&rows, replicates, ci, seed),
+        });
+    }
+
     pub fn mean(&self) -> Option<Metrics> {
         Metrics::mean(self.images.iter().map(|(_, s)| &s.metrics))
     }
@@ -46,7 +79,7 @@ impl ProtocolResult {
             .iter()
             .filter(|f| f.protocol.as_deref().is_none_or(|p| p == c.protocol.name))
             .collect();
-        json!({
+        let mut doc = json!({
             "protocol": c.protocol.name,
             "reference": c.protocol.reference,
             "dataset": c.dataset.name(),
@@ -67,7 +100,20 @@ impl ProtocolResult {
             "valid_pixels": self.valid_pixels(),
             "metrics": self.mean(),
             "failed": failed,
-        })
+        });
+        if let (Some(b), Value::Object(map)) = (&self.ci, &mut doc) {
+            let ci: serde_json::Map<String, Value> = METRIC_NAMES
+                .iter()
+                .zip(&b.bounds)
+                .map(|(m, (lo, hi))| (m.to_string(), json!([lo, hi])))
+                .collect();
+            map.insert("metrics_ci".into(), Value::Object(ci));
+            map.insert(
+                "bootstrap".into(),
+                json!({"n": b.replicates, "ci": b.ci, "seed": b.seed}),
+            );
+        }
+        doc
     }
 }
 
@@ -110,9 +156,15 @@ pub fn table(results: &[ProtocolResult]) -> String {
             r.images.len().to_string(),
             r.valid_pixels().to_string(),
         ];
-        match r.mean() {
-            Some(m) => row.extend(m.values().iter().map(|v| format!("{v:.4}"))),
-            None => row.extend(std::iter::repeat_n("-".to_string(), METRIC_NAMES.len())),
+        match (r.mean(), &r.ci) {
+            (Some(m), Some(b)) => row.extend(
+                m.values()
+                    .iter()
+                    .zip(&b.bounds)
+                    .map(|(v, (lo, hi))| format!("{v:.4} [{lo:.4}, {hi:.4}]")),
+            ),
+            (Some(m), None) => row.extend(m.values().iter().map(|v| format!("{v:.4}"))),
+            (None, _) => row.extend(std::iter::repeat_n("-".to_string(), METRIC_NAMES.len())),
         }
         rows.push(row);
     }

@@ -419,6 +419,57 @@ pub fn write_png(path: &Path, img: &RgbImage, text: &[(String, String)]) -> Resu
     })
 }
 
+/// How a strip is drawn: the depth range (None: the ground truth's 2nd-98th
+/// percentile), the colour maps, the abs_rel at the top of the error map and
+/// the colour of invalid pixels.
+#[derive(Clone, Copy, Debug)]
+pub struct StripStyle {
+    pub range: Option<Range>,
+    pub cmap: Cmap,
+    pub error_cmap: Cmap,
+    pub max_error: f32,
+    pub invalid: Rgb<u8>,
+}
+
+impl Default for StripStyle {
+    fn default() -> Self {
+        StripStyle {
+            range: None,
+            cmap: Cmap::Turbo,
+            error_cmap: Cmap::Magma,
+            max_error: 0.5,
+            invalid: Rgb([0x80, 0x80, 0x80]),
+        }
+    }
+}
+
+/// The `RGB | GT | prediction | abs_rel error` strip (what `viz strip` writes),
+/// and the depth range it used. All three inputs must have the same size.
+pub fn strip(rgb: &RgbImage, gt: &DepthMap, pred: &DepthMap, style: StripStyle) -> Result<(RgbImage, Range)> {
+    if (rgb.width() as usize, rgb.height() as usize) != (gt.width(), gt.height()) {
+        return Err(Error::Invalid(format!(
+            "the RGB image is {}x{} (WxH) but the ground truth is {}x{}",
+            rgb.width(),
+            rgb.height(),
+            gt.width(),
+            gt.height()
+        )));
+    }
+    let err = error_map(gt, pred)?;
+    let range = style
+        .range
+        .or_else(|| percentile_range(gt, 2.0, 98.0))
+        .or_else(|| percentile_range(pred, 2.0, 98.0))
+        .unwrap_or(Range { min: 0.0, max: 10.0 });
+    let panels = [
+        rgb.clone(),
+        colourise(gt, range, style.cmap, style.invalid),
+        colourise(pred, range, style.cmap, style.invalid),
+        colourise_error(&err, style.max_error, style.error_cmap, style.invalid),
+    ];
+    Ok((hstack(&panels.iter().collect::<Vec<_>>())?, range))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

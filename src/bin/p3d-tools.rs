@@ -29,6 +29,8 @@ struct Cli {
 enum Command {
     /// Score predictions against ground truth (metrics under a named protocol).
     Eval(cmd::eval::EvalArgs),
+    /// Compare two prediction sets: paired differences, intervals, p-values.
+    Compare(cmd::compare::CompareArgs),
     /// Fill the holes of raw depth maps (NYU toolbox colorization, exact).
     Inpaint(cmd::inpaint::InpaintArgs),
     /// NYU Depth v2 labeled set: extract frames and the official split.
@@ -53,6 +55,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.command {
         Command::Eval(args) => cmd::eval::run(args),
+        Command::Compare(args) => cmd::compare::run(args),
         Command::Inpaint(args) => cmd::inpaint::run(args),
         Command::Nyu(args) => cmd::nyu::run(args),
         Command::Resize(args) => cmd::resize::run(args),

@@ -4,13 +4,15 @@ use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use p3d_tools::crop::Crop;
-use p3d_tools::eval::score;
-use p3d_tools::io::{read_depth, DepthScale};
+use p3d_tools::eval::score_pairing;
+use p3d_tools::html_report::{render_html, ReportInput};
+use p3d_tools::io::{write_atomically, DepthScale};
 use p3d_tools::pairs::{pair_directories, pair_from_list, Pair, Pairing};
+use p3d_tools::paper_table::{self, Format, Row};
 use p3d_tools::protocol::{presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split};
 use p3d_tools::report::{self, Failure, ProtocolResult};
 use p3d_tools::scaling::Scaling;
-use rayon::prelude::*;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 const EXAMPLES: &str = "\
@@ -62,48 +64,8 @@ pub struct EvalArgs {
     /// splits/nyudepthv2_test_files_with_gt.txt.
     #[arg(long, value_name = "FILE")]
     pairs: Option<PathBuf>,
-    /// The dataset: sets the PNG scale and picks the preset's configuration for it.
-    #[arg(long, value_enum)]
-    dataset: Dataset,
-    /// Crop family: eigen (NYU Eigen crop / KITTI Eigen crop), garg (KITTI Garg
-    /// crop; 50 m under p3depth), none. Default: the preset's own for the dataset
-    /// (KITTI: garg for bts, zoedepth, monodepth2; eigen for p3depth, p3depth-code,
-    /// marigold), e.g. --split eigen.
-    #[arg(long, value_enum)]
-    split: Option<Split>,
-    /// Protocol preset (p3depth, p3depth-code, bts, zoedepth, monodepth2,
-    /// monodepth2-benchmark, marigold, marigold-disparity) or `all` for every
-    /// preset that has a configuration for the dataset, e.g. --protocol bts.
-    #[arg(long, default_value = "p3depth", value_name = "NAME")]
-    protocol: String,
-    /// Lower cap in metres: the prediction clip and, unless the preset fixes it
-    /// or --gt-min is given, the valid ground-truth bound, e.g. --min-depth 1e-3.
-    #[arg(long, value_name = "M")]
-    min_depth: Option<f64>,
-    /// Upper cap in metres: the prediction clip and, unless the preset has no
-    /// ground-truth cap or --gt-max is given, the valid ground-truth bound, e.g. --max-depth 80.
-    #[arg(long, value_name = "M")]
-    max_depth: Option<f64>,
-    /// Valid ground truth must exceed this (metres), independently of the
-    /// prediction clip, e.g. --gt-min 0 (monodepth2's eigen_benchmark: gt > 0).
-    #[arg(long, value_name = "M")]
-    gt_min: Option<f64>,
-    /// Valid ground truth must be below this (metres; `inf` for no cap),
-    /// independently of the prediction clip, e.g. --gt-max inf.
-    #[arg(long, value_name = "M")]
-    gt_max: Option<f64>,
-    /// Evaluation crop (overrides the split), e.g. --crop eigen-nyu-toolbox.
-    #[arg(long, value_enum)]
-    crop: Option<Crop>,
-    /// Per-image scaling (overrides the preset), e.g. --scale median.
-    #[arg(long, value_enum)]
-    scale: Option<Scaling>,
-    /// Ground-truth values per metre (PNG: dataset default 1000 or 256; float files: 1).
-    #[arg(long, value_name = "S")]
-    gt_scale: Option<f32>,
-    /// Prediction values per metre (PNG: same default as the ground truth; float files: 1).
-    #[arg(long, value_name = "S")]
-    pred_scale: Option<f32>,
+    #[command(flatten)]
+    protocol: ProtocolFlags,
     /// Write one CSV row per image and protocol, e.g. --per-image scores.csv.
     #[arg(long, value_name = "FILE.csv")]
     per_image: Option<PathBuf>,
@@ -113,6 +75,31 @@ pub struct EvalArgs {
     /// Write per-scene means (scene = first path component of the id), .csv or .parquet.
     #[arg(long, value_name = "FILE")]
     summary: Option<PathBuf>,
+    /// Percentile bootstrap over images: N resamples of the image list, each
+    /// replicate's figure the mean of the per-image values, e.g. --bootstrap 1000.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    bootstrap: Option<u64>,
+    /// Central interval of --bootstrap, in percent, e.g. --ci 90.
+    #[arg(long, default_value_t = 95.0, value_name = "PERCENT", value_parser = parse_ci)]
+    ci: f64,
+    /// Seed of the bootstrap's random stream (fixed by default, so reruns agree), e.g. --seed 7.
+    #[arg(long, default_value_t = p3d_tools::stats::DEFAULT_SEED, value_name = "S")]
+    seed: u64,
+    /// The summary as papers print it (A.Rel, S.Rel, RMSE, RMSElog, Log10,
+    /// δ<1.25, δ<1.25², δ<1.25³), one row per protocol, instead of the detailed
+    /// table, e.g. --format latex (booktabs, best per column in bold).
+    #[arg(long, value_enum, value_name = "FORMAT")]
+    format: Option<Format>,
+    /// Decimals of --format, e.g. --decimals 4.
+    #[arg(long, default_value_t = 3, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=12))]
+    decimals: u8,
+    /// Write a self-contained HTML report (summary, per-scene bars, histograms,
+    /// the 12 worst images), e.g. --report report.html.
+    #[arg(long, value_name = "FILE.html")]
+    report: Option<PathBuf>,
+    /// RGB images for the report's worst-image strips (found by id), e.g. --rgb nyu/test.
+    #[arg(long, value_name = "DIR", requires = "report")]
+    rgb: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
@@ -122,110 +109,42 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: EvalArgs) -> Result<Outcome> {
-    let overrides = Overrides {
-        split: args.split,
-        min_depth: args.min_depth,
-        max_depth: args.max_depth,
-        gt_min: args.gt_min,
-        gt_max: args.gt_max,
-        crop: args.crop,
-        scaling: args.scale,
-    };
-    let presets: Vec<_> = if args.protocol == "all" {
-        let (run, skipped) = presets_for(args.dataset, &overrides);
-        if !skipped.is_empty() && !args.quiet {
-            eprintln!(
-                "note: --protocol all skips {} (no configuration for {}; give --crop, --min-depth \
-                 and --max-depth to run them)",
-                skipped.join(", "),
-                args.dataset.name()
-            );
-        }
-        if run.is_empty() {
-            bail!(
-                "no preset has a configuration for dataset {}: pass --crop, --min-depth and --max-depth",
-                args.dataset.name()
-            );
-        }
-        run
-    } else {
-        vec![protocol(&args.protocol)?]
-    };
-    let configs = presets
-        .into_iter()
-        .map(|p| EvalConfig::resolve(p, args.dataset, overrides))
-        .collect::<p3d_tools::Result<Vec<_>>>()?;
-    let png_scale = args.dataset.png_scale();
-    let gt_scale = scale_of(args.gt_scale, png_scale);
-    let pred_scale = scale_of(args.pred_scale.or(args.gt_scale), png_scale);
+    let configs = args.protocol.configs(true, args.quiet)?;
+    let (gt_scale, pred_scale) = args.protocol.scales();
 
     let pairing = pairing(&args)?;
     for extra in &pairing.extra {
         eprintln!("warning: {}: {}", extra.path.display(), extra.reason);
     }
-    let mut failed: Vec<Failure> = pairing
-        .missing
-        .iter()
-        .map(|m| Failure {
-            id: m.id.clone(),
-            protocol: None,
-            gt: Some(m.path.clone()),
-            pred: None,
-            reason: m.reason.clone(),
-        })
-        .collect();
     if pairing.pairs.is_empty() {
-        for f in &failed {
-            eprintln!("error: {}: {}", f.id, f.reason);
+        for m in &pairing.missing {
+            eprintln!("error: {}: {}", m.id, m.reason);
         }
         bail!("nothing to evaluate: no (ground truth, prediction) pairs were found");
     }
-
     p3d_tools::batch::set_threads(args.jobs);
-    let bar = p3d_tools::progress::bar(pairing.pairs.len(), "eval", args.quiet);
-    // Each pair is decoded once and scored under every requested protocol.
-    let outcomes: Vec<(&Pair, Result<Vec<_>, String>)> = pairing
-        .pairs
-        .par_iter()
-        .map(|pair| {
-            let scored = load_pair(pair, gt_scale, pred_scale)
-                .map(|(gt, pred)| configs.iter().map(|cfg| score(&gt, &pred, cfg)).collect());
-            bar.inc(1);
-            (pair, scored)
-        })
-        .collect();
-    bar.finish_and_clear();
-
-    let mut results: Vec<ProtocolResult> = configs
-        .iter()
-        .map(|c| ProtocolResult {
-            config: c.clone(),
-            images: Vec::new(),
-        })
-        .collect();
-    for (pair, outcome) in outcomes {
-        let fail = |protocol: Option<&str>, reason: String| Failure {
-            id: pair.id.clone(),
-            protocol: protocol.map(str::to_string),
-            gt: Some(pair.gt.clone()),
-            pred: Some(pair.pred.clone()),
-            reason,
-        };
-        match outcome {
-            Err(reason) => failed.push(fail(None, reason)),
-            Ok(scores) => {
-                for (result, s) in results.iter_mut().zip(scores) {
-                    match s {
-                        Ok(s) => result.images.push((pair.id.clone(), s)),
-                        Err(reason) => failed.push(fail(Some(result.config.protocol.name), reason)),
-                    }
-                }
-            }
+    let (mut results, failed) = score_pairing(&pairing, &configs, gt_scale, pred_scale, args.quiet);
+    if let Some(n) = args.bootstrap {
+        for r in results.iter_mut() {
+            r.bootstrap(n as usize, args.ci, args.seed);
         }
     }
 
     print_notes(&results);
     emit(&args, &results, &failed)?;
+    if let Some(path) = &args.report {
+        let input = ReportInput {
+            results: &results,
+            pairs: &pairing.pairs,
+            rgb_dir: args.rgb.as_deref(),
+            gt_scale,
+            pred_scale,
+            decimals: args.decimals as usize,
+        };
+        let page = render_html(&input)?;
+        write_atomically(path, |f| f.write_all(page.as_bytes()))
+            .with_context(|| format!("writing --report {}", path.display()))?;
+    }
     for f in &failed {
         let what = f
             .pred
@@ -283,6 +202,115 @@ fn print_notes(results: &[ProtocolResult]) {
     }
 }
 
+/// The protocol choice shared by `eval` and `compare`: the dataset, the preset
+/// and every flag that overrides it.
+#[derive(Args, Debug)]
+pub struct ProtocolFlags {
+    /// The dataset: sets the PNG scale and picks the preset's configuration for it.
+    #[arg(long, value_enum)]
+    pub dataset: Dataset,
+    /// Crop family: eigen (NYU Eigen crop / KITTI Eigen crop), garg (KITTI Garg
+    /// crop; 50 m under p3depth), none. Default: the preset's own for the dataset
+    /// (KITTI: garg for bts, zoedepth, monodepth2; eigen for p3depth, p3depth-code,
+    /// marigold), e.g. --split eigen.
+    #[arg(long, value_enum)]
+    pub split: Option<Split>,
+    /// Protocol preset (p3depth, p3depth-code, bts, zoedepth, monodepth2,
+    /// monodepth2-benchmark, marigold, marigold-disparity) or `all` for every
+    /// preset that has a configuration for the dataset, e.g. --protocol bts.
+    #[arg(long, default_value = "p3depth", value_name = "NAME")]
+    pub protocol: String,
+    /// Lower cap in metres: the prediction clip and, unless the preset fixes it
+    /// or --gt-min is given, the valid ground-truth bound, e.g. --min-depth 1e-3.
+    #[arg(long, value_name = "M")]
+    pub min_depth: Option<f64>,
+    /// Upper cap in metres: the prediction clip and, unless the preset has no
+    /// ground-truth cap or --gt-max is given, the valid ground-truth bound, e.g. --max-depth 80.
+    #[arg(long, value_name = "M")]
+    pub max_depth: Option<f64>,
+    /// Valid ground truth must exceed this (metres), independently of the
+    /// prediction clip, e.g. --gt-min 0 (monodepth2's eigen_benchmark: gt > 0).
+    #[arg(long, value_name = "M")]
+    pub gt_min: Option<f64>,
+    /// Valid ground truth must be below this (metres; `inf` for no cap),
+    /// independently of the prediction clip, e.g. --gt-max inf.
+    #[arg(long, value_name = "M")]
+    pub gt_max: Option<f64>,
+    /// Evaluation crop (overrides the split), e.g. --crop eigen-nyu-toolbox.
+    #[arg(long, value_enum)]
+    pub crop: Option<Crop>,
+    /// Per-image scaling (overrides the preset), e.g. --scale median.
+    #[arg(long, value_enum)]
+    pub scale: Option<Scaling>,
+    /// Ground-truth values per metre (PNG: dataset default 1000 or 256; float files: 1).
+    #[arg(long, value_name = "S")]
+    pub gt_scale: Option<f32>,
+    /// Prediction values per metre (PNG: same default as the ground truth; float files: 1).
+    #[arg(long, value_name = "S")]
+    pub pred_scale: Option<f32>,
+}
+
+impl ProtocolFlags {
+    /// The preset(s) bound to the dataset with the overrides; `all` (where
+    /// allowed) is every preset with a configuration for the dataset.
+    pub fn configs(&self, allow_all: bool, quiet: bool) -> Result<Vec<EvalConfig>> {
+        let overrides = Overrides {
+            split: self.split,
+            min_depth: self.min_depth,
+            max_depth: self.max_depth,
+            gt_min: self.gt_min,
+            gt_max: self.gt_max,
+            crop: self.crop,
+            scaling: self.scale,
+        };
+        let presets: Vec<_> = if allow_all && self.protocol == "all" {
+            let (run, skipped) = presets_for(self.dataset, &overrides);
+            if !skipped.is_empty() && !quiet {
+                eprintln!(
+                    "note: --protocol all skips {} (no configuration for {}; give --crop, --min-depth \
+                     and --max-depth to run them)",
+                    skipped.join(", "),
+                    self.dataset.name()
+                );
+            }
+            if run.is_empty() {
+                bail!(
+                    "no preset has a configuration for dataset {}: pass --crop, --min-depth and --max-depth",
+                    self.dataset.name()
+                );
+            }
+            run
+        } else {
+            vec![protocol(&self.protocol)?]
+        };
+        Ok(presets
+            .into_iter()
+            .map(|p| EvalConfig::resolve(p, self.dataset, overrides))
+            .collect::<p3d_tools::Result<Vec<_>>>()?)
+    }
+
+    /// The ground-truth and prediction scales (PNG values per metre).
+    pub fn scales(&self) -> (DepthScale, DepthScale) {
+        let png = self.dataset.png_scale();
+        (
+            scale_of(self.gt_scale, png),
+            scale_of(self.pred_scale.or(self.gt_scale), png),
+        )
+    }
+}
+
+/// A central interval in percent: 0 < ci < 100.
+pub fn parse_ci(s: &str) -> std::result::Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if v > 0.0 && v < 100.0 {
+        Ok(v)
+    } else {
+        Err(format!(
+            "the interval must lie strictly between 0 and 100 percent, got {v}"
+        ))
+    }
+}
+
 fn scale_of(explicit: Option<f32>, png: f32) -> DepthScale {
     match explicit {
         Some(s) => DepthScale { png: s, float: s },
@@ -291,10 +319,15 @@ fn scale_of(explicit: Option<f32>, png: f32) -> DepthScale {
 }
 
 fn pairing(args: &EvalArgs) -> Result<Pairing> {
-    if let Some(list) = &args.pairs {
-        return Ok(pair_from_list(list, args.gt.as_deref(), args.pred.as_deref())?);
+    pairing_of(args.pairs.as_deref(), args.gt.as_deref(), args.pred.as_deref())
+}
+
+/// The (ground truth, prediction) pairs of a list file, two directories or two files.
+pub fn pairing_of(pairs: Option<&Path>, gt: Option<&Path>, pred: Option<&Path>) -> Result<Pairing> {
+    if let Some(list) = pairs {
+        return Ok(pair_from_list(list, gt, pred)?);
     }
-    let (Some(gt), Some(pred)) = (&args.gt, &args.pred) else {
+    let (Some(gt), Some(pred)) = (gt, pred) else {
         bail!("give --gt and --pred (files or directories), or --pairs FILE");
     };
     for p in [gt, pred] {
@@ -307,8 +340,8 @@ fn pairing(args: &EvalArgs) -> Result<Pairing> {
         (false, false) => Ok(Pairing {
             pairs: vec![Pair {
                 id: single_id(gt),
-                gt: gt.clone(),
-                pred: pred.clone(),
+                gt: gt.to_path_buf(),
+                pred: pred.to_path_buf(),
             }],
             ..Default::default()
         }),
@@ -328,28 +361,46 @@ fn single_id(path: &Path) -> String {
     p3d_tools::pairs::last_digits(path).unwrap_or(stem)
 }
 
-fn load_pair(
-    pair: &Pair,
-    gt_scale: DepthScale,
-    pred_scale: DepthScale,
-) -> Result<(p3d_tools::DepthMap, p3d_tools::DepthMap), String> {
-    let gt = read_depth(&pair.gt, gt_scale).map_err(|e| e.to_string())?;
-    let pred = read_depth(&pair.pred, pred_scale).map_err(|e| e.to_string())?;
-    Ok((gt, pred))
+/// One paper-table row per protocol.
+fn paper_rows(results: &[ProtocolResult]) -> Vec<Row> {
+    results
+        .iter()
+        .filter_map(|r| {
+            r.mean().map(|m| Row {
+                label: r.config.protocol.name.to_string(),
+                metrics: m,
+                ci: r.ci.as_ref().map(|b| b.bounds),
+            })
+        })
+        .collect()
 }
 
 fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {
     let json_to_stdout = args.json.as_deref() == Some("-");
     if !json_to_stdout {
         let c = &results[0].config;
-        println!(
-            "dataset {}, split {}, {} pair(s), {} failed",
-            c.dataset.name(),
-            c.split.name(),
-            results.iter().map(|r| r.images.len()).max().unwrap_or(0),
-            failed.len()
+        if args.format.is_none() {
+            println!(
+                "dataset {}, split {}, {} pair(s), {} failed",
+                c.dataset.name(),
+                c.split.name(),
+                results.iter().map(|r| r.images.len()).max().unwrap_or(0),
+                failed.len()
+            );
+        }
+        match args.format {
+            Some(f) => print!(
+                "{}",
+                paper_table::render(&paper_rows(results), f, args.decimals as usize)
+            ),
+            None => print!("{}", report::table(results)),
+        }
+    } else if let Some(f) = args.format {
+        // stdout carries the JSON: the people's table goes to stderr.
+        eprint!(
+            "{}",
+            paper_table::render(&paper_rows(results), f, args.decimals as usize)
         );
-        print!("{}", report::table(results));
     }
     if let Some(target) = &args.json {
         report::write_json(target, &report::json_document(results, failed)).context("writing --json")?;

@@ -1,5 +1,6 @@
 //! One module per subcommand: its arguments (with the `--help` text) and `run`.
 pub mod adapt;
+pub mod compare;
 pub mod convert_checkpoint;
 pub mod crop;
 pub mod eval;

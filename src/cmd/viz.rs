@@ -9,8 +9,8 @@ use p3d_tools::batch::{self, map_tree, BatchFlags, BatchReport, Done, PICTURE_EX
 use p3d_tools::io::{list_files, read_depth, read_rgb, DepthScale};
 use p3d_tools::pairs::{last_digits, DEPTH_EXTENSIONS};
 use p3d_tools::viz::{
-    colourise, colourise_error, error_map, hstack, parse_hex_colour, percentile_range, range_text,
-    with_colour_bar, write_png, Cmap, Range,
+    self, colourise, colourise_error, error_map, parse_hex_colour, percentile_range, range_text,
+    with_colour_bar, write_png, Cmap, Range, StripStyle,
 };
 use p3d_tools::DepthMap;
 use std::collections::HashMap;
@@ -278,6 +278,10 @@ fn check_max_error(e: f32) -> Result<()> {
 }
 
 /// Reads GT and prediction and computes the error map; errors name the files.
+fn read(path: &Path, scale: DepthScale) -> Result<DepthMap, String> {
+    read_depth(path, scale).map_err(|e| e.to_string())
+}
+
 fn read_error(gt: &Path, pred: &Path, scale: DepthScale) -> Result<(DepthMap, DepthMap, DepthMap), String> {
     let g = read_depth(gt, scale).map_err(|e| e.to_string())?;
     let p = read_depth(pred, scale).map_err(|e| e.to_string())?;
@@ -429,31 +433,22 @@ fn run_strip(a: StripArgs) -> Result<Outcome> {
             }
             let (rgb_path, gt_path, pred_path) = (rgb_dir.find(id)?, gt_dir.find(id)?, pred_dir.find(id)?);
             let rgb = read_rgb(&rgb_path).map_err(|e| e.to_string())?;
-            let (gt, pred, err) = read_error(&gt_path, &pred_path, scale)?;
-            if (rgb.width() as usize, rgb.height() as usize) != (gt.width(), gt.height()) {
-                return Err(format!(
-                    "{}: the RGB image is {}x{} (WxH) but the ground truth {} is {}x{}",
+            let (gt, pred) = (read(&gt_path, scale)?, read(&pred_path, scale)?);
+            let style = StripStyle {
+                range: a.range,
+                cmap: a.cmap,
+                error_cmap: a.error_cmap,
+                max_error: a.max_error,
+                invalid: a.look.invalid_color,
+            };
+            let (strip, range) = viz::strip(&rgb, &gt, &pred, style).map_err(|e| {
+                format!(
+                    "{} | {} | {}: {e}",
                     rgb_path.display(),
-                    rgb.width(),
-                    rgb.height(),
                     gt_path.display(),
-                    gt.width(),
-                    gt.height()
-                ));
-            }
-            let range = a
-                .range
-                .or_else(|| percentile_range(&gt, 2.0, 98.0))
-                .or_else(|| percentile_range(&pred, 2.0, 98.0))
-                .unwrap_or(Range { min: 0.0, max: 10.0 });
-            let inv = a.look.invalid_color;
-            let panels = [
-                rgb,
-                colourise(&gt, range, a.cmap, inv),
-                colourise(&pred, range, a.cmap, inv),
-                colourise_error(&err, a.max_error, a.error_cmap, inv),
-            ];
-            let strip = hstack(&panels.iter().collect::<Vec<_>>()).map_err(|e| e.to_string())?;
+                    pred_path.display()
+                )
+            })?;
             let mut text = range_text(range, a.cmap, "m");
             text.push(("p3d-error-range".into(), format!("0,{}", a.max_error)));
             text.push(("p3d-error-cmap".into(), a.error_cmap.name().into()));

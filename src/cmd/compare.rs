@@ -1,0 +1,307 @@
+//! `p3d-tools compare`: two prediction sets scored under one protocol, and
+//! whether their difference is more than noise: per metric the paired mean
+//! difference, its bootstrap interval, a sign-flip permutation p-value, how
+//! many images B wins, and the images where the two differ most.
+use crate::cmd::eval::{pairing_of, parse_ci, ProtocolFlags};
+use crate::cmd::Outcome;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use p3d_tools::eval::{score_pairing, ImageScore};
+use p3d_tools::metrics::{Metrics, METRIC_NAMES};
+use p3d_tools::paper_table::{self, Format, Row};
+use p3d_tools::report::{write_json, Failure};
+use p3d_tools::stats::{paired_diff_ci, sign_flip_p, PermutationKind, DEFAULT_SEED};
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+const AFTER_HELP: &str = "\
+Examples:
+  # Is model B better than model A on NYU under the P3Depth paper's protocol?
+  p3d-tools compare --dataset nyu --gt nyu/test --pred out/a --pred out/b --name base --name ours
+  # KITTI as BTS runs it, JSON for a script, the 5 images that differ most:
+  p3d-tools compare --dataset kitti --protocol bts --gt kitti/gt --pred a --pred b --top 5 --json -
+
+For each metric: the means of A and B over the images both sets have, diff = mean(B) -
+mean(A), its paired percentile bootstrap interval (images resampled together), a
+two-sided paired sign-flip permutation p-value (exact over all 2^n sign patterns up to
+20 images, else --permutations random ones: p = (1 + hits) / (1 + N)), and b_better:
+the images where B is better (lower error; higher for d1-d3). Images missing from
+either set are listed and left out of both.
+
+Exit status: 0 compared; 1 compared, but some images failed or were missing (listed);
+2 bad arguments or nothing in common.";
+
+/// Compare two prediction sets on the same ground truth.
+#[derive(Args, Debug)]
+#[command(after_help = AFTER_HELP)]
+pub struct CompareArgs {
+    /// Ground truth: a depth file or a directory tree, e.g. --gt nyu/test.
+    #[arg(long, value_name = "PATH")]
+    gt: Option<PathBuf>,
+    /// A prediction set, twice: A then B, e.g. --pred out/a --pred out/b.
+    #[arg(long, value_name = "PATH", required = true, num_args = 1)]
+    pred: Vec<PathBuf>,
+    /// Names of A and B for the tables (default A, B), e.g. --name base --name ours.
+    #[arg(long, value_name = "NAME", num_args = 1)]
+    name: Vec<String>,
+    /// A BTS split file or id,gt,pred CSV, resolved under --gt and each --pred, e.g.
+    /// --pairs nyudepthv2_test_files_with_gt.txt.
+    #[arg(long, value_name = "FILE")]
+    pairs: Option<PathBuf>,
+    #[command(flatten)]
+    protocol: ProtocolFlags,
+    /// Bootstrap resamples for the intervals, e.g. --bootstrap 2000.
+    #[arg(long, default_value_t = 1000, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    bootstrap: u64,
+    /// Central interval in percent, e.g. --ci 90.
+    #[arg(long, default_value_t = 95.0, value_name = "PERCENT", value_parser = parse_ci)]
+    ci: f64,
+    /// Random sign patterns when the images are too many to enumerate, e.g. --permutations 100000.
+    #[arg(long, default_value_t = 10000, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    permutations: u64,
+    /// Seed of the bootstrap and permutation streams, e.g. --seed 7.
+    #[arg(long, default_value_t = DEFAULT_SEED, value_name = "S")]
+    seed: u64,
+    /// How many of the images where abs_rel differs most to list, e.g. --top 20.
+    #[arg(long, default_value_t = 10, value_name = "K")]
+    top: usize,
+    /// Write the JSON report to a file, or `-` for stdout (the table then goes to stderr).
+    #[arg(long, value_name = "FILE|-")]
+    json: Option<String>,
+    /// Also print the two sets as papers print them, e.g. --format latex.
+    #[arg(long, value_enum, value_name = "FORMAT")]
+    format: Option<Format>,
+    /// Decimals of --format, e.g. --decimals 4.
+    #[arg(long, default_value_t = 3, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=12))]
+    decimals: u8,
+    /// Worker threads (default: all cores).
+    #[arg(short = 'j', long, value_name = "N")]
+    jobs: Option<usize>,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+/// Lower is better for the errors, higher for the delta accuracies.
+fn lower_is_better(metric: &str) -> bool {
+    !matches!(metric, "d1" | "d2" | "d3")
+}
+
+pub fn run(args: CompareArgs) -> Result<Outcome> {
+    if args.pred.len() != 2 {
+        bail!(
+            "give exactly two prediction sets: --pred A --pred B (got {})",
+            args.pred.len()
+        );
+    }
+    let names: Vec<String> = match args.name.len() {
+        0 => vec!["A".into(), "B".into()],
+        2 => args.name.clone(),
+        n => bail!("give no --name or two (one per --pred), got {n}"),
+    };
+    let configs = args.protocol.configs(false, args.quiet)?;
+    let (gt_scale, pred_scale) = args.protocol.scales();
+    p3d_tools::batch::set_threads(args.jobs);
+
+    // Score each set; keep per-image scores by id.
+    let mut scored: Vec<BTreeMap<String, ImageScore>> = Vec::new();
+    let mut failed: Vec<(String, Failure)> = Vec::new();
+    for (name, pred) in names.iter().zip(&args.pred) {
+        let pairing = pairing_of(args.pairs.as_deref(), args.gt.as_deref(), Some(pred))
+            .with_context(|| format!("prediction set {name}"))?;
+        for extra in &pairing.extra {
+            eprintln!("warning: {}: {}", extra.path.display(), extra.reason);
+        }
+        let (results, fails) = score_pairing(&pairing, &configs, gt_scale, pred_scale, args.quiet);
+        failed.extend(fails.into_iter().map(|f| (name.clone(), f)));
+        scored.push(
+            results
+                .into_iter()
+                .next()
+                .expect("one protocol")
+                .images
+                .into_iter()
+                .collect(),
+        );
+    }
+    let (a, b) = (&scored[0], &scored[1]);
+    let common: Vec<&String> = a.keys().filter(|id| b.contains_key(*id)).collect();
+    let missing: Vec<Value> = a
+        .keys()
+        .filter(|id| !b.contains_key(*id))
+        .map(|id| json!({"id": id, "missing_in": names[1]}))
+        .chain(
+            b.keys()
+                .filter(|id| !a.contains_key(*id))
+                .map(|id| json!({"id": id, "missing_in": names[0]})),
+        )
+        .collect();
+    if common.is_empty() {
+        bail!("the two prediction sets have no scored image in common; nothing to compare");
+    }
+
+    let value = |s: &ImageScore, k: usize| s.metrics.values()[k];
+    let mut metrics = serde_json::Map::new();
+    for (k, m) in METRIC_NAMES.iter().enumerate() {
+        let (va, vb): (Vec<f64>, Vec<f64>) = common
+            .iter()
+            .map(|id| (value(&a[*id], k), value(&b[*id], k)))
+            .unzip();
+        let d: Vec<f64> = vb.iter().zip(&va).map(|(y, x)| y - x).collect();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let (lo, hi) = paired_diff_ci(&d, args.bootstrap as usize, args.ci, args.seed);
+        let (p, kind) = sign_flip_p(&d, args.permutations as usize, args.seed);
+        let b_better = d
+            .iter()
+            .filter(|&&x| if lower_is_better(m) { x < 0.0 } else { x > 0.0 })
+            .count();
+        metrics.insert(
+            m.to_string(),
+            json!({"a": mean(&va), "b": mean(&vb), "diff": mean(&d), "ci": [lo, hi], "p": p,
+                   "permutation": kind, "b_better": b_better}),
+        );
+    }
+    let mut by_gap: Vec<(&String, f64, f64)> = common
+        .iter()
+        .map(|id| (*id, a[*id].metrics.abs_rel, b[*id].metrics.abs_rel))
+        .collect();
+    by_gap.sort_by(|x, y| (y.2 - y.1).abs().total_cmp(&(x.2 - x.1).abs()).then(x.0.cmp(y.0)));
+    let largest: Vec<Value> = by_gap
+        .iter()
+        .take(args.top)
+        .map(|(id, x, y)| json!({"id": id, "abs_rel_a": x, "abs_rel_b": y}))
+        .collect();
+    let config = &configs[0];
+    let doc = json!({
+        "protocol": config.protocol.name,
+        "dataset": config.dataset.name(),
+        "names": names,
+        "images": common.len(),
+        "bootstrap": {"n": args.bootstrap, "ci": args.ci, "seed": args.seed},
+        "metrics": metrics,
+        "largest_differences": largest,
+        "missing": missing,
+        "failed": failed.iter().map(|(set, f)| json!({"set": set, "id": f.id, "reason": f.reason})).collect::<Vec<_>>(),
+    });
+
+    let table = human_table(&doc, &names, args.ci);
+    let to_stdout = args.json.as_deref() == Some("-");
+    let paper = args.format.map(|f| {
+        let rows: Vec<Row> = [a, b]
+            .iter()
+            .zip(&names)
+            .filter_map(|(set, name)| {
+                Metrics::mean(common.iter().map(|id| &set[*id].metrics)).map(|m| Row {
+                    label: name.clone(),
+                    metrics: m,
+                    ci: None,
+                })
+            })
+            .collect();
+        paper_table::render(&rows, f, args.decimals as usize)
+    });
+    if to_stdout {
+        eprint!("{table}{}", paper.as_deref().unwrap_or(""));
+    } else {
+        print!("{table}{}", paper.as_deref().unwrap_or(""));
+    }
+    if let Some(target) = &args.json {
+        write_json(target, &doc).context("writing --json")?;
+    }
+    for (set, f) in &failed {
+        eprintln!("failed [{set}]: {}: {}", f.id, f.reason);
+    }
+    for m in &missing {
+        eprintln!(
+            "missing: {} has no score in {}",
+            m["id"].as_str().unwrap_or(""),
+            m["missing_in"].as_str().unwrap_or("")
+        );
+    }
+    Ok(if failed.is_empty() && missing.is_empty() {
+        Outcome::Success
+    } else {
+        Outcome::SomeFailed
+    })
+}
+
+fn human_table(doc: &Value, names: &[String], ci: f64) -> String {
+    let mut out = format!(
+        "{} vs {} under {} on {}: {} image(s) in common\n",
+        names[0],
+        names[1],
+        doc["protocol"].as_str().unwrap_or(""),
+        doc["dataset"].as_str().unwrap_or(""),
+        doc["images"]
+    );
+    let header = [
+        "metric".to_string(),
+        names[0].clone(),
+        names[1].clone(),
+        "B - A".into(),
+        format!("{ci}% CI"),
+        "p".into(),
+        "B better".into(),
+    ];
+    let mut rows = vec![header.to_vec()];
+    for m in METRIC_NAMES {
+        let v = &doc["metrics"][m];
+        let f = |x: &Value| format!("{:.4}", x.as_f64().unwrap_or(f64::NAN));
+        rows.push(vec![
+            m.to_string(),
+            f(&v["a"]),
+            f(&v["b"]),
+            format!("{:+.4}", v["diff"].as_f64().unwrap_or(f64::NAN)),
+            format!(
+                "[{:+.4}, {:+.4}]",
+                v["ci"][0].as_f64().unwrap_or(f64::NAN),
+                v["ci"][1].as_f64().unwrap_or(f64::NAN)
+            ),
+            format!(
+                "{:.4}{}",
+                v["p"].as_f64().unwrap_or(f64::NAN),
+                if v["permutation"] == json!(PermutationKind::Exact) {
+                    " (exact)"
+                } else {
+                    ""
+                }
+            ),
+            format!("{}/{}", v["b_better"], doc["images"]),
+        ]);
+    }
+    let width: Vec<usize> = (0..rows[0].len())
+        .map(|i| rows.iter().map(|r| r[i].chars().count()).max().unwrap_or(0))
+        .collect();
+    for r in &rows {
+        let cells: Vec<String> = r
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                if i == 0 {
+                    format!("{c:<w$}", w = width[i])
+                } else {
+                    format!("{c:>w$}", w = width[i])
+                }
+            })
+            .collect();
+        out += cells.join("  ").trim_end();
+        out.push('\n');
+    }
+    if let Some(list) = doc["largest_differences"].as_array() {
+        if !list.is_empty() {
+            out += "largest abs_rel differences (id: A -> B):";
+            for x in list {
+                out += &format!(
+                    " {}: {:.4} -> {:.4};",
+                    x["id"].as_str().unwrap_or(""),
+                    x["abs_rel_a"].as_f64().unwrap_or(0.0),
+                    x["abs_rel_b"].as_f64().unwrap_or(0.0)
+                );
+            }
+            out.pop();
+            out.push('\n');
+        }
+    }
+    out
+}

@@ -1,0 +1,264 @@
+//! The summary as papers print it: A.Rel, S.Rel, RMSE, RMSElog, Log10 and the
+//! three delta accuracies, in that order, one row per prediction set (or
+//! protocol), as an aligned table, Markdown, LaTeX (booktabs, best value per
+//! column in bold) or CSV; with a bootstrap, the interval under each value.
+use crate::metrics::Metrics;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    Table,
+    Markdown,
+    Latex,
+    Csv,
+}
+
+/// One row: a label (the prediction set's name or the protocol), its means
+/// and, with a bootstrap, the interval of each metric (in `Metrics` order).
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub label: String,
+    pub metrics: Metrics,
+    pub ci: Option<[(f64, f64); 9]>,
+}
+
+/// (metric index in `Metrics::values`, plain header, LaTeX header, lower is better).
+const COLUMNS: [(usize, &str, &str, bool); 8] = [
+    (0, "A.Rel ↓", r"A.Rel $\downarrow$", true),
+    (1, "S.Rel ↓", r"S.Rel $\downarrow$", true),
+    (2, "RMSE ↓", r"RMSE $\downarrow$", true),
+    (3, "RMSElog ↓", r"RMSElog $\downarrow$", true),
+    (4, "Log10 ↓", r"Log10 $\downarrow$", true),
+    (6, "δ<1.25 ↑", r"$\delta<1.25$ $\uparrow$", false),
+    (7, "δ<1.25² ↑", r"$\delta<1.25^2$ $\uparrow$", false),
+    (8, "δ<1.25³ ↑", r"$\delta<1.25^3$ $\uparrow$", false),
+];
+
+/// The names of the CSV columns, in paper order.
+const CSV_NAMES: [&str; 8] = ["abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "d1", "d2", "d3"];
+
+pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
+    let num = |v: f64| format!("{v:.decimals$}");
+    let interval = |(lo, hi): (f64, f64)| format!("[{}, {}]", num(lo), num(hi));
+    let values = |r: &Row| -> Vec<String> {
+        let v = r.metrics.values();
+        COLUMNS.iter().map(|c| num(v[c.0])).collect()
+    };
+    let intervals = |r: &Row| -> Option<Vec<String>> {
+        r.ci.map(|ci| COLUMNS.iter().map(|c| interval(ci[c.0])).collect())
+    };
+    match format {
+        Format::Csv => {
+            let mut header = vec!["name".to_string()];
+            for n in CSV_NAMES {
+                header.push(n.to_string());
+                if rows.iter().any(|r| r.ci.is_some()) {
+                    header.extend([format!("{n}_lo"), format!("{n}_hi")]);
+                }
+            }
+            let mut out = header.join(",") + "\n";
+            for r in rows {
+                let v = r.metrics.values();
+                let mut cells = vec![csv_field(&r.label)];
+                for c in COLUMNS {
+                    cells.push(num(v[c.0]));
+                    if let Some(ci) = r.ci {
+                        cells.extend([num(ci[c.0].0), num(ci[c.0].1)]);
+                    }
+                }
+                out += &(cells.join(",") + "\n");
+            }
+            out
+        }
+        Format::Table | Format::Markdown => {
+            let mut grid: Vec<Vec<String>> = vec![std::iter::once(String::new())
+                .chain(COLUMNS.iter().map(|c| c.1.to_string()))
+                .collect()];
+            for r in rows {
+                grid.push(std::iter::once(r.label.clone()).chain(values(r)).collect());
+                if let Some(ci) = intervals(r) {
+                    grid.push(std::iter::once(String::new()).chain(ci).collect());
+                }
+            }
+            let width: Vec<usize> = (0..grid[0].len())
+                .map(|i| grid.iter().map(|row| row[i].chars().count()).max().unwrap_or(0))
+                .collect();
+            let pad = |s: &str, w: usize, left: bool| {
+                let fill = " ".repeat(w - s.chars().count());
+                if left {
+                    format!("{s}{fill}")
+                } else {
+                    format!("{fill}{s}")
+                }
+            };
+            let line = |row: &[String]| -> Vec<String> {
+                row.iter()
+                    .enumerate()
+                    .map(|(i, c)| pad(c, width[i], i == 0))
+                    .collect()
+            };
+            let mut out = String::new();
+            if format == Format::Markdown {
+                for (k, row) in grid.iter().enumerate() {
+                    out += &format!("| {} |\n", line(row).join(" | "));
+                    if k == 0 {
+                        let rule: Vec<String> = width
+                            .iter()
+                            .enumerate()
+                            .map(|(i, w)| {
+                                if i == 0 {
+                                    "-".repeat(*w)
+                                } else {
+                                    format!("{}:", "-".repeat(w - 1))
+                                }
+                            })
+                            .collect();
+                        out += &format!("| {} |\n", rule.join(" | "));
+                    }
+                }
+            } else {
+                for row in &grid {
+                    out += line(row).join("  ").trim_end();
+                    out.push('\n');
+                }
+            }
+            out
+        }
+        Format::Latex => {
+            // The best printed value per column, bolded when there is a choice.
+            let best: Vec<Option<String>> = COLUMNS
+                .iter()
+                .map(|c| {
+                    let printed = rows
+                        .iter()
+                        .map(|r| r.metrics.values()[c.0])
+                        .filter(|v| v.is_finite());
+                    let pick = if c.3 {
+                        printed.fold(f64::INFINITY, f64::min)
+                    } else {
+                        printed.fold(f64::NEG_INFINITY, f64::max)
+                    };
+                    (rows.len() > 1 && pick.is_finite()).then(|| num(pick))
+                })
+                .collect();
+            let mut out = format!(
+                "\\begin{{tabular}}{{l{}}}\n\\toprule\nMethod",
+                "c".repeat(COLUMNS.len())
+            );
+            for c in COLUMNS {
+                out += &format!(" & {}", c.2);
+            }
+            out += " \\\\\n\\midrule\n";
+            for r in rows {
+                out += &latex_escape(&r.label);
+                for (cell, b) in values(r).iter().zip(&best) {
+                    if b.as_deref() == Some(cell.as_str()) {
+                        out += &format!(" & \\textbf{{{cell}}}");
+                    } else {
+                        out += &format!(" & {cell}");
+                    }
+                }
+                out += " \\\\\n";
+                if let Some(ci) = intervals(r) {
+                    for cell in ci {
+                        out += &format!(" & {{\\scriptsize {cell}}}");
+                    }
+                    out += " \\\\\n";
+                }
+            }
+            out += "\\bottomrule\n\\end{tabular}\n";
+            out
+        }
+    }
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn latex_escape(s: &str) -> String {
+    let mut out = String::new();
+    for ch in s.chars() {
+        match ch {
+            '\\' => out += r"\textbackslash{}",
+            '&' | '%' | '$' | '#' | '_' | '{' | '}' => {
+                out.push('\\');
+                out.push(ch);
+            }
+            '~' => out += r"\textasciitilde{}",
+            '^' => out += r"\textasciicircum{}",
+            _ => out.push(ch),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(label: &str, abs_rel: f64, d1: f64, ci: bool) -> Row {
+        let metrics = Metrics {
+            abs_rel,
+            sq_rel: 0.05,
+            rmse: 0.4,
+            rmse_log: 0.12,
+            log10: 0.04,
+            silog: 10.0,
+            d1,
+            d2: 0.98,
+            d3: 0.995,
+        };
+        Row {
+            label: label.into(),
+            metrics,
+            ci: ci.then_some([(0.0921, 0.0957); 9]),
+        }
+    }
+
+    #[test]
+    fn columns_follow_the_papers_and_decimals_apply() {
+        let csv = render(&[row("p3depth", 0.1044, 0.898, false)], Format::Csv, 3);
+        assert_eq!(csv, "name,abs_rel,sq_rel,rmse,rmse_log,log10,d1,d2,d3\np3depth,0.104,0.050,0.400,0.120,0.040,0.898,0.980,0.995\n");
+        let md = render(&[row("a", 0.1, 0.9, true)], Format::Markdown, 4);
+        let lines: Vec<&str> = md.lines().collect();
+        assert!(
+            lines[0].contains("A.Rel ↓") && lines[0].contains("δ<1.25³ ↑"),
+            "{md}"
+        );
+        assert!(lines[1].starts_with("| -") && lines[1].ends_with(": |"), "{md}");
+        assert!(
+            lines[2].contains("0.1000") && lines[3].contains("[0.0921, 0.0957]"),
+            "{md}"
+        );
+    }
+
+    #[test]
+    fn latex_bolds_the_best_of_each_column() {
+        let tex = render(
+            &[
+                row("ours_v2", 0.094, 0.91, false),
+                row("base", 0.101, 0.92, false),
+            ],
+            Format::Latex,
+            3,
+        );
+        assert!(
+            tex.starts_with("\\begin{tabular}{lcccccccc}\n\\toprule\n"),
+            "{tex}"
+        );
+        assert!(tex.contains("ours\\_v2 & \\textbf{0.094}"), "{tex}");
+        assert!(tex.contains("base & 0.101"), "{tex}");
+        // Higher is better for the deltas.
+        assert!(
+            tex.contains("\\textbf{0.920}") && !tex.contains("\\textbf{0.910}"),
+            "{tex}"
+        );
+        assert!(tex.trim_end().ends_with("\\bottomrule\n\\end{tabular}"), "{tex}");
+        // One row: nothing to choose between, nothing bold.
+        assert!(!render(&[row("a", 0.1, 0.9, true)], Format::Latex, 3).contains("textbf"));
+    }
+}
