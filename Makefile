@@ -6,7 +6,9 @@ export CARGO_TARGET_DIR ?= /var/tmp/p3d-target
 BIN := $(CARGO_TARGET_DIR)/release/p3d-tools
 CARGO := cargo
 
-.PHONY: deps build test demo bench lint fmt clean
+PREFIX ?= /usr/local
+
+.PHONY: deps build test demo bench lint fmt clean install
 
 # System packages the build needs (Debian). Safe to rerun. libhdf5-dev (serial
 # HDF5, for `nyu extract`) is found by hdf5-metno-sys through pkg-config `hdf5`
@@ -48,6 +50,15 @@ demo: build
 
 bench: build
 	bench/bench_eval.sh
+
+# The binary, one man page per subcommand and the bash completion, under
+# $(DESTDIR)$(PREFIX) (e.g. make install PREFIX=$$HOME/.local).
+install: build
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/man/man1 \
+	  $(DESTDIR)$(PREFIX)/share/bash-completion/completions
+	install -m 755 $(BIN) $(DESTDIR)$(PREFIX)/bin/p3d-tools
+	$(BIN) man $(DESTDIR)$(PREFIX)/share/man/man1
+	$(BIN) completions bash > $(DESTDIR)$(PREFIX)/share/bash-completion/completions/p3d-tools
 
 lint:
 	$(CARGO) fmt --all -- --check

@@ -54,7 +54,7 @@ pub struct BatchFlags {
     /// Items processed in parallel (default: all cores), e.g. -j 2.
     #[arg(short = 'j', long, value_name = "N")]
     pub jobs: Option<usize>,
-    /// No progress bar.
+    /// No progress bar or progress lines.
     #[arg(short, long)]
     pub quiet: bool,
 }
@@ -190,7 +190,7 @@ pub struct ListItem {
 /// Reads a BTS split file or a CSV with a header naming `rgb` and `depth`
 /// columns (and optionally `id`, `focal`/`fx`).
 pub fn read_list(path: &Path) -> Result<Vec<ListItem>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     let first = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
     let stem = |p: &str| {
         Path::new(p)

@@ -167,11 +167,11 @@ fn join_id(folder: &str, name: &str) -> String {
     }
 }
 
-/// Reads a pairs CSV (`id,gt,pred` header) or a BTS split file.
-/// `gt_root`/`pred_root` resolve the relative paths of a split file; CSV
-/// paths are relative to the CSV's own folder.
+/// Reads a pairs CSV (`id,gt,pred` header) or a BTS split file (`-`: from
+/// standard input). `gt_root`/`pred_root` resolve the relative paths of a split
+/// file; CSV paths are relative to the CSV's own folder (stdin: the current one).
 pub fn pair_from_list(list: &Path, gt_root: Option<&Path>, pred_root: Option<&Path>) -> Result<Pairing> {
-    let text = std::fs::read_to_string(list).map_err(|e| Error::io(list, e))?;
+    let text = crate::io::read_text(list)?;
     let first = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
     if first.trim_start().starts_with("id,") || first.contains(",gt") {
         pair_from_csv(list, &text)

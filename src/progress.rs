@@ -1,12 +1,43 @@
-//! Progress bars for batch work: shown on a terminal, silent otherwise.
+//! Progress for batch work. On a terminal: an indicatif bar on stderr. In a
+//! pipe, a make or Slurm log: at most one line per 10% of the batch
+//! (`eval: 30% (196/654)`), and none for batches under 20 items, so logs stay
+//! readable. `--quiet` silences both.
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// A bar on stderr when it is a terminal and `quiet` is off; hidden otherwise
-/// (pipes, CI logs and `--quiet` get no escape codes).
-pub fn bar(len: usize, what: &str, quiet: bool) -> ProgressBar {
-    if quiet || !std::io::stderr().is_terminal() {
-        return ProgressBar::hidden();
+/// Batches smaller than this print no progress lines off a terminal.
+const MIN_LOGGED_BATCH: usize = 20;
+
+pub struct Progress {
+    bar: Option<ProgressBar>,
+    log: Option<Lines>,
+}
+
+struct Lines {
+    what: String,
+    len: usize,
+    done: AtomicUsize,
+    decile: AtomicUsize,
+}
+
+/// A bar on a terminal, progress lines in a log, nothing with `quiet`.
+pub fn bar(len: usize, what: &str, quiet: bool) -> Progress {
+    progress(len, what, quiet, std::io::stderr().is_terminal())
+}
+
+fn progress(len: usize, what: &str, quiet: bool, terminal: bool) -> Progress {
+    if quiet {
+        return Progress { bar: None, log: None };
+    }
+    if !terminal {
+        let log = (len >= MIN_LOGGED_BATCH).then(|| Lines {
+            what: what.to_string(),
+            len,
+            done: AtomicUsize::new(0),
+            decile: AtomicUsize::new(0),
+        });
+        return Progress { bar: None, log };
     }
     let pb = ProgressBar::with_draw_target(Some(len as u64), ProgressDrawTarget::stderr());
     let style = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({per_sec}, eta {eta})")
@@ -14,5 +45,54 @@ pub fn bar(len: usize, what: &str, quiet: bool) -> ProgressBar {
         .progress_chars("=> ");
     pb.set_style(style);
     pb.set_message(what.to_string());
-    pb
+    Progress {
+        bar: Some(pb),
+        log: None,
+    }
+}
+
+impl Progress {
+    /// `n` more items done (callable from any thread).
+    pub fn inc(&self, n: u64) {
+        if let Some(bar) = &self.bar {
+            bar.inc(n);
+        }
+        if let Some(line) = self.line_for(n as usize) {
+            eprintln!("{line}");
+        }
+    }
+
+    /// The log line this increment crosses into, if any: one per decile.
+    fn line_for(&self, n: usize) -> Option<String> {
+        let log = self.log.as_ref()?;
+        let done = log.done.fetch_add(n, Ordering::Relaxed) + n;
+        let decile = (done * 10 / log.len).min(10);
+        let before = log.decile.fetch_max(decile, Ordering::Relaxed);
+        (decile > before).then(|| format!("{}: {}% ({done}/{})", log.what, decile * 10, log.len))
+    }
+
+    pub fn finish_and_clear(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_log_gets_at_most_one_line_per_decile() {
+        let p = progress(654, "eval", false, false);
+        let lines: Vec<String> = (0..654).filter_map(|_| p.line_for(1)).collect();
+        assert_eq!(lines.len(), 10);
+        assert_eq!(lines[0], "eval: 10% (66/654)");
+        assert_eq!(lines[9], "eval: 100% (654/654)");
+        // Small batches and --quiet print nothing.
+        let small = progress(5, "eval", false, false);
+        assert!((0..5).all(|_| small.line_for(1).is_none()));
+        let quiet = progress(654, "eval", true, false);
+        assert!((0..654).all(|_| quiet.line_for(1).is_none()));
+    }
 }

@@ -204,9 +204,16 @@ fn align(rows: &[Vec<String>]) -> String {
     out
 }
 
-/// One CSV row per (protocol, image), full precision.
+/// One CSV row per (protocol, image), full precision; `-` writes to stdout.
 pub fn write_per_image_csv(path: &Path, results: &[ProtocolResult]) -> Result<()> {
-    write_atomically(path, |out| {
+    if crate::io::is_stdio(path) {
+        return per_image_rows(&mut std::io::stdout().lock(), results).map_err(|e| Error::io("<stdout>", e));
+    }
+    write_atomically(path, |out| per_image_rows(out, results))
+}
+
+fn per_image_rows(out: &mut dyn Write, results: &[ProtocolResult]) -> std::io::Result<()> {
+    {
         let mut w = csv::Writer::from_writer(out);
         let mut header = vec!["id", "protocol", "valid_pixels"];
         header.extend(METRIC_NAMES);
@@ -223,7 +230,7 @@ pub fn write_per_image_csv(path: &Path, results: &[ProtocolResult]) -> Result<()
             }
         }
         w.flush()
-    })
+    }
 }
 
 /// Per-scene means (scene = first path component of the id), per protocol.

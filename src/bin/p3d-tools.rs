@@ -1,6 +1,6 @@
 //! The `p3d-tools` binary: parse the command line, dispatch to `cmd/`, map the
 //! outcome to an exit status (0 ok, 1 some items failed, 2 error).
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;
 
 #[path = "../cmd/mod.rs"]
@@ -49,6 +49,17 @@ enum Command {
     Pointcloud(cmd::pointcloud::PointcloudArgs),
     /// Colour-mapped depth, error maps and RGB | GT | prediction | error strips.
     Viz(cmd::viz::VizArgs),
+    /// Print a shell completion script, e.g. `p3d-tools completions bash > /etc/bash_completion.d/p3d-tools`.
+    Completions {
+        /// The shell: bash, zsh, fish or powershell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// Write one man page per subcommand into DIR, e.g. `p3d-tools man /usr/local/share/man/man1`.
+    Man {
+        /// The folder for p3d-tools.1, p3d-tools-eval.1, ... (created if missing).
+        dir: std::path::PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -65,7 +76,16 @@ fn main() -> ExitCode {
         Command::Adapt(args) => cmd::adapt::run(args),
         Command::Pointcloud(args) => cmd::pointcloud::run(args),
         Command::Viz(args) => cmd::viz::run(args),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "p3d-tools", &mut std::io::stdout());
+            Ok(cmd::Outcome::Success)
+        }
+        Command::Man { dir } => write_man_pages(&dir),
     };
+    // The exit-status convention (README): 0 all done; 1 finished but some items
+    // failed (listed); 2 bad arguments or unreadable required input (clap's usage
+    // errors exit 2 too); SIGINT/SIGTERM end the process by their default action,
+    // which shells and make report as 130/143, and atomic writes leave no partial file.
     match outcome {
         Ok(cmd::Outcome::Success) => ExitCode::SUCCESS,
         Ok(cmd::Outcome::SomeFailed) => ExitCode::from(1),
@@ -74,4 +94,28 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// `p3d-tools man DIR`: p3d-tools.1 and one page per subcommand (and nested
+/// subcommand), e.g. p3d-tools-viz-strip.1.
+fn write_man_pages(dir: &std::path::Path) -> anyhow::Result<cmd::Outcome> {
+    use anyhow::Context;
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create the folder", dir.display()))?;
+    fn write(cmd: clap::Command, name: String, dir: &std::path::Path) -> anyhow::Result<()> {
+        let cmd = cmd.name(name.clone());
+        let path = dir.join(format!("{name}.1"));
+        p3d_tools::io::write_atomically(&path, |f| {
+            clap_mangen::Man::new(cmd.clone()).render(f)?;
+            Ok(())
+        })
+        .with_context(|| format!("writing {}", path.display()))?;
+        for sub in cmd.get_subcommands().filter(|s| s.get_name() != "help") {
+            write(sub.clone(), format!("{name}-{}", sub.get_name()), dir)?;
+        }
+        Ok(())
+    }
+    let mut top = Cli::command();
+    top.build();
+    write(top, "p3d-tools".into(), dir)?;
+    Ok(cmd::Outcome::Success)
 }

@@ -78,7 +78,7 @@ pub struct CompareArgs {
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
-    /// No progress bar.
+    /// No progress bar or progress lines (and, with data on stdout, no table on stderr).
     #[arg(short, long)]
     quiet: bool,
 }

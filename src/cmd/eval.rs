@@ -60,16 +60,17 @@ pub struct EvalArgs {
     #[arg(long, value_name = "PATH")]
     pred: Option<PathBuf>,
     /// A CSV with columns id,gt,pred (paths relative to the CSV), or a BTS split
-    /// file (`rgb depth focal`, relative to --gt and --pred), e.g.
-    /// splits/nyudepthv2_test_files_with_gt.txt.
+    /// file (`rgb depth focal`, relative to --gt and --pred), `-` for standard
+    /// input, e.g. splits/nyudepthv2_test_files_with_gt.txt.
     #[arg(long, value_name = "FILE")]
     pairs: Option<PathBuf>,
     #[command(flatten)]
     protocol: ProtocolFlags,
-    /// Write one CSV row per image and protocol, e.g. --per-image scores.csv.
+    /// Write one CSV row per image and protocol, or `-` for stdout, e.g. --per-image scores.csv.
     #[arg(long, value_name = "FILE.csv")]
     per_image: Option<PathBuf>,
-    /// Write the JSON report to a file, or `-` for stdout (the table then goes nowhere).
+    /// Write the JSON report to a file, or `-` for stdout (the table then goes to
+    /// stderr, unless --quiet), e.g. --json - | jq .metrics.
     #[arg(long, value_name = "FILE|-")]
     json: Option<String>,
     /// Write per-scene means (scene = first path component of the id), .csv or .parquet.
@@ -103,12 +104,15 @@ pub struct EvalArgs {
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
-    /// No progress bar.
+    /// No progress bar or progress lines (and, with data on stdout, no table on stderr).
     #[arg(short, long)]
     quiet: bool,
 }
 
 pub fn run(args: EvalArgs) -> Result<Outcome> {
+    if args.json.as_deref() == Some("-") && args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio) {
+        bail!("--json - and --per-image - would both write to stdout; send one of them to a file");
+    }
     let configs = args.protocol.configs(true, args.quiet)?;
     let (gt_scale, pred_scale) = args.protocol.scales();
 
@@ -376,31 +380,28 @@ fn paper_rows(results: &[ProtocolResult]) -> Vec<Row> {
 }
 
 fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {
-    let json_to_stdout = args.json.as_deref() == Some("-");
-    if !json_to_stdout {
-        let c = &results[0].config;
-        if args.format.is_none() {
-            println!(
-                "dataset {}, split {}, {} pair(s), {} failed",
-                c.dataset.name(),
-                c.split.name(),
-                results.iter().map(|r| r.images.len()).max().unwrap_or(0),
-                failed.len()
-            );
-        }
-        match args.format {
-            Some(f) => print!(
-                "{}",
-                paper_table::render(&paper_rows(results), f, args.decimals as usize)
-            ),
-            None => print!("{}", report::table(results)),
-        }
-    } else if let Some(f) = args.format {
-        // stdout carries the JSON: the people's table goes to stderr.
-        eprint!(
-            "{}",
-            paper_table::render(&paper_rows(results), f, args.decimals as usize)
+    // When stdout carries data (JSON or CSV), the people's table goes to stderr.
+    let csv_to_stdout = args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio);
+    let data_on_stdout = args.json.as_deref() == Some("-") || csv_to_stdout;
+    let c = &results[0].config;
+    let mut people = String::new();
+    if args.format.is_none() {
+        people += &format!(
+            "dataset {}, split {}, {} pair(s), {} failed\n",
+            c.dataset.name(),
+            c.split.name(),
+            results.iter().map(|r| r.images.len()).max().unwrap_or(0),
+            failed.len()
         );
+    }
+    people += &match args.format {
+        Some(f) => paper_table::render(&paper_rows(results), f, args.decimals as usize),
+        None => report::table(results),
+    };
+    if !data_on_stdout {
+        print!("{people}");
+    } else if !args.quiet {
+        eprint!("{people}");
     }
     if let Some(target) = &args.json {
         report::write_json(target, &report::json_document(results, failed)).context("writing --json")?;

@@ -75,7 +75,7 @@ pub struct InferArgs {
     /// Recompute outputs that already exist.
     #[arg(long)]
     overwrite: bool,
-    /// No progress bar.
+    /// No progress bar or progress lines.
     #[arg(short, long)]
     quiet: bool,
 }
@@ -206,6 +206,9 @@ fn plan(args: &InferArgs) -> Result<Vec<Job>> {
 }
 
 fn is_list(path: &Path) -> bool {
+    if p3d_tools::io::is_stdio(path) {
+        return true;
+    }
     let ext = path
         .extension()
         .and_then(|e| e.to_str())

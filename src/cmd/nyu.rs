@@ -119,7 +119,7 @@ pub struct ExtractArgs {
     /// Worker threads for encoding (default: all cores), e.g. -j 4.
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
-    /// No progress bar.
+    /// No progress bar or progress lines.
     #[arg(short, long)]
     quiet: bool,
 }

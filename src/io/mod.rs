@@ -178,6 +178,23 @@ pub fn write_picture(path: &Path, picture: &Picture, scale: DepthScale) -> Resul
 }
 
 /// Files under `root` with one of `extensions` (lower case), relative and sorted.
+/// `-` as a path: standard input or output, where a single stream makes sense.
+pub fn is_stdio(path: &Path) -> bool {
+    path.as_os_str() == "-"
+}
+
+/// The text of a list file, or of standard input for `-`.
+pub fn read_text(path: &Path) -> Result<String> {
+    if is_stdio(path) {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut std::io::stdin().lock(), &mut text)
+            .map_err(|e| Error::io("<stdin>", e))?;
+        Ok(text)
+    } else {
+        std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    }
+}
+
 pub fn list_files(root: &Path, extensions: &[&str]) -> Result<Vec<std::path::PathBuf>> {
     let mut out = Vec::new();
     let mut stack = vec![std::path::PathBuf::new()];
