@@ -4,7 +4,7 @@
 //! readable. `--quiet` silences both.
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 /// Batches smaller than this print no progress lines off a terminal.
 const MIN_LOGGED_BATCH: usize = 20;
@@ -17,8 +17,8 @@ pub struct Progress {
 struct Lines {
     what: String,
     len: usize,
-    done: AtomicUsize,
-    decile: AtomicUsize,
+    /// (items done, last decile printed); the lock keeps the lines in order.
+    state: Mutex<(usize, usize)>,
 }
 
 /// A bar on a terminal, progress lines in a log, nothing with `quiet`.
@@ -34,8 +34,7 @@ fn progress(len: usize, what: &str, quiet: bool, terminal: bool) -> Progress {
         let log = (len >= MIN_LOGGED_BATCH).then(|| Lines {
             what: what.to_string(),
             len,
-            done: AtomicUsize::new(0),
-            decile: AtomicUsize::new(0),
+            state: Mutex::new((0, 0)),
         });
         return Progress { bar: None, log };
     }
@@ -57,18 +56,30 @@ impl Progress {
         if let Some(bar) = &self.bar {
             bar.inc(n);
         }
-        if let Some(line) = self.line_for(n as usize) {
-            eprintln!("{line}");
-        }
+        self.line_for(n as usize, |line| eprintln!("{line}"));
     }
 
-    /// The log line this increment crosses into, if any: one per decile.
-    fn line_for(&self, n: usize) -> Option<String> {
-        let log = self.log.as_ref()?;
-        let done = log.done.fetch_add(n, Ordering::Relaxed) + n;
-        let decile = (done * 10 / log.len).min(10);
-        let before = log.decile.fetch_max(decile, Ordering::Relaxed);
-        (decile > before).then(|| format!("{}: {}% ({done}/{})", log.what, decile * 10, log.len))
+    /// Emits the log line this increment crosses into, if any (one per
+    /// decile), while holding the lock, so lines come out in order.
+    fn line_for(&self, n: usize, emit: impl FnOnce(String)) -> bool {
+        let Some(log) = self.log.as_ref() else {
+            return false;
+        };
+        let mut state = log.state.lock().unwrap_or_else(|e| e.into_inner());
+        state.0 += n;
+        let decile = (state.0 * 10 / log.len).min(10);
+        if decile <= state.1 {
+            return false;
+        }
+        state.1 = decile;
+        emit(format!(
+            "{}: {}% ({}/{})",
+            log.what,
+            decile * 10,
+            state.0,
+            log.len
+        ));
+        true
     }
 
     pub fn finish_and_clear(&self) {
@@ -85,14 +96,17 @@ mod tests {
     #[test]
     fn a_log_gets_at_most_one_line_per_decile() {
         let p = progress(654, "eval", false, false);
-        let lines: Vec<String> = (0..654).filter_map(|_| p.line_for(1)).collect();
+        let mut lines = Vec::new();
+        for _ in 0..654 {
+            p.line_for(1, |l| lines.push(l));
+        }
         assert_eq!(lines.len(), 10);
         assert_eq!(lines[0], "eval: 10% (66/654)");
         assert_eq!(lines[9], "eval: 100% (654/654)");
         // Small batches and --quiet print nothing.
         let small = progress(5, "eval", false, false);
-        assert!((0..5).all(|_| small.line_for(1).is_none()));
+        assert!((0..5).all(|_| !small.line_for(1, |_| {})));
         let quiet = progress(654, "eval", true, false);
-        assert!((0..654).all(|_| quiet.line_for(1).is_none()));
+        assert!((0..654).all(|_| !quiet.line_for(1, |_| {})));
     }
 }

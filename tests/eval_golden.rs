@@ -202,3 +202,128 @@ fn protocol_all_equals_the_single_runs() {
         );
     }
 }
+
+/// Every preset x dataset cell of the table, through the CLI with no
+/// cap or crop flag: the defaults the JSON reports (crop, valid ground-truth
+/// range, cap, ground-truth window), on the NYU frame (standing in for the
+/// indoor sets) or the KITTI frame. Cells without a configuration are refused.
+#[test]
+fn every_cell_of_the_preset_matrix_has_its_code_bases_defaults() {
+    let inf = f64::INFINITY;
+    // (preset, dataset, crop, gt_min, cap, gt_cap, window)
+    let cells: &[(&str, &str, &str, f64, f64, f64, &str)] = &[
+        ("bts", "nyu", "eigen-nyu", 1e-3, 10.0, 10.0, "full"),
+        ("bts", "kitti", "garg", 1e-3, 80.0, 80.0, "kb-paste"),
+        ("zoedepth", "nyu", "eigen-nyu", 1e-3, 10.0, 10.0, "full"),
+        ("zoedepth", "kitti", "garg", 1e-3, 80.0, 80.0, "cut-kb"),
+        ("zoedepth", "sunrgbd", "eigen-nyu", 0.0, 8.0, 8.0, "full"),
+        ("zoedepth", "diode", "eigen-nyu", 1e-3, 10.0, 10.0, "full"),
+        ("monodepth2", "kitti", "garg", 1e-3, 80.0, 80.0, "full"),
+        ("monodepth2-benchmark", "kitti", "none", 0.0, 80.0, inf, "full"),
+        ("p3depth-code", "nyu", "none", 1e-3, 10.0, 10.0, "cut-eigen-nyu"),
+        ("p3depth-code", "kitti", "eigen-kitti", 1e-3, 80.0, 80.0, "cut-kb"),
+        ("p3depth", "nyu", "eigen-nyu", 1e-3, 10.0, 10.0, "full"),
+        ("p3depth", "kitti", "eigen-kitti", 1e-3, 80.0, 80.0, "kb-paste"),
+        ("p3depth", "scannet", "none", 1e-3, 10.0, 10.0, "full"),
+        ("p3depth", "sunrgbd", "none", 1e-3, 10.0, 10.0, "full"),
+        ("p3depth", "diode", "none", 1e-3, 10.0, 10.0, "full"),
+        ("p3depth", "eth3d", "none", 1e-3, 10.0, 10.0, "full"),
+        ("marigold", "nyu", "eigen-nyu", 1e-3, 10.0, 10.0, "full"),
+        ("marigold", "kitti", "eigen-kitti", 1e-5, 80.0, 80.0, "cut-kb"),
+        ("marigold", "scannet", "none", 1e-3, 10.0, 10.0, "full"),
+        ("marigold", "diode", "none", 0.6, 350.0, 350.0, "full"),
+        ("marigold", "eth3d", "none", 1e-5, inf, inf, "full"),
+        ("marigold-disparity", "nyu", "eigen-nyu", 1e-3, 10.0, 10.0, "full"),
+        (
+            "marigold-disparity",
+            "kitti",
+            "eigen-kitti",
+            1e-5,
+            80.0,
+            80.0,
+            "cut-kb",
+        ),
+        ("marigold-disparity", "scannet", "none", 1e-3, 10.0, 10.0, "full"),
+        ("marigold-disparity", "diode", "none", 0.6, 350.0, 350.0, "full"),
+        ("marigold-disparity", "eth3d", "none", 1e-5, inf, inf, "full"),
+    ];
+    let root = fixtures().join("eval");
+    let files = |dataset: &str| {
+        if dataset == "kitti" {
+            (root.join("kitti/gt"), root.join("kitti/pred_kb"))
+        } else {
+            (root.join("nyu/gt"), root.join("nyu/pred"))
+        }
+    };
+    let json_num = |v: f64| {
+        if v.is_finite() {
+            serde_json::json!(v)
+        } else {
+            Value::Null
+        }
+    };
+    for &(preset, dataset, crop, gt_min, cap, gt_cap, window) in cells {
+        let (gt, pred) = files(dataset);
+        let args = [
+            "eval",
+            "--quiet",
+            "--json",
+            "-",
+            "--dataset",
+            dataset,
+            "--protocol",
+            preset,
+            "--gt",
+            gt.to_str().unwrap(),
+            "--pred",
+            pred.to_str().unwrap(),
+        ];
+        let o = run(&args);
+        assert!(
+            matches!(o.status.code(), Some(0 | 1)),
+            "{preset}/{dataset}: {}",
+            stderr(&o)
+        );
+        let j: Value = serde_json::from_slice(&o.stdout).unwrap();
+        let what = format!("{preset}/{dataset}");
+        assert_eq!(j["crop"], crop, "{what}");
+        assert_eq!(j["min_depth"], json_num(gt_min), "{what}");
+        assert_eq!(j["max_depth"], json_num(cap), "{what}");
+        assert_eq!(j["gt_cap"], json_num(gt_cap), "{what}");
+        assert_eq!(j["gt_window"], window, "{what}");
+    }
+    // The rest of the matrix has no configuration: refused, naming the flags.
+    for preset in [
+        "bts",
+        "zoedepth",
+        "monodepth2",
+        "monodepth2-benchmark",
+        "p3depth-code",
+        "marigold",
+        "marigold-disparity",
+    ] {
+        for dataset in ["nyu", "kitti", "scannet", "sunrgbd", "diode", "eth3d"] {
+            if cells.iter().any(|c| c.0 == preset && c.1 == dataset) {
+                continue;
+            }
+            let (gt, pred) = files(dataset);
+            let o = run(&[
+                "eval",
+                "--dataset",
+                dataset,
+                "--protocol",
+                preset,
+                "--gt",
+                gt.to_str().unwrap(),
+                "--pred",
+                pred.to_str().unwrap(),
+            ]);
+            assert_eq!(o.status.code(), Some(2), "{preset}/{dataset} has no config");
+            assert!(
+                stderr(&o).contains("--crop, --min-depth"),
+                "{preset}/{dataset}: {}",
+                stderr(&o)
+            );
+        }
+    }
+}

@@ -36,8 +36,9 @@ pub struct InferArgs {
     /// Weights: .ckpt, .pth or .safetensors trained with the official code.
     #[arg(long, value_name = "W")]
     checkpoint: PathBuf,
-    /// An image, a directory of images, or a list (BTS split file or CSV with an rgb column).
-    #[arg(long, value_name = "IMG|DIR|LIST")]
+    /// An image, a directory of images, or a list (BTS split file or CSV with an rgb
+    /// column; `-` reads it from standard input), e.g. --input nyu/test.
+    #[arg(long, value_name = "IMG|DIR|LIST|-")]
     input: PathBuf,
     /// Output file (one image) or directory (mirrors the input paths).
     #[arg(long, value_name = "FILE|DIR")]
@@ -45,7 +46,8 @@ pub struct InferArgs {
     /// Framing of the official test scripts: nyu, kitti, or none (the whole image).
     #[arg(long, value_enum, default_value = "none")]
     dataset: Framing,
-    /// For a list: the folder its paths are relative to (default: the list's folder).
+    /// For a list: the folder its paths are relative to (default: the list's folder;
+    /// for `--input -`, the current one), e.g. --root kitti.
     #[arg(long, value_name = "DIR")]
     root: Option<PathBuf>,
     /// MAX_DEPTH of the model (default: nyu/none 10, kitti 80).
