@@ -216,9 +216,9 @@ fn histogram(name: &str, values: &[f64], bins: usize) -> String {
             (bw - 1.0).max(0.5)
         );
     }
-    let _ = write!(
+    let _ = writeln!(
         svg,
-        "<line x1=\"{pad}\" y1=\"{0}\" x2=\"{1}\" y2=\"{0}\" stroke=\"#333\"/><text x=\"{pad}\" y=\"{2}\">{lo:.3}</text><text x=\"{1}\" y=\"{2}\" text-anchor=\"end\">{hi:.3}</text></svg><figcaption>{3}: {4} image(s), max bin {top}</figcaption></figure>\n",
+        "<line x1=\"{pad}\" y1=\"{0}\" x2=\"{1}\" y2=\"{0}\" stroke=\"#333\"/><text x=\"{pad}\" y=\"{2}\">{lo:.3}</text><text x=\"{1}\" y=\"{2}\" text-anchor=\"end\">{hi:.3}</text></svg><figcaption>{3}: {4} image(s), max bin {top}</figcaption></figure>",
         pad + h,
         pad + w,
         pad + h + 14.0,
