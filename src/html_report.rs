@@ -6,7 +6,7 @@ use crate::error::Result;
 use crate::io::{read_depth, read_rgb, DepthScale};
 use crate::metrics::METRIC_NAMES;
 use crate::pairs::{last_digits, Pair};
-use crate::paper_table::{render, Format, Row};
+use crate::paper_table::{render, rows_of, Format, Row};
 use crate::report::{scene_summary, ProtocolResult};
 use crate::resize::{resize_rgb, RgbFilter};
 use crate::viz::{strip, StripStyle};
@@ -55,18 +55,7 @@ pub fn render_html(input: &ReportInput) -> Result<String> {
     );
 
     page += "<h2>Summary</h2>\n";
-    let rows: Vec<Row> = input
-        .results
-        .iter()
-        .filter_map(|r| {
-            r.mean().map(|m| Row {
-                label: r.config.protocol.name.to_string(),
-                metrics: m,
-                ci: r.ci.as_ref().map(|b| b.bounds),
-            })
-        })
-        .collect();
-    page += &summary_table(&rows, input.decimals);
+    page += &summary_table(&rows_of(input.results), input.decimals);
 
     page += &format!("<h2>Per-scene mean abs_rel ({})</h2>\n", esc(c.protocol.name));
     let scenes: Vec<(String, f64)> = scene_summary(std::slice::from_ref(first))

@@ -36,6 +36,21 @@ const COLUMNS: [(usize, &str, &str, bool); 8] = [
 /// The names of the CSV columns, in paper order.
 const CSV_NAMES: [&str; 8] = ["abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "d1", "d2", "d3"];
 
+/// One row per protocol result (label: the protocol), with its bootstrap
+/// interval when there is one; results without a scored image are left out.
+pub fn rows_of(results: &[crate::report::ProtocolResult]) -> Vec<Row> {
+    results
+        .iter()
+        .filter_map(|r| {
+            r.mean().map(|m| Row {
+                label: r.config.protocol.name.to_string(),
+                metrics: m,
+                ci: r.ci.as_ref().map(|b| b.bounds),
+            })
+        })
+        .collect()
+}
+
 pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
     let num = |v: f64| format!("{v:.decimals$}");
     let interval = |(lo, hi): (f64, f64)| format!("[{}, {}]", num(lo), num(hi));

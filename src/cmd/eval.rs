@@ -8,7 +8,7 @@ use p3d_tools::eval::score_pairing;
 use p3d_tools::html_report::{render_html, ReportInput};
 use p3d_tools::io::{write_atomically, DepthScale};
 use p3d_tools::pairs::{pair_directories, pair_from_list, Pair, Pairing};
-use p3d_tools::paper_table::{self, Format, Row};
+use p3d_tools::paper_table::{self, Format};
 use p3d_tools::protocol::{presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split};
 use p3d_tools::report::{self, Failure, ProtocolResult};
 use p3d_tools::scaling::Scaling;
@@ -365,20 +365,6 @@ fn single_id(path: &Path) -> String {
     p3d_tools::pairs::last_digits(path).unwrap_or(stem)
 }
 
-/// One paper-table row per protocol.
-fn paper_rows(results: &[ProtocolResult]) -> Vec<Row> {
-    results
-        .iter()
-        .filter_map(|r| {
-            r.mean().map(|m| Row {
-                label: r.config.protocol.name.to_string(),
-                metrics: m,
-                ci: r.ci.as_ref().map(|b| b.bounds),
-            })
-        })
-        .collect()
-}
-
 fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {
     // When stdout carries data (JSON or CSV), the people's table goes to stderr.
     let csv_to_stdout = args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio);
@@ -395,7 +381,7 @@ fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Resu
         );
     }
     people += &match args.format {
-        Some(f) => paper_table::render(&paper_rows(results), f, args.decimals as usize),
+        Some(f) => paper_table::render(&paper_table::rows_of(results), f, args.decimals as usize),
         None => report::table(results),
     };
     if !data_on_stdout {
