@@ -422,6 +422,16 @@ fn a_dataset_without_a_config_is_refused_with_what_to_pass() {
         .map(|r| r["protocol"].as_str().unwrap().to_string())
         .collect();
     assert_eq!(names, ["p3depth", "marigold", "marigold-disparity"]);
+    assert_eq!(
+        j["skipped"],
+        serde_json::json!([
+            "p3depth-code",
+            "bts",
+            "zoedepth",
+            "monodepth2",
+            "monodepth2-benchmark"
+        ])
+    );
     assert!(
         stderr(&o).contains("skips p3depth-code, bts, zoedepth, monodepth2, monodepth2-benchmark"),
         "{}",

@@ -257,8 +257,8 @@ pub struct ProtocolFlags {
 impl ProtocolFlags {
     /// The preset(s) bound to the dataset with the overrides; `all` (where
     /// allowed) is every preset with a configuration for the dataset.
-    pub fn configs(&self, allow_all: bool, quiet: bool) -> Result<Vec<EvalConfig>> {
-        let overrides = Overrides {
+    pub fn overrides(&self) -> Overrides {
+        Overrides {
             split: self.split,
             min_depth: self.min_depth,
             max_depth: self.max_depth,
@@ -266,7 +266,11 @@ impl ProtocolFlags {
             gt_max: self.gt_max,
             crop: self.crop,
             scaling: self.scale,
-        };
+        }
+    }
+
+    pub fn configs(&self, allow_all: bool, quiet: bool) -> Result<Vec<EvalConfig>> {
+        let overrides = self.overrides();
         let presets: Vec<_> = if allow_all && self.protocol == "all" {
             let (run, skipped) = presets_for(self.dataset, &overrides);
             if !skipped.is_empty() && !quiet {
@@ -390,7 +394,16 @@ fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Resu
         eprint!("{people}");
     }
     if let Some(target) = &args.json {
-        report::write_json(target, &report::json_document(results, failed)).context("writing --json")?;
+        let mut doc = report::json_document(results, failed);
+        if args.protocol.protocol == "all" {
+            // The presets --protocol all left out: no configuration for the dataset.
+            let ov = args.protocol.overrides();
+            let (_, skipped) = presets_for(args.protocol.dataset, &ov);
+            if let serde_json::Value::Object(map) = &mut doc {
+                map.insert("skipped".into(), serde_json::json!(skipped));
+            }
+        }
+        report::write_json(target, &doc).context("writing --json")?;
     }
     if let Some(path) = &args.per_image {
         report::write_per_image_csv(path, results)?;
