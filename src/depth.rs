@@ -66,10 +66,11 @@ impl std::fmt::Display for Rect {
 
 impl DepthMap {
     pub fn new(width: usize, height: usize, data: Vec<f32>) -> Result<Self> {
-        if data.len() != width * height {
+        // Checked: sizes from a file header must not wrap (2^32 x 2^32 = 0).
+        if width.checked_mul(height) != Some(data.len()) {
             return Err(Error::Invalid(format!(
                 "depth map of {width}x{height} needs {} values, got {}",
-                width * height,
+                width as u128 * height as u128,
                 data.len()
             )));
         }

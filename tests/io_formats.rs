@@ -147,3 +147,16 @@ fn a_failed_write_leaves_no_file() {
         "nothing written"
     );
 }
+
+#[test]
+fn header_sizes_that_wrap_around_are_refused() {
+    // 2^32 x 2^32 x 4 bytes wraps to 0 in usize: once read as an empty map.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("wrap.pfm");
+    std::fs::write(&path, b"Pf\n4294967296 4294967296\n-1.0\n").unwrap();
+    refused(&path, "too large");
+    assert!(DepthMap::new(1 << 32, 1 << 32, Vec::new()).is_err());
+    let raw = dir.path().join("wrap.raw");
+    std::fs::write(&raw, b"").unwrap();
+    assert!(p3d_tools::adapt::eth3d::read_raw_f32(&raw, 1 << 31, 1 << 33).is_err());
+}

@@ -181,12 +181,17 @@ pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> 
 /// and non-positive values become 0 (invalid).
 pub fn read_raw_f32(path: &Path, w: usize, h: usize) -> std::result::Result<DepthMap, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    if bytes.len() != 4 * w * h {
+    // Checked: an image header claiming 2^31 x 2^31 must not wrap to a small size.
+    let need = w
+        .checked_mul(h)
+        .and_then(|n| n.checked_mul(4))
+        .unwrap_or(usize::MAX);
+    if bytes.len() != need {
         return Err(format!(
             "{}: {} bytes, but a raw float32 depth map of the {w}x{h} image has {}",
             path.display(),
             bytes.len(),
-            4 * w * h
+            need
         ));
     }
     let data = bytes

@@ -33,7 +33,11 @@ pub fn read(path: &Path) -> Result<DepthMap> {
     let width: usize = tokens[1].parse().map_err(|_| bad("bad width"))?;
     let height: usize = tokens[2].parse().map_err(|_| bad("bad height"))?;
     let scale: f32 = tokens[3].parse().map_err(|_| bad("bad scale"))?;
-    let need = width * height * 4;
+    // Checked: a header claiming 2^32 x 2^32 must not wrap to a small size.
+    let need = width
+        .checked_mul(height)
+        .and_then(|n| n.checked_mul(4))
+        .ok_or_else(|| bad(&format!("{width}x{height} is too large")))?;
     let body = &bytes[pos..];
     if body.len() < need {
         return Err(bad(&format!(
