@@ -303,6 +303,9 @@ impl std::fmt::Debug for LabeledSet {
     }
 }
 
+/// The largest frame [`LabeledSet::open`] accepts (NYU's are 640 x 480).
+pub const MAX_FRAME_PIXELS: usize = 1 << 26;
+
 impl LabeledSet {
     /// Opens the file and checks `images` (N x 3 x W x H uint8 in HDF5 order).
     /// The depth datasets are checked by [`LabeledSet::check_depth`] and on first use.
@@ -340,6 +343,31 @@ impl LabeledSet {
         check_type(path, &images, "images", "uint8", |t| {
             matches!(t, TypeDescriptor::Unsigned(IntSize::U1))
         })?;
+        // Frames are read whole: a damaged shape must be an error, not a request
+        // for terabytes (found by fuzzing; the depth datasets must match it).
+        // Nor may it claim more pixels than its bytes can hold: deflate packs at
+        // most 1032:1, so beyond 1024 bytes per file byte it is damage (a
+        // plausible-looking 8192 x 8192 header took the HDF5 library 20 s).
+        let budget = (meta.len() as usize).saturating_mul(1024).saturating_add(1 << 20);
+        let claimed = shape[..3].iter().try_fold(shape[3], |a, &d| a.checked_mul(d));
+        if shape[2]
+            .checked_mul(shape[3])
+            .is_none_or(|p| p > MAX_FRAME_PIXELS)
+            || claimed.is_none_or(|c| c > budget)
+        {
+            return Err(Error::format(
+                path,
+                format!(
+                    "dataset `images` has HDF5 shape {shape:?}: {} frames of {} x {} are more \
+                     than a {}-byte file holds, or beyond the {MAX_FRAME_PIXELS}-pixel frame \
+                     limit (damaged file?)",
+                    shape[0],
+                    shape[3],
+                    shape[2],
+                    meta.len()
+                ),
+            ));
+        }
         Ok(LabeledSet {
             path: path.to_path_buf(),
             file,
