@@ -6,7 +6,7 @@ export CARGO_TARGET_DIR ?= /var/tmp/p3d-target
 BIN := $(CARGO_TARGET_DIR)/release/p3d-tools
 CARGO := cargo
 
-.PHONY: deps build test demo bench lint fmt clean
+.PHONY: deps build test demo bench lint fmt clean fuzz
 
 # System packages the build needs (Debian). Safe to rerun. libhdf5-dev (serial
 # HDF5, for `nyu extract`) is found by hdf5-metno-sys through pkg-config `hdf5`
@@ -46,6 +46,16 @@ demo: build
 
 bench: build
 	bench/bench_eval.sh
+
+# Every fuzz target, FUZZ_ITERS executions each (RELIABILITY.md): long. Chunks:
+# make fuzz FUZZ_TARGETS=npy,pfm FUZZ_FROM=1000000 FUZZ_ITERS=500000
+FUZZ_ITERS ?= 1000000
+FUZZ_FROM ?= 0
+FUZZ_TARGETS ?= all
+fuzz: deps
+	$(CARGO) build --release --example fuzz
+	nice -n 19 $(CARGO_TARGET_DIR)/release/examples/fuzz --from $(FUZZ_FROM) --iters $(FUZZ_ITERS) \
+	  $(if $(filter-out all,$(FUZZ_TARGETS)),--target $(FUZZ_TARGETS))
 
 lint:
 	$(CARGO) fmt --all -- --check
