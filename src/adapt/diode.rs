@@ -104,8 +104,11 @@ pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> 
 pub fn read_mask(path: &Path) -> std::result::Result<Vec<bool>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let bad = |e: std::io::Error| format!("{}: not a readable .npy mask: {e}", path.display());
+    let bad_header = |r: String| format!("{}: not a readable .npy mask: {r}", path.display());
+    crate::io::npy_check_header(&bytes).map_err(bad_header)?;
     let npy = npyz::NpyFile::new(&bytes[..]).map_err(bad)?;
     let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
+    crate::io::npy_check_shape(&shape, bytes.len()).map_err(bad_header)?;
     let fortran = npy.order() == npyz::Order::Fortran;
     let descr = npy.dtype().descr();
     let values: Vec<bool> = match descr.trim_matches('\'') {

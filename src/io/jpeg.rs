@@ -101,9 +101,68 @@ pub fn encode_rgb_like_opencv(
     result
 }
 
+/// Pixels a JPEG may claim per byte it holds: a Huffman-coded 8 x 8 block
+/// takes 2 bits at the very least (DC 0, EOB), so 256 pixels a byte is already
+/// a blank grayscale image; with a floor so that small files always decode.
+const PIXELS_PER_BYTE: u64 = 256;
+const PIXELS_FLOOR: u64 = 1 << 22;
+
+/// A JPEG whose frame header claims far more pixels than its bytes can code
+/// is refused before decoding (found by fuzzing: a 676-byte file claiming
+/// 24061 x 2051 pixels took the decoder seconds to fill with grey). Other
+/// bytes (not a JPEG, no frame header) pass: the decoder judges them.
+pub fn check_size(bytes: &[u8]) -> std::result::Result<(), String> {
+    let Some((w, h)) = frame_size(bytes) else {
+        return Ok(());
+    };
+    let pixels = u64::from(w) * u64::from(h);
+    if pixels > (bytes.len() as u64 * PIXELS_PER_BYTE).max(PIXELS_FLOOR) {
+        return Err(format!(
+            "the JPEG header claims {w} x {h} pixels, more than a {}-byte file can code (truncated or damaged?)",
+            bytes.len()
+        ));
+    }
+    Ok(())
+}
+
+/// (width, height) from a JPEG's SOFn segment, if it has one before the scan.
+fn frame_size(b: &[u8]) -> Option<(u16, u16)> {
+    if !b.starts_with(&[0xFF, 0xD8]) {
+        return None;
+    }
+    let mut p = 2;
+    while p + 4 <= b.len() {
+        if b[p] != 0xFF {
+            return None;
+        }
+        let m = b[p + 1];
+        if m == 0xFF {
+            p += 1;
+            continue;
+        }
+        if m == 0x01 || (0xD0..=0xD8).contains(&m) {
+            p += 2;
+            continue;
+        }
+        let len = u16::from_be_bytes([b[p + 2], b[p + 3]]) as usize;
+        let is_sof = (0xC0..=0xCF).contains(&m) && !matches!(m, 0xC4 | 0xC8 | 0xCC);
+        if is_sof && p + 9 <= b.len() {
+            let h = u16::from_be_bytes([b[p + 5], b[p + 6]]);
+            let w = u16::from_be_bytes([b[p + 7], b[p + 8]]);
+            return Some((w, h));
+        }
+        if m == 0xDA {
+            return None;
+        }
+        p += 2 + len;
+    }
+    None
+}
+
 /// Decodes a JPEG to 8-bit RGB with libjpeg-turbo (as `cv2.imread` does):
 /// `(width, height, pixels)`.
 pub fn decode_rgb(jpeg: &[u8]) -> std::io::Result<(usize, usize, Vec<u8>)> {
+    check_size(jpeg).map_err(std::io::Error::other)?;
     let img = turbojpeg::decompress(jpeg, turbojpeg::PixelFormat::RGB)
         .map_err(|e| std::io::Error::other(format!("not a readable JPEG: {e}")))?;
     let (w, h, pitch) = (img.width, img.height, img.pitch);

@@ -16,6 +16,7 @@ mod pfm;
 mod png;
 
 pub use atomic::{write_atomically, AtomicFile};
+pub(crate) use npy::{check_header as npy_check_header, check_shape as npy_check_shape};
 pub use npy::{read_npy_f64, write_npy_f32};
 
 use crate::depth::DepthMap;
@@ -125,6 +126,7 @@ pub fn write_depth(path: &Path, map: &DepthMap, scale: DepthScale) -> Result<()>
 /// Reads an 8-bit RGB image (PNG, JPEG; gray and RGBA are converted).
 pub fn read_rgb(path: &Path) -> Result<image::RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    jpeg::check_size(&bytes).map_err(|r| Error::format(path, format!("not a readable image: {r}")))?;
     let img = image::load_from_memory(&bytes)
         .map_err(|e| Error::format(path, format!("not a readable image: {e}")))?;
     Ok(img.into_rgb8())

@@ -8,9 +8,11 @@ use std::path::Path;
 /// A 2-D float array as f64 (the golden answers are float64), with its shape.
 pub fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    check_header(&bytes).map_err(|r| Error::format(path, format!("not a readable .npy: {r}")))?;
     let npy = npyz::NpyFile::new(&bytes[..])
         .map_err(|e| Error::format(path, format!("not a readable .npy: {e}")))?;
     let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
+    check_shape(&shape, bytes.len()).map_err(|r| Error::format(path, format!("not a readable .npy: {r}")))?;
     let fortran = npy.order() == npyz::Order::Fortran;
     let descr = npy.dtype().descr();
     let values: Vec<f64> = match descr.as_str() {
@@ -44,6 +46,40 @@ pub fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
         values
     };
     Ok((shape, values))
+}
+
+/// What npyz takes on trust, checked first (found by fuzzing): the header
+/// length (a v2 header claiming 4 GiB was allocated before it was read).
+pub(crate) fn check_header(bytes: &[u8]) -> std::result::Result<(), String> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err("no .npy magic (truncated or not a NumPy file)".into());
+    }
+    let (len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(format!("unsupported .npy version {v} (or truncated header)")),
+    };
+    if start + len > bytes.len() {
+        return Err(format!(
+            "the header claims {len} bytes, the file has {} after the preamble (truncated?)",
+            bytes.len() - start
+        ));
+    }
+    Ok(())
+}
+
+/// The shape's element count, checked: it must not wrap (2^32 x 2^32 = 0) and
+/// must fit in the file at one byte an element at least.
+pub(crate) fn check_shape(shape: &[usize], file_len: usize) -> std::result::Result<usize, String> {
+    match shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)) {
+        Some(n) if n <= file_len => Ok(n),
+        _ => Err(format!(
+            "shape {shape:?} holds more values than the {file_len}-byte file (truncated or damaged?)"
+        )),
+    }
 }
 
 pub fn read_depth(path: &Path) -> Result<DepthMap> {
