@@ -82,21 +82,66 @@ pub enum Done {
 pub struct BatchReport {
     pub written: usize,
     pub skipped: usize,
-    /// (item id, reason), in input order.
+    /// (item id, reason), in input order; after a full disk, the items not
+    /// attempted are here too, with the reason [`NOT_ATTEMPTED`].
     pub failed: Vec<(String, String)>,
+    /// The ids written, in input order (listed when the disk filled up).
+    pub written_ids: Vec<String>,
+    /// The item whose output met a full disk ("no space left on device"):
+    /// the batch stopped there, as every later item would fail the same way.
+    pub disk_full: Option<String>,
+}
+
+/// The reason given for the items a batch did not try after the disk filled up.
+pub const NOT_ATTEMPTED: &str = "not attempted: the disk is full (no space left on device)";
+
+/// Whether a failure is a full disk or an exhausted quota (`ENOSPC`, `EDQUOT`,
+/// `io::ErrorKind::StorageFull`/`QuotaExceeded`), judged from the message the
+/// item's error carries ("No space left on device (os error 28)").
+pub fn is_disk_full(reason: &str) -> bool {
+    [
+        "No space left on device",
+        "(os error 28)",
+        "Disk quota exceeded",
+        "(os error 122)",
+        "no storage space",
+        "quota exceeded",
+    ]
+    .iter()
+    .any(|m| reason.contains(m))
 }
 
 impl BatchReport {
-    /// Prints the summary on stderr: counts, then every failure.
+    /// Prints the summary on stderr: counts, then every failure; after a full
+    /// disk, also what was written and what was not.
     pub fn print(&self, what: &str) {
+        let not_attempted = self.failed.iter().filter(|(_, r)| r == NOT_ATTEMPTED).count();
         eprintln!(
-            "{what}: {} written, {} skipped (already there), {} failed",
+            "{what}: {} written, {} skipped (already there), {} failed{}",
             self.written,
             self.skipped,
-            self.failed.len()
+            self.failed.len() - not_attempted,
+            if not_attempted > 0 {
+                format!(", {not_attempted} not attempted")
+            } else {
+                String::new()
+            }
         );
+        if let Some(id) = &self.disk_full {
+            eprintln!(
+                "{what}: stopped at {id}: no space left on device; free space and rerun \
+                 (outputs already written are skipped)"
+            );
+            for id in &self.written_ids {
+                eprintln!("written: {id}");
+            }
+        }
         for (id, reason) in &self.failed {
-            eprintln!("failed: {id}: {reason}");
+            if reason == NOT_ATTEMPTED || self.disk_full.is_some() {
+                eprintln!("not written: {id}: {reason}");
+            } else {
+                eprintln!("failed: {id}: {reason}");
+            }
         }
     }
 }
@@ -155,12 +200,20 @@ where
     F: Fn(&T) -> std::result::Result<Done, String> + Sync,
 {
     let bar = crate::progress::bar(items.len(), what, quiet);
+    // After a full disk no item starts (those running finish): `None`.
+    let full = std::sync::atomic::AtomicBool::new(false);
     let one = |item: &T| {
+        if full.load(std::sync::atomic::Ordering::SeqCst) {
+            return None;
+        }
         let r = work(item);
+        if r.as_ref().is_err_and(|reason| is_disk_full(reason)) {
+            full.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
         bar.inc(1);
-        r
+        Some(r)
     };
-    let outcomes: Vec<std::result::Result<Done, String>> = if parallel {
+    let outcomes: Vec<Option<std::result::Result<Done, String>>> = if parallel {
         items.par_iter().map(one).collect()
     } else {
         items.iter().map(one).collect()
@@ -169,12 +222,111 @@ where
     let mut report = BatchReport::default();
     for (item, r) in items.iter().zip(outcomes) {
         match r {
-            Ok(Done::Written) => report.written += 1,
-            Ok(Done::Skipped) => report.skipped += 1,
-            Err(reason) => report.failed.push((id(item), reason)),
+            Some(Ok(Done::Written)) => {
+                report.written += 1;
+                report.written_ids.push(id(item));
+            }
+            Some(Ok(Done::Skipped)) => report.skipped += 1,
+            Some(Err(reason)) => {
+                if report.disk_full.is_none() && is_disk_full(&reason) {
+                    report.disk_full = Some(id(item));
+                }
+                report.failed.push((id(item), reason));
+            }
+            None => report.failed.push((id(item), NOT_ATTEMPTED.to_string())),
         }
     }
     report
+}
+
+/// Checks, before any work, that every output can be written where asked:
+/// an output path that is a directory, an output that is its own input
+/// (`(input, output)` pairs; the input is never touched), and an output folder
+/// that cannot be written to (read-only, no permission) are errors naming the
+/// path. Each distinct folder (or its nearest existing ancestor, which the
+/// batch would create the rest under) is probed once with a temporary file.
+pub fn check_outputs<'a>(pairs: impl IntoIterator<Item = (Option<&'a Path>, &'a Path)>) -> Result<()> {
+    let mut probed = std::collections::HashSet::new();
+    for (input, output) in pairs {
+        if output.is_dir() {
+            return Err(Error::format(
+                output,
+                "the output path is a directory; give a file name (nothing was written)",
+            ));
+        }
+        if let Some(input) = input {
+            if same_file(input, output) {
+                return Err(Error::format(
+                    output,
+                    format!(
+                        "the output is the input file {}; write to another path (the input is left untouched)",
+                        input.display()
+                    ),
+                ));
+            }
+        }
+        let mut dir = match output.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => std::path::PathBuf::from("."),
+        };
+        while !dir.exists() {
+            match dir.parent() {
+                Some(p) if !p.as_os_str().is_empty() => dir = p.to_path_buf(),
+                _ => {
+                    dir = std::path::PathBuf::from(".");
+                    break;
+                }
+            }
+        }
+        if probed.insert(dir.clone()) {
+            check_writable(&dir)?;
+        }
+    }
+    Ok(())
+}
+
+/// [`check_outputs`] for a command that writes a tree under `dir`: `dir` must
+/// be a directory (or not exist yet) that can be written to.
+pub fn check_output_dir(dir: &Path) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::format(dir, "the output folder is a file, not a directory"));
+    }
+    let probe = dir.join(".p3d-probe");
+    check_outputs([(None, probe.as_path())])
+}
+
+/// Whether `dir` (an existing folder) accepts a new file.
+pub fn check_writable(dir: &Path) -> Result<()> {
+    if !dir.is_dir() {
+        return Err(Error::format(dir, "the output folder is a file, not a directory"));
+    }
+    tempfile::Builder::new()
+        .prefix(".p3d-probe-")
+        .tempfile_in(dir)
+        .map(drop)
+        .map_err(|e| {
+            Error::format(
+                dir,
+                format!("the output folder is not writable ({e}); nothing was written"),
+            )
+        })
+}
+
+/// Whether two paths name the same existing file (hard links and symlinks included).
+fn same_file(a: &Path, b: &Path) -> bool {
+    let (Ok(ma), Ok(mb)) = (std::fs::metadata(a), std::fs::metadata(b)) else {
+        return false;
+    };
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        ma.dev() == mb.dev() && ma.ino() == mb.ino()
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (ma, mb);
+        a.canonicalize().ok() == b.canonicalize().ok()
+    }
 }
 
 /// One line of a BTS split file (`rgb depth [focal]`) or of a manifest CSV.
@@ -305,6 +457,7 @@ where
         return Err(Error::io(input, std::io::ErrorKind::NotFound.into()));
     };
     let pairs = flags.prepare(pairs);
+    check_outputs(pairs.iter().map(|(i, o)| (Some(i.as_path()), o.as_path())))?;
     let (overwrite, quiet) = (flags.overwrite, flags.quiet);
     Ok(run(
         &pairs,
@@ -323,6 +476,37 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_full_disk_stops_the_batch_at_once() {
+        let items: Vec<usize> = (0..10).collect();
+        let tried = std::sync::atomic::AtomicUsize::new(0);
+        let report = run_sequential(
+            &items,
+            |k| format!("item{k}"),
+            "test",
+            true,
+            |&k| {
+                tried.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                match k {
+                    1 => Err("bad input".to_string()),
+                    4 => Err(format!(
+                        "out/{k}.png: {}",
+                        std::io::Error::from(std::io::ErrorKind::StorageFull)
+                    )),
+                    _ => Ok(Done::Written),
+                }
+            },
+        );
+        assert_eq!(tried.into_inner(), 5, "nothing is tried after the full disk");
+        assert_eq!(report.written_ids, ["item0", "item2", "item3"]);
+        assert_eq!(report.disk_full.as_deref(), Some("item4"));
+        assert_eq!(report.failed.len(), 7);
+        assert!(report.failed[2..].iter().skip(1).all(|(_, r)| r == NOT_ATTEMPTED));
+        assert!(is_disk_full("x: No space left on device (os error 28)"));
+        assert!(is_disk_full("x: Disk quota exceeded (os error 122)"));
+        assert!(!is_disk_full("x: Permission denied (os error 13)"));
+    }
 
     #[test]
     fn shards_partition_the_items() {

@@ -121,6 +121,7 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
         diode_outdoor: args.diode_outdoor,
         intrinsics: args.intrinsics,
     };
+    p3d_tools::batch::check_output_dir(&args.out)?;
     let cfg = RunConfig {
         out: args.out.clone(),
         size: args.size,

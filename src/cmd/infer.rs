@@ -110,6 +110,7 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
     cfg.max_depth = args.max_depth.unwrap_or(args.dataset.max_depth());
     cfg.iterative_refinement = args.refinement_steps;
     let jobs = plan(&args)?;
+    batch::check_outputs(jobs.iter().map(|j| (Some(j.input.as_path()), j.output.as_path())))?;
     let model = load_model_auto(&args.checkpoint, &cfg, &device)
         .with_context(|| format!("loading {}", args.checkpoint.display()))?;
     let scale = DepthScale::png(args.depth_scale.unwrap_or(args.dataset.png_scale()));

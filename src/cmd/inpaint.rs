@@ -92,6 +92,10 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
     let solvers = Solvers::default();
     if let (Some(rgb), Some(depth), Some(out)) = (&args.rgb, &args.depth, &args.out) {
         DepthFormat::from_path(out)?;
+        batch::check_outputs([
+            (Some(rgb.as_path()), out.as_path()),
+            (Some(depth.as_path()), out.as_path()),
+        ])?;
         fill_one(&solvers, rgb, depth, out, scale, &opts, true).map_err(anyhow::Error::msg)?;
         return Ok(Outcome::Success);
     }
@@ -108,6 +112,11 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
             .as_ref()
             .map(|d| out_dir.join(d).with_extension(args.format.extension()))
     };
+    let outs: Vec<_> = items
+        .iter()
+        .filter_map(|i| Some((root.join(i.depth.as_ref()?), out_path(i)?)))
+        .collect();
+    batch::check_outputs(outs.iter().map(|(i, o)| (Some(i.as_path()), o.as_path())))?;
     let report = batch::run(
         &items,
         |i| i.id.clone(),

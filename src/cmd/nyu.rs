@@ -175,6 +175,7 @@ fn run_extract(a: ExtractArgs) -> Result<Outcome> {
         Layout::Flat => SplitArg::Test,
     });
 
+    p3d_tools::batch::check_output_dir(&a.out).map_err(plain)?;
     let set = LabeledSet::open(&a.mat).map_err(plain)?;
     set.check_depth(stamp.depths).map_err(plain)?;
     let scenes = match a.layout {

@@ -142,6 +142,7 @@ pub fn run(args: PointcloudArgs) -> Result<Outcome> {
         );
     }
     rows = args.batch.prepare(rows);
+    batch::check_output_dir(&args.out)?;
     let report = batch::run(
         &rows,
         |r| r.id.clone(),

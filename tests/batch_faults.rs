@@ -1,0 +1,237 @@
+//! Batch faults found before or during the work: a full disk stops a batch at
+//! once and lists what was written and what was not (exit 1); a read-only output
+//! folder, an output path that is a directory and an output that is the input
+//! are errors before any work (exit 2), the input untouched.
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// A 16-bit depth PNG of noise (so that it does not compress away).
+fn noisy_png(path: &Path, w: usize, h: usize, seed: u64) {
+    let mut x = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let data = (0..w * h)
+        .map(|_| {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((x >> 40) % 60000) as f32 / 1000.0 + 0.001
+        })
+        .collect();
+    let map = p3d_tools::DepthMap::new(w, h, data).unwrap();
+    p3d_tools::io::write_depth(path, &map, p3d_tools::io::DepthScale::png(1000.0)).unwrap();
+}
+
+/// A tmpfs mounted for the test, unmounted when dropped; `None` (and a note on
+/// stderr) where mounting is not permitted (not root, or no CAP_SYS_ADMIN).
+struct Mount(PathBuf);
+
+impl Mount {
+    fn tmpfs(dir: &Path, options: &str) -> Option<Mount> {
+        std::fs::create_dir_all(dir).unwrap();
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", options, "tmpfs", p(dir)])
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then(|| Mount(dir.to_path_buf()))
+    }
+}
+
+impl Drop for Mount {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+fn leftovers(dir: &Path) -> Vec<String> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        if name.starts_with(".p3d-") {
+            out.push(name);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_full_disk_stops_the_batch_and_lists_what_was_and_was_not_written() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("in");
+    std::fs::create_dir_all(&input).unwrap();
+    for k in 0..12 {
+        noisy_png(&input.join(format!("{k:02}.png")), 64, 64, k);
+    }
+    // Each output (96 x 96 of noise, ~18 KB) is larger than a third of the disk.
+    let Some(mount) = Mount::tmpfs(&tmp.path().join("full"), "size=64k") else {
+        eprintln!(
+            "skipped: cannot mount a tmpfs here (needs root); the library test batch::tests covers the stop"
+        );
+        return;
+    };
+    let out = run(&[
+        "resize",
+        "--quiet",
+        "-j",
+        "1",
+        "--to",
+        "96x96",
+        p(&input),
+        p(&mount.0),
+    ]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("no space left on device"), "{err}");
+    let written: Vec<&str> = err.lines().filter(|l| l.starts_with("written: ")).collect();
+    let not_written: Vec<&str> = err.lines().filter(|l| l.starts_with("not written: ")).collect();
+    assert!(!written.is_empty() && written.len() < 12, "{err}");
+    assert_eq!(written.len() + not_written.len(), 12, "{err}");
+    // It stopped at once: one item met the full disk, the rest were not tried.
+    let tried_and_failed = not_written
+        .iter()
+        .filter(|l| !l.contains("not attempted"))
+        .count();
+    assert_eq!(tried_and_failed, 1, "{err}");
+    assert!(
+        err.contains(&format!("{} not attempted", not_written.len() - 1)),
+        "{err}"
+    );
+    // Every output listed as written is there, whole; no temporary file is left.
+    for line in &written {
+        let rel = Path::new(line.trim_start_matches("written: "))
+            .strip_prefix(&input)
+            .unwrap()
+            .to_path_buf();
+        let map =
+            p3d_tools::io::read_depth(&mount.0.join(rel), p3d_tools::io::DepthScale::png(1000.0)).unwrap();
+        assert_eq!((map.width(), map.height()), (96, 96));
+    }
+    assert_eq!(leftovers(&mount.0), Vec::<String>::new());
+}
+
+fn snapshot(path: &Path) -> (Vec<u8>, std::time::SystemTime) {
+    (
+        std::fs::read(path).unwrap(),
+        std::fs::metadata(path).unwrap().modified().unwrap(),
+    )
+}
+
+#[test]
+fn a_read_only_output_folder_is_an_error_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("a.png");
+    noisy_png(&input, 8, 6, 1);
+    let before = snapshot(&input);
+    let ro = tmp.path().join("ro");
+    // Root writes through permission bits: a read-only mount where possible.
+    let mount = Mount::tmpfs(&ro, "ro,size=64k");
+    if mount.is_none() {
+        std::fs::create_dir_all(&ro).unwrap();
+        let mut perm = std::fs::metadata(&ro).unwrap().permissions();
+        std::os::unix::fs::PermissionsExt::set_mode(&mut perm, 0o555);
+        std::fs::set_permissions(&ro, perm).unwrap();
+        if tempfile::tempfile_in(&ro).is_ok() {
+            eprintln!("skipped: cannot make a read-only folder here (root without mount)");
+            return;
+        }
+    }
+    for args in [
+        vec!["resize", "--quiet", "--to", "4x3", p(&input), p(&ro)],
+        vec!["crop", "--quiet", "--crop", "garg", p(&input), p(&ro)],
+    ] {
+        let out = run(&args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("not writable") && err.contains(p(&ro)), "{err}");
+        assert!(!err.contains(" written, "), "no work was done: {err}");
+    }
+    let sub = ro.join("deeper/still");
+    let out = run(&[
+        "resize",
+        "--quiet",
+        "--to",
+        "4x3",
+        p(&input),
+        p(&sub.join("b.png")),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert_eq!(snapshot(&input), before);
+    drop(mount);
+}
+
+#[test]
+fn an_output_path_that_is_a_directory_is_an_error_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (input, output) = (tmp.path().join("in"), tmp.path().join("out"));
+    std::fs::create_dir_all(&input).unwrap();
+    for k in 0..3 {
+        noisy_png(&input.join(format!("{k}.png")), 8, 6, k);
+    }
+    // The tree's second output would be the folder out/1.png.
+    std::fs::create_dir_all(output.join("1.png")).unwrap();
+    let out = run(&["resize", "--quiet", "--to", "4x3", p(&input), p(&output)]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("1.png") && err.contains("is a directory"), "{err}");
+    assert!(
+        !output.join("0.png").exists(),
+        "nothing is written before the error"
+    );
+}
+
+#[test]
+fn an_output_that_is_the_input_is_an_error_and_the_input_is_untouched() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("d");
+    std::fs::create_dir_all(&dir).unwrap();
+    let input = dir.join("a.png");
+    noisy_png(&input, 8, 6, 3);
+    let before = snapshot(&input);
+    let link = tmp.path().join("link.png");
+    std::fs::hard_link(&input, &link).unwrap();
+    for args in [
+        vec![
+            "resize",
+            "--quiet",
+            "--overwrite",
+            "--to",
+            "4x3",
+            p(&input),
+            p(&input),
+        ],
+        vec!["resize", "--quiet", "--to", "4x3", p(&input), p(&input)],
+        vec![
+            "crop",
+            "--quiet",
+            "--overwrite",
+            "--crop",
+            "garg",
+            p(&input),
+            p(&link),
+        ],
+        // A tree written over itself.
+        vec![
+            "resize",
+            "--quiet",
+            "--overwrite",
+            "--to",
+            "4x3",
+            p(&dir),
+            p(&dir),
+        ],
+    ] {
+        let out = run(&args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("is the input file"), "{err}");
+    }
+    assert_eq!(snapshot(&input), before);
+    assert_eq!(leftovers(&dir), Vec::<String>::new());
+}
