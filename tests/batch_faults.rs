@@ -235,3 +235,82 @@ fn an_output_that_is_the_input_is_an_error_and_the_input_is_untouched() {
     assert_eq!(snapshot(&input), before);
     assert_eq!(leftovers(&dir), Vec::<String>::new());
 }
+
+/// kill -9, SIGTERM and SIGINT mid-batch: every output that exists is whole (it
+/// was renamed into place complete), at most one hidden temporary file per
+/// worker is left (`.p3d-*.tmp`, which no reader lists), and a rerun completes
+/// the batch, skipping what was finished.
+#[test]
+fn a_batch_killed_midway_leaves_only_whole_outputs_and_a_rerun_completes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("in");
+    std::fs::create_dir_all(&input).unwrap();
+    let n = 150;
+    for k in 0..n {
+        noisy_png(&input.join(format!("{k:03}.png")), 64, 64, k);
+    }
+    for signal in ["KILL", "TERM", "INT"] {
+        let output = tmp.path().join(format!("out-{signal}"));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_p3d-tools"))
+            .args([
+                "resize",
+                "--quiet",
+                "-j",
+                "2",
+                "--to",
+                "1024x1024",
+                p(&input),
+                p(&output),
+            ])
+            .spawn()
+            .unwrap();
+        let t0 = std::time::Instant::now();
+        let count = |d: &Path| std::fs::read_dir(d).map(|r| r.count()).unwrap_or(0);
+        while count(&output) < 4 && t0.elapsed().as_secs() < 60 {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        let status = Command::new("kill")
+            .args([&format!("-{signal}"), &child.id().to_string()])
+            .status();
+        assert!(status.unwrap().success());
+        let code = child.wait().unwrap();
+        assert!(
+            !code.success(),
+            "{signal}: the batch was still running when signalled"
+        );
+        let mut whole = 0;
+        for e in std::fs::read_dir(&output).unwrap() {
+            let path = e.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            if name.starts_with(".p3d-") {
+                continue;
+            }
+            let map = p3d_tools::io::read_depth(&path, p3d_tools::io::DepthScale::png(1000.0))
+                .unwrap_or_else(|e| panic!("{signal}: a half-written output: {e}"));
+            assert_eq!((map.width(), map.height()), (1024, 1024));
+            whole += 1;
+        }
+        assert!(whole < n as usize, "{signal}");
+        assert!(
+            leftovers(&output).len() <= 2,
+            "{signal}: {:?}",
+            leftovers(&output)
+        );
+        let out = run(&[
+            "resize",
+            "--quiet",
+            "-j",
+            "2",
+            "--to",
+            "1024x1024",
+            p(&input),
+            p(&output),
+        ]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(0), "{signal}: {err}");
+        assert!(
+            err.contains(&format!("{} written, {whole} skipped", n as usize - whole)),
+            "{signal}: {err}"
+        );
+    }
+}
