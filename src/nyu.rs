@@ -303,6 +303,32 @@ impl std::fmt::Debug for LabeledSet {
     }
 }
 
+/// A chunked dataset may not have more chunks than its file could index (a
+/// chunk-index entry takes well over 8 bytes; floor 4096): the HDF5 library
+/// walks every chunk of a read, and damaged chunk dimensions of 1 x 1 made a
+/// frame read take seconds (found by fuzzing).
+fn check_chunks(path: &Path, ds: &hdf5::Dataset, name: &str, file_len: u64) -> Result<()> {
+    let Some(chunk) = ds.chunk() else {
+        return Ok(());
+    };
+    let shape = ds.shape();
+    let count = shape
+        .iter()
+        .zip(&chunk)
+        .try_fold(1usize, |a, (&d, &c)| a.checked_mul(d.div_ceil(c.max(1))));
+    let limit = (file_len as usize / 8).max(4096);
+    if count.is_none_or(|n| n > limit) {
+        return Err(Error::format(
+            path,
+            format!(
+                "dataset `{name}` of shape {shape:?} in chunks of {chunk:?} has more chunks than the \
+                 file can index (damaged file?)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The largest frame [`LabeledSet::open`] accepts (NYU's are 640 x 480).
 pub const MAX_FRAME_PIXELS: usize = 1 << 26;
 
@@ -346,9 +372,10 @@ impl LabeledSet {
         // Frames are read whole: a damaged shape must be an error, not a request
         // for terabytes (found by fuzzing; the depth datasets must match it).
         // Nor may it claim more pixels than its bytes can hold: deflate packs at
-        // most 1032:1, so beyond 1024 bytes per file byte it is damage (a
-        // plausible-looking 8192 x 8192 header took the HDF5 library 20 s).
-        let budget = (meta.len() as usize).saturating_mul(1024).saturating_add(1 << 20);
+        // most 1032:1 and photos far less, so beyond 256 bytes per file byte it
+        // is damage (a plausible-looking 8192 x 8192 header took the HDF5
+        // library 20 s to fill).
+        let budget = (meta.len() as usize).saturating_mul(256).saturating_add(1 << 20);
         let claimed = shape[..3].iter().try_fold(shape[3], |a, &d| a.checked_mul(d));
         if shape[2]
             .checked_mul(shape[3])
@@ -368,6 +395,7 @@ impl LabeledSet {
                 ),
             ));
         }
+        check_chunks(path, &images, "images", meta.len())?;
         Ok(LabeledSet {
             path: path.to_path_buf(),
             file,
@@ -431,6 +459,8 @@ impl LabeledSet {
         check_type(&self.path, &ds, name, "float32 or float64", |t| {
             matches!(t, TypeDescriptor::Float(FloatSize::U4 | FloatSize::U8))
         })?;
+        let len = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
+        check_chunks(&self.path, &ds, name, len)?;
         Ok(ds)
     }
 
