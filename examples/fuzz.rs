@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 
 const HANG: Duration = Duration::from_secs(1);
 /// A single execution this long is stopped by the watchdog (after saving it).
-const KILL: Duration = Duration::from_secs(20);
+const KILL: Duration = Duration::from_secs(60);
 
 struct Args {
     targets: Vec<String>,
@@ -129,12 +129,31 @@ fn child(a: &Args) {
         let r = harness::run_one(&t, &dir, &data);
         let dt = t0.elapsed();
         started_ms.store(0, Ordering::SeqCst);
-        max = max.max(dt);
         if let Err(msg) = r {
             panics += 1;
             let p = save(&a.findings, t.name, "panic", &data);
             println!("panic {i} {} {}", p.display(), msg.replace('\n', " "));
         }
+        // On a shared machine a nice-19 process can be descheduled for seconds:
+        // a slow execution counts only if it is slow again at once.
+        let dt = if dt > HANG {
+            started_ms.store(epoch.elapsed().as_millis() as u64 + 1, Ordering::SeqCst);
+            let t1 = Instant::now();
+            let _ = harness::run_one(&t, &dir, &data);
+            started_ms.store(0, Ordering::SeqCst);
+            let again = t1.elapsed();
+            if again <= HANG {
+                println!(
+                    "stall {i} {:.2}s then {:.3}s",
+                    dt.as_secs_f64(),
+                    again.as_secs_f64()
+                );
+            }
+            dt.min(again)
+        } else {
+            dt
+        };
+        max = max.max(dt);
         if dt > HANG {
             hangs += 1;
             let p = save(&a.findings, t.name, "slow", &data);
@@ -211,6 +230,7 @@ fn main() {
                         panics += 1;
                         eprintln!("{name}: {line}");
                     }
+                    Some("stall") => eprintln!("{name}: {line} (a descheduled process, not counted)"),
                     Some("slow") | Some("hang") => {
                         slow += 1;
                         eprintln!("{name}: {line}");
