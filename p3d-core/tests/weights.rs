@@ -270,3 +270,35 @@ fn output_helpers() {
     let (h, w, dx, dy) = p3d_core::offsets_to_vecs(&o).unwrap();
     assert_eq!((h, w, dx, dy), (1, 2, vec![1., 2.], vec![-1., -2.]));
 }
+
+/// A `.pth` whose pickle calls `os.system` (GLOBAL + REDUCE): the reader
+/// interprets pickles for tensors only and never imports or calls anything, so
+/// this is an error and the command does not run.
+#[test]
+fn a_pickle_that_tries_to_run_code_is_refused_and_runs_nothing() {
+    use std::io::Write;
+    let dir = std::env::temp_dir().join(format!("p3d-evil-pickle-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let marker = dir.join("pwned");
+    let cmd = format!("touch {}", marker.display());
+    let mut pkl = vec![0x80, 2]; // PROTO 2
+    pkl.extend_from_slice(b"cos\nsystem\n"); // GLOBAL os.system
+    pkl.push(b'X'); // BINUNICODE
+    pkl.extend_from_slice(&(cmd.len() as u32).to_le_bytes());
+    pkl.extend_from_slice(cmd.as_bytes());
+    pkl.extend_from_slice(&[0x85, b'R', b'.']); // TUPLE1 REDUCE STOP
+    let path = dir.join("evil.pth");
+    let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
+    let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+    zip.start_file("evil/data.pkl", opts).unwrap();
+    zip.write_all(&pkl).unwrap();
+    zip.start_file("evil/version", opts).unwrap();
+    zip.write_all(b"3\n").unwrap();
+    zip.finish().unwrap();
+    let err = weights::read_state_dict(&path)
+        .expect_err("must refuse")
+        .to_string();
+    assert!(err.contains("evil.pth"), "{err}");
+    assert!(!marker.exists(), "the pickle ran a command");
+    std::fs::remove_dir_all(&dir).ok();
+}
