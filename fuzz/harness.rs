@@ -28,7 +28,8 @@ pub struct Target {
     /// Runs the reader on one input: true when it read it (an error is fine,
     /// a panic is a finding; every seed must read).
     pub exec: fn(&Path, &[u8]) -> bool,
-    /// Iterations of the quick sweep in `make test`.
+    /// Iterations of the quick sweep in `make test`: spread evenly over the
+    /// first 10^6 of `make fuzz` (deterministic steps and havoc alike).
     pub quick: u64,
 }
 
@@ -39,49 +40,49 @@ pub fn targets() -> Vec<Target> {
             seeds: seeds_png16,
             setup: no_setup,
             exec: exec_png16,
-            quick: 6000,
+            quick: 20000,
         },
         Target {
             name: "png_rgb",
             seeds: seeds_png_rgb,
             setup: no_setup,
             exec: exec_png_rgb,
-            quick: 4000,
+            quick: 15000,
         },
         Target {
             name: "jpeg",
             seeds: seeds_jpeg,
             setup: no_setup,
             exec: exec_jpeg,
-            quick: 3000,
+            quick: 6000,
         },
         Target {
             name: "npy",
             seeds: seeds_npy,
             setup: no_setup,
             exec: exec_npy,
-            quick: 6000,
+            quick: 20000,
         },
         Target {
             name: "pfm",
             seeds: seeds_pfm,
             setup: no_setup,
             exec: exec_pfm,
-            quick: 6000,
+            quick: 20000,
         },
         Target {
             name: "exr",
             seeds: seeds_exr,
             setup: no_setup,
             exec: exec_exr,
-            quick: 3000,
+            quick: 10000,
         },
         Target {
             name: "safetensors",
             seeds: seeds_safetensors,
             setup: no_setup,
             exec: exec_safetensors,
-            quick: 5000,
+            quick: 10000,
         },
         Target {
             name: "torch_zip",
@@ -109,21 +110,21 @@ pub fn targets() -> Vec<Target> {
             seeds: seeds_eth3d_raw,
             setup: no_setup,
             exec: exec_eth3d_raw,
-            quick: 3000,
+            quick: 4000,
         },
         Target {
             name: "eth3d_colmap",
             seeds: seeds_eth3d_colmap,
             setup: setup_eth3d,
             exec: exec_eth3d_colmap,
-            quick: 2000,
+            quick: 4000,
         },
         Target {
             name: "sunrgbd",
             seeds: seeds_sunrgbd,
             setup: setup_sunrgbd,
             exec: exec_sunrgbd,
-            quick: 2000,
+            quick: 3000,
         },
         Target {
             name: "scannet",
@@ -137,14 +138,14 @@ pub fn targets() -> Vec<Target> {
             seeds: seeds_diode,
             setup: setup_diode,
             exec: exec_diode,
-            quick: 2000,
+            quick: 3000,
         },
         Target {
             name: "nyu_mat",
             seeds: seeds_nyu_mat,
             setup: no_setup,
             exec: exec_nyu_mat,
-            quick: 300,
+            quick: 600,
         },
     ]
 }

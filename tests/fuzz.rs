@@ -1,8 +1,8 @@
 //! The fuzz regression corpus and a quick sweep (`make test`); the long runs are
 //! `make fuzz` (examples/fuzz.rs). Every file under `fixtures/fuzz/<target>/` is an
 //! input that once crashed, hung or aborted a reader: each must now give an
-//! error (or a result), not a panic. The quick sweep runs the first iterations of
-//! every target's deterministic schedule (truncations first).
+//! error (or a result), not a panic. The quick sweep runs every target's
+//! iterations k * step, spread over the first 10^6 of `make fuzz`.
 #[path = "../fuzz/harness.rs"]
 mod harness;
 
@@ -27,7 +27,9 @@ fn check(name: &str) {
             failures.push(format!("{}: {msg}", case.display()));
         }
     }
-    for i in 0..t.quick {
+    let step = (1_000_000 / t.quick).max(1);
+    for k in 0..t.quick {
+        let i = k * step;
         let data = harness::input(&seeds, i);
         if let Err(msg) = harness::run_one(&t, dir, &data) {
             failures.push(format!("iteration {i}: {msg}"));
