@@ -8,7 +8,7 @@ CARGO := cargo
 
 PREFIX ?= /usr/local
 
-.PHONY: deps build test demo bench lint fmt clean install
+.PHONY: deps build test demo bench lint fmt clean install fuzz
 
 # System packages the build needs (Debian). Safe to rerun. libhdf5-dev (serial
 # HDF5, for `nyu extract`) is found by hdf5-metno-sys through pkg-config `hdf5`
@@ -59,6 +59,16 @@ install: build
 	install -m 755 $(BIN) $(DESTDIR)$(PREFIX)/bin/p3d-tools
 	$(BIN) man $(DESTDIR)$(PREFIX)/share/man/man1
 	$(BIN) completions bash > $(DESTDIR)$(PREFIX)/share/bash-completion/completions/p3d-tools
+
+# Every fuzz target, FUZZ_ITERS executions each (RELIABILITY.md): long. Chunks:
+# make fuzz FUZZ_TARGETS=npy,pfm FUZZ_FROM=1000000 FUZZ_ITERS=500000
+FUZZ_ITERS ?= 1000000
+FUZZ_FROM ?= 0
+FUZZ_TARGETS ?= all
+fuzz: deps
+	$(CARGO) build --release --example fuzz
+	nice -n 19 $(CARGO_TARGET_DIR)/release/examples/fuzz --from $(FUZZ_FROM) --iters $(FUZZ_ITERS) \
+	  $(if $(filter-out all,$(FUZZ_TARGETS)),--target $(FUZZ_TARGETS))
 
 lint:
 	$(CARGO) fmt --all -- --check
