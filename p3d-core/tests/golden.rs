@@ -1,11 +1,17 @@
-//! Parity with the official PyTorch model on the golden cases (fixtures/model/).
+//! Parity with the official PyTorch model on the golden cases (fixtures/model/, golden v2).
+//!
+//! The reference outputs were computed in float64; the bounds are the last column of the
+//! table in `shared/golden/model/README.md` (2-5x the distance of PyTorch's own float32 run
+//! from the same answer), for every output, both cases, with and without folded BatchNorm.
+//! The measured figures are printed next to PyTorch float32's (the file's `torch_f32_noise`
+//! metadata); run with `--nocapture` to see them.
 
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use p3d_core::weights::testweights_from_file;
-use p3d_core::{Device, P3Depth, P3DepthConfig, P3DepthOutput, Tensor};
+use p3d_core::weights::{model_from_state_dict_with_options, testweights_from_file};
+use p3d_core::{Device, ModelOptions, P3Depth, P3DepthConfig, P3DepthOutput, Tensor};
 
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -21,12 +27,40 @@ fn golden() -> &'static HashMap<String, Tensor> {
     })
 }
 
-fn model() -> &'static P3Depth {
-    static M: OnceLock<P3Depth> = OnceLock::new();
-    M.get_or_init(|| {
+/// PyTorch float32's distance from the float64 answer, per `<case>.<output>`:
+/// (max, mean, p99), from the golden file's `torch_f32_noise` metadata.
+fn torch_noise() -> &'static HashMap<String, (f64, f64, f64)> {
+    static N: OnceLock<HashMap<String, (f64, f64, f64)>> = OnceLock::new();
+    N.get_or_init(|| {
+        let bytes = std::fs::read(fixture("p3depth_forward.safetensors")).expect("golden file");
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).expect("header");
+        let text = meta
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("torch_f32_noise"))
+            .expect("torch_f32_noise metadata (golden v2)")
+            .clone();
+        let v: serde_json::Value = serde_json::from_str(&text).expect("torch_f32_noise json");
+        v.as_object()
+            .expect("object")
+            .iter()
+            .map(|(k, s)| {
+                let f = |n: &str| s[n].as_f64().unwrap_or(f64::NAN);
+                (k.clone(), (f("max"), f("mean"), f("p99")))
+            })
+            .collect()
+    })
+}
+
+fn model(fold: bool) -> &'static P3Depth {
+    static UNFOLDED: OnceLock<P3Depth> = OnceLock::new();
+    static FOLDED: OnceLock<P3Depth> = OnceLock::new();
+    let cell = if fold { &FOLDED } else { &UNFOLDED };
+    cell.get_or_init(|| {
         let cfg = P3DepthConfig::nyu();
         let sd = testweights_from_file(fixture("p3depth_forward.safetensors"), &cfg).expect("test weights");
-        P3Depth::from_state_dict(sd, &cfg, &Device::Cpu).expect("model")
+        model_from_state_dict_with_options(sd, &cfg, &Device::Cpu, ModelOptions { fold_batchnorm: fold })
+            .expect("model")
     })
 }
 
@@ -77,66 +111,89 @@ fn outputs(out: &P3DepthOutput) -> Vec<(&'static str, &Tensor)> {
     ]
 }
 
-/// Bounds of the full forward pass, as (max, mean, p99) of |ours - ref|; relative to
-/// max|ref| for features, metres for depths (`f64::INFINITY`: not bounded).
-///
-/// Why not the 1e-4 * max|ref| of the issue: the calibrated BatchNorms make this encoder
-/// amplify float32 rounding by ~1e4 (measured: our f32 run vs our f64 run differ at layer4
-/// by 2.7e-3 = 2.6e-4 relative, and the reference f32 run is 3.0e-3 from the same f64 run;
-/// an f64-accumulating port that rounds to f32 where PyTorch does still lands 2.9e-3 from
-/// the reference). The reference's own rounding noise is therefore above 1e-4 relative
-/// and no port that does not replicate oneDNN's summation order can meet it; PyTorch
-/// itself does (bench/p3depth_torch.py on torch 2.15 CPU with the same p3d-testweights-v1
-/// matches layer4 bit for bit and everything before the resampling to 5e-5 relative,
-/// which also confirms the generated weights). These bounds
-/// are 2-4x the differences measured on this machine (the summation order of the
-/// matrix products depends on the CPU's SIMD width); the head test above checks the
-/// geometry with the tight bounds, and the numbers printed here are in the report.
-fn full_bounds(name: &str) -> (f64, f64, f64, bool) {
+/// A bound on |ours - ref|.
+struct Bound {
+    /// Maximum, as a multiple of max|ref| (`relative`) or absolute.
+    max: f64,
+    relative: bool,
+    mean: f64,
+    p99: f64,
+}
+
+/// The README table's last column ("bound for a float32 port"), golden v2.
+fn bound(name: &str) -> Bound {
+    let inf = f64::INFINITY;
+    let rel = |max| Bound {
+        max,
+        relative: true,
+        mean: inf,
+        p99: inf,
+    };
+    let abs = |max, mean, p99| Bound {
+        max,
+        relative: false,
+        mean,
+        p99,
+    };
     match name {
-        "encoder.layer4" => (1e-3, 1e-4, 5e-4, true),
-        "depth_feat" => (5e-3, 1e-4, 1e-3, true),
-        "offset_feat" => (5e-4, 1e-4, 3e-4, true),
-        "seed_map" => (3e-4, 1e-4, 2e-4, true),
-        "P" | "Q" | "R" => (1.5e-2, 5e-4, 3e-3, true),
-        "S" => (3e-3, 2e-4, 1e-3, true),
-        "depth_init" => (0.5, 2e-3, 3e-2, false),
-        "offset_refined" => (5e-2, 3e-4, 3e-3, false),
-        "depth_offset" => (f64::INFINITY, 2e-2, 0.25, false),
-        "depth_final" => (f64::INFINITY, 1e-2, 0.12, false),
+        "encoder.layer4" => rel(2e-5),
+        "depth_feat" | "offset_feat" | "seed_map" | "S" => rel(3e-5),
+        "P" | "Q" | "R" => abs(1e-3, 5e-6, 3e-5),
+        "depth_init" => abs(2e-2, 3e-5, 5e-4),
+        "offset_refined" => abs(1e-3, 3e-6, 3e-5),
+        "depth_offset" => abs(inf, 1.5e-4, 2e-3),
+        "depth_final" => abs(inf, 1e-4, 1e-3),
         other => panic!("no bound for {other}"),
     }
 }
 
-fn check_case(case: &str) {
+/// Checks `out` against the golden `case`, prints each output's figures (ours, then
+/// PyTorch float32's) and returns the names out of bounds.
+fn compare(label: &str, case: &str, out: &P3DepthOutput, skip: usize) -> Vec<&'static str> {
     let g = golden();
-    let input = &g[&format!("{case}.input")];
-    let out = model().forward(input).expect("forward");
+    let noise = torch_noise();
     let mut failures = vec![];
-    for (name, ours) in outputs(&out) {
-        let reference = &g[&format!("{case}.{name}")];
-        let s = stats(ours, reference);
-        let (bmax, bmean, bp99, relative) = full_bounds(name);
-        let k = if relative { s.max_ref } else { 1.0 };
-        let ok = s.max <= bmax * k && s.mean <= bmean * k && s.p99 <= bp99 * k;
-        println!(
-            "{case}.{name:<15} max {:.3e} (rel {:.3e}) mean {:.3e} p99 {:.3e} {}",
+    for (name, ours) in outputs(out).into_iter().skip(skip) {
+        let s = stats(ours, &g[&format!("{case}.{name}")]);
+        let b = bound(name);
+        let k = if b.relative { s.max_ref } else { 1.0 };
+        let ok = s.max <= b.max * k && s.mean <= b.mean && s.p99 <= b.p99;
+        let (tmax, tmean, tp99) =
+            noise
+                .get(&format!("{case}.{name}"))
+                .copied()
+                .unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+        eprintln!(
+            "{label} {case}.{name:<15} ours: max {:.2e} (rel {:.2e}) mean {:.2e} p99 {:.2e} | \
+             torch f32: max {:.2e} (rel {:.2e}) mean {:.2e} p99 {:.2e} | {}",
             s.max,
             s.max / s.max_ref.max(1e-30),
             s.mean,
             s.p99,
-            if ok { "ok" } else { "FAIL" }
+            tmax,
+            tmax / s.max_ref.max(1e-30),
+            tmean,
+            tp99,
+            if ok { "ok" } else { "OUT OF BOUNDS" }
         );
         if !ok {
             failures.push(name);
         }
     }
-    assert!(failures.is_empty(), "{case}: out of bounds: {failures:?}");
+    failures
 }
 
-/// The plane/offset head alone, fed the reference's own depth_feat and offset_feat: the
-/// geometry (normalisation, get_coords, seeds, refinement, resampling, fusion) with the
-/// brief's tight bounds, free of the encoder's rounding amplification.
+fn check_case(case: &str, fold: bool) {
+    let input = &golden()[&format!("{case}.input")];
+    let out = model(fold).forward(input).expect("forward");
+    let label = if fold { "folded" } else { "unfolded" };
+    let failures = compare(label, case, &out, 0);
+    assert!(failures.is_empty(), "{label} {case}: out of bounds: {failures:?}");
+}
+
+/// The plane/offset head alone, fed the reference's own layer4, depth_feat and offset_feat:
+/// the geometry (normalisation, get_coords, seeds, refinement, resampling, fusion) against
+/// the same bounds, without the encoder's and decoder's rounding.
 fn check_head(case: &str) {
     let g = golden();
     let out = P3DepthOutput::from_features(
@@ -146,27 +203,7 @@ fn check_head(case: &str) {
         g[&format!("{case}.offset_feat")].clone(),
     )
     .expect("head");
-    let mut failures = vec![];
-    for (name, ours) in outputs(&out).into_iter().skip(3) {
-        let s = stats(ours, &g[&format!("{case}.{name}")]);
-        let ok = match name {
-            "depth_init" => s.max <= 1e-3,
-            "offset_refined" => s.mean <= 1e-4 && s.p99 <= 1e-3 && s.max <= 1e-3,
-            "depth_offset" | "depth_final" => s.mean <= 1e-4 && s.p99 <= 1e-3,
-            _ => s.max <= 1e-4 * s.max_ref,
-        };
-        println!(
-            "head {case}.{name:<15} max {:.3e} (rel {:.3e}) mean {:.3e} p99 {:.3e} {}",
-            s.max,
-            s.max / s.max_ref.max(1e-30),
-            s.mean,
-            s.p99,
-            if ok { "ok" } else { "FAIL" }
-        );
-        if !ok {
-            failures.push(name);
-        }
-    }
+    let failures = compare("head", case, &out, 3);
     assert!(failures.is_empty(), "head {case}: out of bounds: {failures:?}");
 }
 
@@ -182,40 +219,22 @@ fn head_odd() {
 
 #[test]
 fn golden_clean() {
-    check_case("clean");
+    check_case("clean", false);
 }
 
 #[test]
 fn golden_odd() {
-    check_case("odd");
+    check_case("odd", false);
 }
 
 #[test]
-fn folded_batchnorm_stays_within_the_bounds() {
-    let cfg = P3DepthConfig::nyu();
-    let sd = testweights_from_file(fixture("p3depth_forward.safetensors"), &cfg).unwrap();
-    let m = p3d_core::weights::model_from_state_dict_with_options(
-        sd,
-        &cfg,
-        &Device::Cpu,
-        p3d_core::ModelOptions { fold_batchnorm: true },
-    )
-    .unwrap();
-    let g = golden();
-    let out = m.forward(&g["odd.input"]).unwrap();
-    for (name, ours) in outputs(&out) {
-        let s = stats(ours, &g[&format!("odd.{name}")]);
-        let (bmax, bmean, bp99, relative) = full_bounds(name);
-        let k = if relative { s.max_ref } else { 1.0 };
-        println!(
-            "folded odd.{name:<15} max {:.3e} mean {:.3e} p99 {:.3e}",
-            s.max, s.mean, s.p99
-        );
-        assert!(
-            s.max <= bmax * k && s.mean <= bmean * k && s.p99 <= bp99 * k,
-            "folded BN: {name} out of bounds"
-        );
-    }
+fn golden_clean_folded_batchnorm() {
+    check_case("clean", true);
+}
+
+#[test]
+fn golden_odd_folded_batchnorm() {
+    check_case("odd", true);
 }
 
 #[test]
