@@ -12,21 +12,31 @@ and confidence fusion. Parameter names match the official state dict (without `n
 Usage:
   p3depth_torch.py check WEIGHTS.safetensors GOLDEN.safetensors
   p3depth_torch.py bench WEIGHTS.safetensors --size 426x560 [--iters 3] [--warmup 1] [--threads 2]
+  p3depth_torch.py first WEIGHTS.{safetensors,ckpt} --size 426x560 [--threads 2]
+      time to the first depth map: import, load (a .ckpt with torch.load(mmap=True)), one forward
+  p3depth_torch.py write-ckpt WEIGHTS.safetensors OUT.ckpt
+      the same weights as a Lightning-style checkpoint (state_dict with `net.` keys and the
+      usual bookkeeping entries)
 
 WEIGHTS is a full state dict in safetensors (keys with or without `net.`/`module.`),
 e.g. the p3d-testweights-v1 file that `cargo run --release -p p3d-core --example
 bench_infer -- --write-weights OUT` writes.
 """
 
-import argparse
-import json
-import struct
-import sys
 import time
 
-import torch
+T_START = time.perf_counter()
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import struct  # noqa: E402
+import sys  # noqa: E402
+
+import torch  # noqa: E402
 import torch.nn as nn
 import torch.nn.functional as F
+
+T_IMPORTED = time.perf_counter()
 
 EPS_PLANE = 1e-6
 
@@ -258,7 +268,11 @@ class P3Depth(nn.Module):
 
 
 def build(weights_path):
-    sd = load_safetensors(weights_path)
+    if weights_path.endswith(".safetensors"):
+        sd = load_safetensors(weights_path)
+    else:
+        ck = torch.load(weights_path, map_location="cpu", mmap=True, weights_only=True)
+        sd = ck.get("state_dict", ck)
     clean = {}
     for k, v in sd.items():
         k = k[len("module."):] if k.startswith("module.") else k
@@ -281,7 +295,7 @@ def rss_kib(field):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=["check", "bench"])
+    ap.add_argument("mode", choices=["check", "bench", "first", "write-ckpt"])
     ap.add_argument("weights")
     ap.add_argument("golden", nargs="?")
     ap.add_argument("--size", default="426x560")
@@ -290,6 +304,15 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
+
+    if a.mode == "write-ckpt":
+        sd = load_safetensors(a.weights)
+        sd = {(k if k.startswith("net.") else "net." + k): v for k, v in sd.items()}
+        torch.save({"epoch": 24, "global_step": 60000, "pytorch-lightning_version": "1.9.5",
+                    "state_dict": sd, "loops": {}, "callbacks": {}, "optimizer_states": [],
+                    "lr_schedulers": [], "hparams_name": "kwargs",
+                    "hyper_parameters": {"MODEL": {"NAME": "StructRankNetPQRS"}}}, a.golden)
+        return 0
 
     t0 = time.perf_counter()
     model = build(a.weights)
@@ -313,6 +336,19 @@ def main():
         return 0
 
     h, w = (int(s) for s in a.size.split("x"))
+    if a.mode == "first":
+        i = torch.arange(3 * h * w)
+        x = (((i % 97).float() / 97.0 - 0.45) / 0.225).reshape(1, 3, h, w)
+        t = time.perf_counter()
+        with torch.no_grad():
+            out = model(x)
+            out["depth_final"].sum().item()
+        done = time.perf_counter()
+        print(json.dumps({"impl": f"torch-{torch.__version__}", "mode": "first", "size": a.size,
+                          "weights": a.weights, "import_s": round(T_IMPORTED - T_START, 3),
+                          "load_s": round(load_s, 3), "forward_s": round(done - t, 3),
+                          "in_script_s": round(done - T_START, 3)}))
+        return 0
     rss_loaded = rss_kib("VmRSS:")
     try:
         with open("/proc/self/clear_refs", "w") as f:

@@ -564,6 +564,28 @@ pub struct ModelOptions {
     pub fold_batchnorm: bool,
 }
 
+/// Keeps glibc's allocator from returning the forward's large tensors to the kernel.
+///
+/// By default glibc serves allocations above its (dynamic) mmap threshold with fresh
+/// `mmap`s and trims the heap top above 2x that, so most activation buffers of a forward
+/// pass are new pages, zeroed by the kernel on first touch: measured at 426x560, 1.5 s of
+/// system time in a process's first forward and 0.3-0.7 s in each later one. With the
+/// threshold at its maximum (32 MiB) and trimming off, freed buffers are reused. Called
+/// once, when a model is built; a process-wide setting, harmless for other allocations.
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: mallopt only changes allocator parameters; the values are in range.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+            }
+        });
+    }
+}
+
 /// The P3Depth network.
 pub struct P3Depth {
     cfg: P3DepthConfig,
@@ -585,6 +607,7 @@ impl P3Depth {
 
     pub fn new_with_options(vb: VarBuilder, cfg: &P3DepthConfig, opts: ModelOptions) -> Result<Self> {
         cfg.validate()?;
+        tune_allocator();
         let device = vb.device().clone();
         let dtype = vb.dtype();
         let fold = opts.fold_batchnorm;

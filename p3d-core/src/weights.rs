@@ -236,8 +236,23 @@ fn file_err(path: &Path, reason: impl Into<String>) -> P3dError {
     }
 }
 
+/// Maps a weights file into memory (read only): its tensors are read in place, without a
+/// whole-file read buffer.
+fn map_file(path: &Path) -> Result<memmap2::Mmap> {
+    let f = std::fs::File::open(path).map_err(|e| file_err(path, e.to_string()))?;
+    // SAFETY: the mapping is only read. If another process truncates the file meanwhile,
+    // reading the lost pages faults (SIGBUS), as with any memory-mapped reader; weights files
+    // are not written while being loaded.
+    let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| file_err(path, format!("cannot map: {e}")))?;
+    // Start the kernel's read-ahead of the whole file (a no-op when it is cached).
+    let _ = map.advise(memmap2::Advice::WillNeed);
+    Ok(map)
+}
+
 fn read_safetensors(path: &Path) -> Result<StateDict> {
-    let bytes = std::fs::read(path).map_err(|e| file_err(path, e.to_string()))?;
+    use rayon::prelude::*;
+    let map = map_file(path)?;
+    let bytes: &[u8] = &map;
     if bytes.len() < 8 {
         return Err(file_err(path, "truncated safetensors file (no header)"));
     }
@@ -251,39 +266,131 @@ fn read_safetensors(path: &Path) -> Result<StateDict> {
             ),
         ));
     }
-    let st = safetensors::SafeTensors::deserialize(&bytes)
+    let st = safetensors::SafeTensors::deserialize(bytes)
         .map_err(|e| file_err(path, format!("invalid safetensors file (truncated?): {e}")))?;
-    let mut sd = StateDict::new();
-    for (name, view) in st.tensors() {
-        let t = candle_core::safetensors::Load::load(&view, &Device::Cpu)
-            .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?;
-        sd.insert(name, t);
-    }
-    Ok(sd)
+    // One copy per tensor, from the mapped file into the tensor's storage, on all threads.
+    st.tensors()
+        .into_par_iter()
+        .map(|(name, view)| {
+            let t = candle_core::safetensors::Load::load(&view, &Device::Cpu)
+                .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?;
+            Ok((name, t))
+        })
+        .collect()
 }
 
 /// Keys that may hold the state dict inside a checkpoint dict, in order of preference.
 const NESTED_KEYS: [&str; 4] = ["state_dict", "model_state_dict", "model", "net"];
 
-fn read_torch_zip(path: &Path) -> Result<StateDict> {
-    // Validate the archive first so that a truncated file gives a clear message.
-    {
-        let f = std::fs::File::open(path).map_err(|e| file_err(path, e.to_string()))?;
-        let mut zip = zip::ZipArchive::new(std::io::BufReader::new(f)).map_err(|e| {
-            file_err(
-                path,
-                format!("not a complete PyTorch zip archive (truncated?): {e}"),
-            )
+/// Where an entry's bytes lie in a mapped zip file.
+struct ZipEntry {
+    start: usize,
+    len: usize,
+    /// Stored (not compressed): the bytes are the entry's data, readable in place.
+    stored: bool,
+}
+
+/// The entries of a mapped torch zip, checked: every entry lies inside the file and the
+/// CRC-32 of every stored entry matches (checked on all threads); compressed entries
+/// (rare in `torch.save` files) are decompressed once to check them.
+fn zip_entries(path: &Path, bytes: &[u8]) -> Result<HashMap<String, ZipEntry>> {
+    use rayon::prelude::*;
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| {
+        file_err(
+            path,
+            format!("not a complete PyTorch zip archive (truncated?): {e}"),
+        )
+    })?;
+    let mut entries = HashMap::new();
+    let mut to_check = Vec::new();
+    for i in 0..zip.len() {
+        let entry = zip
+            .by_index_raw(i)
+            .map_err(|e| file_err(path, format!("damaged zip entry {i} (truncated?): {e}")))?;
+        let name = entry.name().map(|n| n.into_owned()).unwrap_or_default();
+        let start = entry
+            .data_start()
+            .ok_or_else(|| file_err(path, format!("damaged zip entry {name}")))? as usize;
+        let len = entry.compressed_size() as usize;
+        if start.checked_add(len).is_none_or(|end| end > bytes.len()) {
+            return Err(file_err(path, format!("cannot read {name} (truncated?)")));
+        }
+        let stored = entry.compression() == zip::CompressionMethod::Stored;
+        to_check.push((name.clone(), start, len, entry.crc32(), stored));
+        entries.insert(name, ZipEntry { start, len, stored });
+    }
+    to_check
+        .par_iter()
+        .try_for_each(|(name, start, len, crc, stored)| {
+            if *stored && crc32fast::hash(&bytes[*start..*start + *len]) != *crc {
+                return Err(file_err(
+                    path,
+                    format!("cannot read {name}: CRC mismatch (damaged or truncated?)"),
+                ));
+            }
+            Ok(())
         })?;
-        for i in 0..zip.len() {
+    for (name, _, _, _, stored) in &to_check {
+        if !stored {
             let mut entry = zip
-                .by_index(i)
-                .map_err(|e| file_err(path, format!("damaged zip entry {i}: {e}")))?;
-            let name = entry.name().map(|n| n.into_owned()).unwrap_or_default();
+                .by_name(name)
+                .map_err(|e| file_err(path, format!("damaged zip entry {name}: {e}")))?;
             std::io::copy(&mut entry, &mut std::io::sink())
                 .map_err(|e| file_err(path, format!("cannot read {name} (truncated?): {e}")))?;
         }
     }
+    Ok(entries)
+}
+
+/// One tensor of a torch zip, read in place from its stored storage entry (`None` when the
+/// entry is compressed: the caller falls back to candle's reader).
+fn tensor_in_place(
+    info: &candle_core::pickle::TensorInfo,
+    entries: &HashMap<String, ZipEntry>,
+    bytes: &[u8],
+) -> std::result::Result<Option<Tensor>, String> {
+    let entry = entries
+        .get(&info.path)
+        .ok_or_else(|| format!("storage {} missing from the archive", info.path))?;
+    if !entry.stored {
+        return Ok(None);
+    }
+    let layout = &info.layout;
+    let fortran = layout.is_fortran_contiguous();
+    if !layout.is_contiguous() && !fortran {
+        return Err(format!("cannot retrieve non-contiguous tensors {layout:?}"));
+    }
+    let dims = layout.dims();
+    let numel: usize = dims.iter().product();
+    let size = info.dtype.size_in_bytes();
+    // candle's pickle reader stores the storage offset in bytes.
+    let first = layout.start_offset();
+    let end = first + numel * size;
+    if end > entry.len {
+        return Err(format!(
+            "storage {} has {} bytes, the tensor needs {end}",
+            info.path, entry.len
+        ));
+    }
+    let raw = &bytes[entry.start + first..entry.start + end];
+    let rank = dims.len();
+    let t = if rank > 1 && fortran {
+        // Column-major storage: read it as the reversed shape, then transpose back.
+        let rev: Vec<usize> = dims.iter().rev().copied().collect();
+        Tensor::from_raw_buffer(raw, info.dtype, &rev, &Device::Cpu)
+            .and_then(|t| t.permute((0..rank).rev().collect::<Vec<_>>()))
+            .and_then(|t| t.contiguous())
+    } else {
+        Tensor::from_raw_buffer(raw, info.dtype, dims, &Device::Cpu)
+    };
+    t.map(Some).map_err(|e| e.to_string())
+}
+
+fn read_torch_zip(path: &Path) -> Result<StateDict> {
+    use rayon::prelude::*;
+    let map = map_file(path)?;
+    let bytes: &[u8] = &map;
+    let entries = zip_entries(path, bytes)?;
     let mut last_err = None;
     for key in std::iter::once(None).chain(NESTED_KEYS.iter().map(|k| Some(*k))) {
         let pth = match candle_core::pickle::PthTensors::new(path, key) {
@@ -296,17 +403,23 @@ fn read_torch_zip(path: &Path) -> Result<StateDict> {
         if pth.tensor_infos().is_empty() {
             continue;
         }
-        let mut sd = StateDict::new();
-        let mut names: Vec<&String> = pth.tensor_infos().keys().collect();
-        names.sort();
-        for name in names {
-            let t = pth
-                .get(name)
-                .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?
-                .ok_or_else(|| file_err(path, format!("tensor {name} vanished")))?;
-            sd.insert(name.clone(), t.contiguous()?);
-        }
-        return Ok(sd);
+        let infos: Vec<_> = pth.tensor_infos().iter().collect();
+        return infos
+            .into_par_iter()
+            .map(|(name, info)| {
+                let t = match tensor_in_place(info, &entries, bytes)
+                    .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?
+                {
+                    Some(t) => t,
+                    None => pth
+                        .get(name)
+                        .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?
+                        .ok_or_else(|| file_err(path, format!("tensor {name} vanished")))?
+                        .contiguous()?,
+                };
+                Ok((name.clone(), t))
+            })
+            .collect();
     }
     Err(file_err(
         path,

@@ -1,0 +1,79 @@
+//! Cold-start phases of one process (used by `bench/bench_infer.sh`): reading the weights
+//! file, building the network, then the first and later forwards, each with its wall,
+//! user and system seconds.
+//!
+//! ```text
+//! coldstart WEIGHTS [--size 426x560] [--iters 3] [--fold]
+//! ```
+
+use std::time::Instant;
+
+use p3d_core::weights::{self, model_from_state_dict_with_options};
+use p3d_core::{Device, ModelOptions, P3DepthConfig, Tensor};
+
+/// (user, system) CPU seconds of this process (from /proc/self/stat, 100 ticks/s).
+fn cpu() -> (f64, f64) {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let rest = s.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0) / 100.0;
+    (tick(11), tick(12))
+}
+
+struct Phase(Instant, (f64, f64));
+
+impl Phase {
+    fn start() -> Self {
+        Phase(Instant::now(), cpu())
+    }
+    fn end(self, name: &str) {
+        let (u, s) = cpu();
+        eprintln!(
+            "{name:<14} wall {:>6.3} s  user {:>6.2} s  sys {:>5.2} s",
+            self.0.elapsed().as_secs_f64(),
+            u - self.1 .0,
+            s - self.1 .1
+        );
+    }
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let get = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .cloned()
+    };
+    let wpath = args.first().ok_or("usage: coldstart WEIGHTS [--size HxW]")?;
+    let size = get("--size").unwrap_or_else(|| "426x560".into());
+    let (h, w) = size
+        .split_once('x')
+        .and_then(|(h, w)| Some((h.parse::<usize>().ok()?, w.parse::<usize>().ok()?)))
+        .ok_or("--size HxW")?;
+    let iters: usize = get("--iters").map(|s| s.parse()).transpose()?.unwrap_or(3);
+    let opts = ModelOptions {
+        fold_batchnorm: args.iter().any(|a| a == "--fold"),
+    };
+    let cfg = P3DepthConfig::nyu();
+    let t0 = Instant::now();
+    let p = Phase::start();
+    let sd = weights::read_state_dict(wpath)?;
+    p.end("read");
+    let p = Phase::start();
+    let model = model_from_state_dict_with_options(sd, &cfg, &Device::Cpu, opts)?;
+    p.end("build");
+    let n = 3 * h * w;
+    let data: Vec<f32> = (0..n).map(|i| ((i % 97) as f32 / 97.0 - 0.45) / 0.225).collect();
+    let x = Tensor::from_vec(data, (1, 3, h, w), &Device::Cpu)?;
+    for i in 0..iters {
+        let p = Phase::start();
+        let out = model.forward(&x)?;
+        let _ = out.depth_final.sum_all()?.to_scalar::<f32>()?;
+        p.end(&format!("forward {}", i + 1));
+        if i == 0 {
+            eprintln!("first depth at {:.3} s", t0.elapsed().as_secs_f64());
+        }
+    }
+    Ok(())
+}
