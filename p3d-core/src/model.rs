@@ -14,18 +14,37 @@ struct Conv2d {
     w: Tensor,
     b: Option<Tensor>,
     cfg: Conv2dConfig,
+    /// Stride-1 3x3 on CPU/f32: the Winograd-transformed filter ([`crate::ops::winograd_filter`]).
+    wino: Option<Tensor>,
 }
 
 impl Conv2d {
     fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig) -> Self {
-        Self { w, b, cfg }
+        let dims = w.dims();
+        let wino = (cfg.stride == 1
+            && dims.len() == 4
+            && dims[2..] == [3, 3]
+            && w.device().is_cpu()
+            && w.dtype() == DType::F32
+            && crate::ops::winograd_enabled())
+        .then(|| crate::ops::winograd_filter(&w).ok())
+        .flatten();
+        Self { w, b, cfg, wino }
     }
-}
 
-impl Conv2d {
+    /// The convolution alone.
+    fn conv(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        match &self.wino {
+            Some(u) if x.device().is_cpu() && x.dtype() == DType::F32 => {
+                crate::ops::conv3x3_winograd(x, u, self.cfg.padding)
+            }
+            _ => crate::ops::conv2d(x, &self.w, self.cfg.stride, self.cfg.padding),
+        }
+    }
+
     /// The convolution, its bias and `act`, the last two fused in one pass.
     fn forward_act(&self, x: &Tensor, act: Act) -> candle_core::Result<Tensor> {
-        let y = crate::ops::conv2d(x, &self.w, self.cfg.stride, self.cfg.padding)?;
+        let y = self.conv(x)?;
         if self.b.is_none() && act == Act::None {
             return Ok(y);
         }
@@ -75,7 +94,7 @@ impl ConvBn {
             None => self.conv.forward_act(x, act),
             Some((a, t)) => {
                 let c = &self.conv;
-                let y = crate::ops::conv2d(x, &c.w, c.cfg.stride, c.cfg.padding)?;
+                let y = c.conv(x)?;
                 crate::ops::channel_affine(&y, c.b.as_ref(), Some(a), Some(t), act)
             }
         }

@@ -449,6 +449,270 @@ impl CustomOp2 for ShiftedConv {
     }
 }
 
+// ---------------------------------------------------------------------------------------
+// Winograd F(2x2, 3x3) for the stride-1 3x3 convolutions
+
+/// Whether the stride-1 3x3 convolutions use Winograd F(2x2,3x3) (the default on CPU/f32).
+/// `P3D_CONV3X3=direct` in the environment selects the direct convolution instead (read
+/// once, when the first model is built).
+pub fn winograd_enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("P3D_CONV3X3").map_or(true, |v| v != "direct"))
+}
+
+/// The Winograd F(2x2,3x3) filter transform `U = G g G^T` of (O, C, 3, 3) weights, computed
+/// in f64 and rounded once to f32, laid out (16, O, C): one O x C matrix per transformed
+/// position, the left operand of that position's matrix product. Done once, at load time.
+pub fn winograd_filter(w: &Tensor) -> Result<Tensor> {
+    let (o, c, kh, kw) = w.dims4()?;
+    if (kh, kw) != (3, 3) {
+        candle_core::bail!("winograd_filter: expected 3x3 weights, got {kh}x{kw}");
+    }
+    let g: Vec<f32> = w.to_dtype(DType::F32)?.flatten_all()?.to_vec1()?;
+    const G: [[f64; 3]; 4] = [
+        [1.0, 0.0, 0.0],
+        [0.5, 0.5, 0.5],
+        [0.5, -0.5, 0.5],
+        [0.0, 0.0, 1.0],
+    ];
+    let oc = o * c;
+    let mut u = vec![0f32; 16 * oc];
+    let dst = SharedMut(u.as_mut_ptr());
+    g.par_chunks(9 * c).enumerate().for_each(|(oi, row)| {
+        for (ci, k) in row.chunks_exact(9).enumerate() {
+            let k: [f64; 9] = std::array::from_fn(|i| k[i] as f64);
+            let mut t = [[0f64; 3]; 4];
+            for (i, gi) in G.iter().enumerate() {
+                for j in 0..3 {
+                    t[i][j] = gi[0] * k[j] + gi[1] * k[3 + j] + gi[2] * k[6 + j];
+                }
+            }
+            for (i, ti) in t.iter().enumerate() {
+                for (j, gj) in G.iter().enumerate() {
+                    // SAFETY: index < 16*oc; each (oi, ci) pair is written by one task only.
+                    unsafe {
+                        *dst.ptr().add((i * 4 + j) * oc + oi * c + ci) =
+                            (ti[0] * gj[0] + ti[1] * gj[1] + ti[2] * gj[2]) as f32;
+                    }
+                }
+            }
+        }
+    });
+    Tensor::from_vec(u, (16, o, c), w.device())
+}
+
+/// A pointer that rayon tasks may share; each task writes a disjoint set of elements.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f32);
+// SAFETY: only used for writes to disjoint elements (see WinogradConv).
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
+
+impl SharedMut {
+    /// The pointer (a method, so that closures capture the whole `SharedMut`).
+    fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// Stride-1 3x3 convolution of one (C, H, W) image by Winograd F(2x2,3x3): the output is
+/// cut into 2x2 tiles; blocks of tile rows run in parallel, each cache-sized: transform the
+/// 4x4 input patches (`B^T d B`), multiply per transformed position (16 matrix products,
+/// (O x C) x (C x tiles), `gemm`), transform back (`A^T M A`). 4 multiplications per output
+/// instead of 9. Second operand: [`winograd_filter`]'s (16, O, C).
+struct WinogradConv {
+    pad: usize,
+}
+
+impl CustomOp2 for WinogradConv {
+    fn name(&self) -> &'static str {
+        "p3d-winograd-f2x2-3x3"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s1, l1, "conv input")?;
+        let u = f32_slice(s2, l2, "winograd filter")?;
+        let (c, h, w) = match l1.dims() {
+            &[c, h, w] => (c, h, w),
+            d => candle_core::bail!("winograd conv: expected (C, H, W), got {d:?}"),
+        };
+        let o = match l2.dims() {
+            &[16, o, c2] if c2 == c => o,
+            d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
+        };
+        let p = self.pad;
+        if h + 2 * p < 3 || w + 2 * p < 3 {
+            candle_core::bail!("winograd conv: input {h}x{w} too small");
+        }
+        let (oh, ow) = (h + 2 * p - 2, w + 2 * p - 2);
+        let (th, tw) = (oh.div_ceil(2), ow.div_ceil(2));
+        // Tile rows per block: transformed input and products of a block within ~8 MiB,
+        // and at least two blocks per thread when the image allows it.
+        let threads = rayon::current_num_threads().max(1);
+        let budget = (2usize << 20) / (16 * (c + o) * tw).max(1);
+        let rows_b = budget.clamp(1, th).min(th.div_ceil(2 * threads)).max(1);
+        let nblocks = th.div_ceil(rows_b);
+        let mut out = vec![0f32; o * oh * ow];
+        let dst = SharedMut(out.as_mut_ptr());
+        (0..nblocks).into_par_iter().for_each_init(
+            || (Vec::<f32>::new(), Vec::<f32>::new(), Vec::<f32>::new()),
+            |(v, m, rows), b| {
+                let ty0 = b * rows_b;
+                let ty1 = (ty0 + rows_b).min(th);
+                let nt = (ty1 - ty0) * tw;
+                v.resize(16 * c * nt, 0.0);
+                m.resize(16 * o * nt, 0.0);
+                // Input transform, V[xi][ci][t] = (B^T d B)[xi], a tile row at a time: the
+                // column transform B^T over 4 zero-padded input rows, then the row transform
+                // over the tiles, each a loop over contiguous memory.
+                let wp = 2 * tw + 2;
+                rows.resize(8 * wp, 0.0);
+                let (d, q) = rows.split_at_mut(4 * wp);
+                let cn = c * nt;
+                for ci in 0..c {
+                    let src = &x[ci * h * w..(ci + 1) * h * w];
+                    for ty in ty0..ty1 {
+                        for r in 0..4 {
+                            let dr = &mut d[r * wp..(r + 1) * wp];
+                            let iy = (2 * ty + r) as isize - p as isize;
+                            if iy < 0 || iy >= h as isize {
+                                dr.fill(0.0);
+                                continue;
+                            }
+                            let sr = &src[iy as usize * w..(iy as usize + 1) * w];
+                            // dr[j] = input column j - p.
+                            let n = w.min(wp - p);
+                            dr[..p].fill(0.0);
+                            dr[p..p + n].copy_from_slice(&sr[..n]);
+                            dr[p + n..].fill(0.0);
+                        }
+                        let (d0, d1, d2, d3) = (&d[..wp], &d[wp..2 * wp], &d[2 * wp..3 * wp], &d[3 * wp..]);
+                        for j in 0..wp {
+                            q[j] = d0[j] - d2[j];
+                            q[wp + j] = d1[j] + d2[j];
+                            q[2 * wp + j] = d2[j] - d1[j];
+                            q[3 * wp + j] = d1[j] - d3[j];
+                        }
+                        let t0 = ci * nt + (ty - ty0) * tw;
+                        for r in 0..4 {
+                            let qr = &q[r * wp..(r + 1) * wp];
+                            let (v0, rest) = v[(r * 4) * cn..].split_at_mut(cn);
+                            let (v1, rest) = rest.split_at_mut(cn);
+                            let (v2, v3) = rest.split_at_mut(cn);
+                            let (v0, v1, v2, v3) = (
+                                &mut v0[t0..t0 + tw],
+                                &mut v1[t0..t0 + tw],
+                                &mut v2[t0..t0 + tw],
+                                &mut v3[t0..t0 + tw],
+                            );
+                            for tx in 0..tw {
+                                let (a, b, cc, dd) =
+                                    (qr[2 * tx], qr[2 * tx + 1], qr[2 * tx + 2], qr[2 * tx + 3]);
+                                v0[tx] = a - cc;
+                                v1[tx] = b + cc;
+                                v2[tx] = cc - b;
+                                v3[tx] = b - dd;
+                            }
+                        }
+                    }
+                }
+                // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
+                for xi in 0..16 {
+                    // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
+                    // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t].
+                    unsafe {
+                        gemm::gemm(
+                            o,
+                            nt,
+                            c,
+                            m.as_mut_ptr().add(xi * o * nt),
+                            1,
+                            nt as isize,
+                            false,
+                            u.as_ptr().add(xi * o * c),
+                            1,
+                            c as isize,
+                            v.as_ptr().add(xi * c * nt),
+                            1,
+                            nt as isize,
+                            0.0,
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            gemm::Parallelism::None,
+                        );
+                    }
+                }
+                // Output transform, Y = A^T M A, into this block's output rows: the column
+                // transform A^T over the 16 product streams, then the row transform.
+                let on = o * nt;
+                rows.resize(16 * tw, 0.0);
+                let mut line = vec![0f32; 2 * tw];
+                for oi in 0..o {
+                    for ty in ty0..ty1 {
+                        let t0 = oi * nt + (ty - ty0) * tw;
+                        let (a0, a1) = rows[..8 * tw].split_at_mut(4 * tw);
+                        for s in 0..4 {
+                            let m0 = &m[s * on + t0..s * on + t0 + tw];
+                            let m1 = &m[(4 + s) * on + t0..(4 + s) * on + t0 + tw];
+                            let m2 = &m[(8 + s) * on + t0..(8 + s) * on + t0 + tw];
+                            let m3 = &m[(12 + s) * on + t0..(12 + s) * on + t0 + tw];
+                            let (r0, r1) = (&mut a0[s * tw..(s + 1) * tw], &mut a1[s * tw..(s + 1) * tw]);
+                            for tx in 0..tw {
+                                r0[tx] = m0[tx] + m1[tx] + m2[tx];
+                                r1[tx] = m1[tx] - m2[tx] - m3[tx];
+                            }
+                        }
+                        for (r, ar) in [&*a0, &*a1].into_iter().enumerate() {
+                            let y = 2 * ty + r;
+                            if y >= oh {
+                                continue;
+                            }
+                            let (s0, s1, s2, s3) =
+                                (&ar[..tw], &ar[tw..2 * tw], &ar[2 * tw..3 * tw], &ar[3 * tw..]);
+                            for tx in 0..tw {
+                                line[2 * tx] = s0[tx] + s1[tx] + s2[tx];
+                                line[2 * tx + 1] = s1[tx] - s2[tx] - s3[tx];
+                            }
+                            // SAFETY: row y of channel oi lies in this block's output rows
+                            // (2*ty0..2*ty1), which no other block writes; ow <= 2*tw.
+                            unsafe {
+                                std::ptr::copy_nonoverlapping(
+                                    line.as_ptr(),
+                                    dst.ptr().add(oi * oh * ow + y * ow),
+                                    ow,
+                                );
+                            }
+                        }
+                    }
+                }
+            },
+        );
+        Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
+    }
+}
+
+/// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` (no bias) by Winograd F(2x2,3x3),
+/// `u` being [`winograd_filter`] of the weights. CPU, f32.
+pub fn conv3x3_winograd(x: &Tensor, u: &Tensor, padding: usize) -> Result<Tensor> {
+    let n = x.dim(0)?;
+    let outs = (0..n)
+        .map(|b| {
+            x.get(b)?
+                .contiguous()?
+                .apply_op2_no_bwd(u, &WinogradConv { pad: padding })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Tensor::stack(&outs, 0)
+}
+
 /// Square-kernel 2-D convolution `(N, C, H, W) * (O, C, k, k)` (no bias). Stride 1: k*k
 /// accumulated matrix products over shifted views of the padded input. Otherwise:
 /// im2col + matrix product, in chunks of output rows so that the column matrix stays
@@ -810,6 +1074,35 @@ mod tests {
         .unwrap();
         let y = flat(&grid_sample(&x, &g, Padding::Zeros).unwrap());
         assert_eq!(y, vec![1., 2., 3., 4., 10., 20., 30., 40.]);
+    }
+
+    #[test]
+    fn winograd_matches_direct_convolution() {
+        // Odd and even sizes (partial edge tiles), pad 0 and 1, one and several blocks.
+        for (c, h, w, o, pad) in [
+            (4, 9, 8, 6, 1),
+            (3, 6, 7, 4, 0),
+            (5, 3, 3, 2, 1),
+            (8, 41, 23, 16, 1),
+        ] {
+            let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
+            let wt = Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap();
+            let u = winograd_filter(&wt).unwrap();
+            let a = conv3x3_winograd(&x, &u, pad).unwrap();
+            let b = x.conv2d(&wt, pad, 1, 1, 1).unwrap();
+            assert_eq!(a.dims(), b.dims());
+            let d: f32 = (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert!(d < 1e-4, "{c} {h} {w} {o} {pad}: {d}");
+        }
     }
 
     #[test]
