@@ -9,36 +9,46 @@
 use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{Conv2dConfig, VarBuilder};
 
+/// A convolution's weights, as its algorithm needs them.
+enum ConvWeights {
+    /// (O, C, k, k), for [`crate::ops::conv2d`].
+    Direct(Tensor),
+    /// Stride-1 3x3 on CPU/f32: the Winograd-transformed filter (16, O, C) of
+    /// [`crate::ops::winograd_filter`]; the original weights are not kept.
+    Winograd(Tensor),
+}
+
 /// A 2-D convolution with an optional per-channel bias (added after the convolution).
 struct Conv2d {
-    w: Tensor,
+    w: ConvWeights,
     b: Option<Tensor>,
     cfg: Conv2dConfig,
-    /// Stride-1 3x3 on CPU/f32: the Winograd-transformed filter ([`crate::ops::winograd_filter`]).
-    wino: Option<Tensor>,
 }
 
 impl Conv2d {
-    fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig) -> Self {
+    /// `winograd`: use Winograd if the convolution qualifies (stride-1 3x3, CPU/f32).
+    fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig, winograd: bool) -> Self {
         let dims = w.dims();
-        let wino = (cfg.stride == 1
+        let winograd = winograd
+            && cfg.stride == 1
             && dims.len() == 4
             && dims[2..] == [3, 3]
             && w.device().is_cpu()
             && w.dtype() == DType::F32
-            && crate::ops::winograd_enabled())
-        .then(|| crate::ops::winograd_filter(&w).ok())
-        .flatten();
-        Self { w, b, cfg, wino }
+            && crate::ops::winograd_enabled();
+        let w = match winograd.then(|| crate::ops::winograd_filter(&w)) {
+            Some(Ok(u)) => ConvWeights::Winograd(u),
+            _ => ConvWeights::Direct(w),
+        };
+        Self { w, b, cfg }
     }
 
-    /// The convolution alone.
+    /// The convolution alone. (The model's forward casts its input to the model's device
+    /// and dtype, CPU/f32 for Winograd weights.)
     fn conv(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        match &self.wino {
-            Some(u) if x.device().is_cpu() && x.dtype() == DType::F32 => {
-                crate::ops::conv3x3_winograd(x, u, self.cfg.padding)
-            }
-            _ => crate::ops::conv2d(x, &self.w, self.cfg.stride, self.cfg.padding),
+        match &self.w {
+            ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding),
+            ConvWeights::Direct(w) => crate::ops::conv2d(x, w, self.cfg.stride, self.cfg.padding),
         }
     }
 
@@ -118,6 +128,7 @@ fn conv_bn(
     stride: usize,
     padding: usize,
     bias: bool,
+    winograd: bool,
 ) -> Result<ConvBn> {
     let w = conv.get((cout, cin, k, k), "weight")?;
     let b = if bias { Some(conv.get(cout, "bias")?) } else { None };
@@ -134,7 +145,7 @@ fn conv_bn(
         let shift = (f(&beta)? - f(&mean)?.mul(&alpha)?)?;
         let (alpha, shift) = (alpha.to_dtype(w.dtype())?, shift.to_dtype(w.dtype())?);
         return Ok(ConvBn {
-            conv: Conv2d::new(w, b, conv_cfg(stride, padding)),
+            conv: Conv2d::new(w, b, conv_cfg(stride, padding), winograd),
             post: Some((alpha.reshape((1, cout, 1, 1))?, shift.reshape((1, cout, 1, 1))?)),
         });
     }
@@ -149,15 +160,23 @@ fn conv_bn(
     };
     let bf = ((b0 - f64v(&mean)?)?.mul(&scale)? + f64v(&beta)?)?.to_dtype(w.dtype())?;
     Ok(ConvBn {
-        conv: Conv2d::new(wf, Some(bf), conv_cfg(stride, padding)),
+        conv: Conv2d::new(wf, Some(bf), conv_cfg(stride, padding), winograd),
         post: None,
     })
 }
 
-fn conv(vb: VarBuilder, cin: usize, cout: usize, k: usize, padding: usize, bias: bool) -> Result<Conv2d> {
+fn conv(
+    vb: VarBuilder,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    padding: usize,
+    bias: bool,
+    winograd: bool,
+) -> Result<Conv2d> {
     let w = vb.get((cout, cin, k, k), "weight")?;
     let b = if bias { Some(vb.get(cout, "bias")?) } else { None };
-    Ok(Conv2d::new(w, b, conv_cfg(1, padding)))
+    Ok(Conv2d::new(w, b, conv_cfg(1, padding), winograd))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -190,8 +209,11 @@ impl Bottleneck {
             1,
             0,
             false,
+            false,
         )?;
-        // torchvision "v1.5": the stride sits on the 3x3 convolution.
+        // torchvision "v1.5": the stride sits on the 3x3 convolution. The encoder's 3x3
+        // convolutions stay direct: they are 7% of the multiplications (at 1/4 to 1/32
+        // resolution), and their Winograd filters would add ~65 MB to the resident weights.
         let conv2 = conv_bn(
             fold,
             vb.pp("conv2"),
@@ -202,8 +224,20 @@ impl Bottleneck {
             stride,
             1,
             false,
+            false,
         )?;
-        let conv3 = conv_bn(fold, vb.pp("conv3"), vb.pp("bn3"), planes, out, 1, 1, 0, false)?;
+        let conv3 = conv_bn(
+            fold,
+            vb.pp("conv3"),
+            vb.pp("bn3"),
+            planes,
+            out,
+            1,
+            1,
+            0,
+            false,
+            false,
+        )?;
         let downsample = if down {
             let d = vb.pp("downsample");
             Some(conv_bn(
@@ -215,6 +249,7 @@ impl Bottleneck {
                 1,
                 stride,
                 0,
+                false,
                 false,
             )?)
         } else {
@@ -250,7 +285,7 @@ pub struct ResNetEncoder {
 impl ResNetEncoder {
     /// `fold`: fold the BatchNorms into the convolutions (see [`ModelOptions`]).
     pub fn new(vb: VarBuilder, blocks: [usize; 4], fold: bool) -> Result<Self> {
-        let conv1 = conv_bn(fold, vb.pp("conv1"), vb.pp("bn1"), 3, 64, 7, 2, 3, false)?;
+        let conv1 = conv_bn(fold, vb.pp("conv1"), vb.pp("bn1"), 3, 64, 7, 2, 3, false, false)?;
         let mut inplanes = 64;
         let mut layers = Vec::with_capacity(4);
         for (li, (&n, planes)) in blocks.iter().zip([64, 128, 256, 512]).enumerate() {
@@ -296,12 +331,13 @@ struct Ftb {
 }
 
 impl Ftb {
-    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize) -> Result<Self> {
+    /// `winograd`: whether its 3x3 convolutions may use Winograd (see [`Conv2d::new`]).
+    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, winograd: bool) -> Result<Self> {
         let br = vb.pp("conv_branch");
         Ok(Self {
-            conv1: conv(vb.pp("conv1"), cin, mid, 3, 1, true)?,
-            conv_a: conv_bn(fold, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true)?,
-            conv_b: conv(br.pp("4"), mid, mid, 3, 1, true)?,
+            conv1: conv(vb.pp("conv1"), cin, mid, 3, 1, true, winograd)?,
+            conv_a: conv_bn(fold, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true, winograd)?,
+            conv_b: conv(br.pp("4"), mid, mid, 3, 1, true, winograd)?,
         })
     }
 
@@ -324,8 +360,8 @@ struct Ffm {
 impl Ffm {
     fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, out: usize) -> Result<Self> {
         Ok(Self {
-            ftb1: Ftb::new(fold, vb.pp("ftb1"), cin, mid)?,
-            ftb2: Ftb::new(fold, vb.pp("ftb2"), mid, out)?,
+            ftb1: Ftb::new(fold, vb.pp("ftb1"), cin, mid, true)?,
+            ftb2: Ftb::new(fold, vb.pp("ftb2"), mid, out, true)?,
         })
     }
 
@@ -349,8 +385,8 @@ impl Ao {
     fn new(fold: bool, vb: VarBuilder, cin: usize, out: usize) -> Result<Self> {
         let ac = vb.pp("adapt_conv");
         Ok(Self {
-            conv0: conv_bn(fold, ac.pp("0"), ac.pp("1"), cin, cin / 2, 3, 1, 1, true)?,
-            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true)?,
+            conv0: conv_bn(fold, ac.pp("0"), ac.pp("1"), cin, cin / 2, 3, 1, 1, true, true)?,
+            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true, true)?,
         })
     }
 
@@ -370,7 +406,7 @@ struct Lpg {
 impl Lpg {
     fn new(vb: VarBuilder, cin: usize, ratio: usize, max_depth: f64) -> Result<Self> {
         Ok(Self {
-            reduce: conv(vb.pp("reduce_feat"), cin, 4, 1, 0, false)?,
+            reduce: conv(vb.pp("reduce_feat"), cin, 4, 1, 0, false, false)?,
             ratio,
             max_depth,
         })
@@ -446,8 +482,10 @@ impl Decoder {
         };
         let ao_in = if ms { inch[0] + 4 } else { inch[0] };
         Ok(Self {
-            conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3])?,
-            conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true)?,
+            // The bottleneck's convolutions (at 1/32 resolution, <1% of the multiplications,
+            // 68 MB of weights) stay direct: Winograd would add ~50 MB for no gain.
+            conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3], false)?,
+            conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true, false)?,
             ffm2_depth: Ffm::new(fold, vb.pp("ffm2_depth"), inch[2], mid[2], mid[2])?,
             ffm1_depth: Ffm::new(fold, vb.pp("ffm1_depth"), inch[1], mid[1], mid[1])?,
             ffm0_depth: Ffm::new(fold, vb.pp("ffm0_depth"), inch[0], mid[0], mid[0])?,

@@ -468,7 +468,12 @@ pub fn winograd_filter(w: &Tensor) -> Result<Tensor> {
     if (kh, kw) != (3, 3) {
         candle_core::bail!("winograd_filter: expected 3x3 weights, got {kh}x{kw}");
     }
-    let g: Vec<f32> = w.to_dtype(DType::F32)?.flatten_all()?.to_vec1()?;
+    let w = w.to_dtype(DType::F32)?.contiguous()?;
+    let (storage, layout) = w.storage_and_layout();
+    let g = match &*storage {
+        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "winograd_filter")?,
+        _ => candle_core::bail!("winograd_filter: CPU weights expected"),
+    };
     const G: [[f64; 3]; 4] = [
         [1.0, 0.0, 0.0],
         [0.5, 0.5, 0.5],
