@@ -7,7 +7,8 @@
 //!
 //! Prints one JSON object per run: median/min seconds per forward, resident memory after
 //! loading and the peak resident memory during the forward passes (VmHWM, reset after
-//! loading through /proc/self/clear_refs where the kernel allows it).
+//! loading through /proc/self/clear_refs where the kernel allows it). With `P3D_PROFILE=1`,
+//! also the wall time per forward of each stage (p3d_core::profile) on stderr.
 
 use std::time::Instant;
 
@@ -81,6 +82,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for _ in 0..warmup {
         model.forward(&x)?;
     }
+    p3d_core::profile::take();
     let mut times = Vec::with_capacity(iters);
     let cpu0 = cpu_seconds();
     for _ in 0..iters {
@@ -91,6 +93,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         times.push(t.elapsed().as_secs_f64());
     }
     let cpu_per_iter = (cpu_seconds() - cpu0) / iters as f64;
+    if p3d_core::profile::enabled() {
+        // Per-stage wall seconds per forward (P3D_PROFILE=1), on stderr.
+        for (name, (secs, calls)) in p3d_core::profile::take() {
+            eprintln!(
+                "profile {size} {name:<55} {:>7.3} s  ({} calls)",
+                secs / iters as f64,
+                calls / iters as u64
+            );
+        }
+    }
     times.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let median = times[times.len() / 2];
     let peak = status_kib("VmHWM:").unwrap_or(0);

@@ -32,6 +32,7 @@ pub mod error;
 pub mod model;
 pub mod ops;
 pub mod preprocess;
+pub mod profile;
 pub mod weights;
 
 pub use candle_core::{DType, Device, Tensor};

@@ -46,10 +46,20 @@ impl Conv2d {
     /// The convolution alone. (The model's forward casts its input to the model's device
     /// and dtype, CPU/f32 for Winograd weights.)
     fn conv(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        match &self.w {
+        let kind = || {
+            let st = crate::profile::stage_name();
+            match &self.w {
+                ConvWeights::Winograd(_) => format!("{st} conv 3x3 stride 1 (Winograd)"),
+                ConvWeights::Direct(w) => {
+                    let k = w.dims().get(3).copied().unwrap_or(0);
+                    format!("{st} conv {k}x{k} stride {}", self.cfg.stride)
+                }
+            }
+        };
+        crate::profile::time(kind, || match &self.w {
             ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding),
             ConvWeights::Direct(w) => crate::ops::conv2d(x, w, self.cfg.stride, self.cfg.padding),
-        }
+        })
     }
 
     /// The convolution, its bias and `act`, the last two fused in one pass.
@@ -518,7 +528,10 @@ impl Decoder {
                 let g4 = resize_nearest(&l4.forward(&d4)?, h, w)?;
                 let g3 = resize_nearest(&l3.forward(&d3)?, h, w)?;
                 let g2 = resize_nearest(&l2.forward(&d2)?, h, w)?;
-                Tensor::cat(&[&d2, &g2, &g3, &g4, &g5], 1)?
+                crate::profile::time(
+                    || "decoder concatenation".into(),
+                    || Tensor::cat(&[&d2, &g2, &g3, &g4, &g5], 1),
+                )?
             }
             None => d2,
         };
@@ -665,6 +678,7 @@ impl P3Depth {
     pub fn new_with_options(vb: VarBuilder, cfg: &P3DepthConfig, opts: ModelOptions) -> Result<Self> {
         cfg.validate()?;
         tune_allocator();
+        crate::profile::enable_from_env();
         let device = vb.device().clone();
         let dtype = vb.dtype();
         let fold = opts.fold_batchnorm;
@@ -715,9 +729,16 @@ impl P3Depth {
             });
         }
         let x = x.to_dtype(self.dtype)?.to_device(&self.device)?;
-        let feats = self.encoder.forward(&x)?;
-        let dec = self.decoder.forward(&feats)?;
-        P3DepthOutput::from_features(&self.cfg, feats[3].clone(), dec.depth_feat, dec.offset_feat)
+        use crate::profile::{set_stage, time, Stage};
+        set_stage(Stage::Encoder);
+        let feats = time(|| "encoder (total)".into(), || self.encoder.forward(&x))?;
+        set_stage(Stage::Decoder);
+        let dec = time(|| "decoder (total)".into(), || self.decoder.forward(&feats))?;
+        set_stage(Stage::Head);
+        time(
+            || "head: planes, offsets, refinement, fusion (total)".into(),
+            || P3DepthOutput::from_features(&self.cfg, feats[3].clone(), dec.depth_feat, dec.offset_feat),
+        )
     }
 }
 

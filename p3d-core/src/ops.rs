@@ -144,6 +144,13 @@ impl CustomOp2 for GridSample {
 /// normalised coordinates where -1 and +1 are the centres of the corner pixels.
 /// Returns (N, C, H_out, W_out).
 pub fn grid_sample(input: &Tensor, grid: &Tensor, padding: Padding) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} grid_sample", crate::profile::stage_name()),
+        || grid_sample_untimed(input, grid, padding),
+    )
+}
+
+fn grid_sample_untimed(input: &Tensor, grid: &Tensor, padding: Padding) -> Result<Tensor> {
     let dtype = input.dtype();
     on_cpu(&[input, grid], |t| {
         t[0].apply_op2_no_bwd(&t[1], &GridSample { padding })
@@ -198,6 +205,13 @@ impl CustomOp1 for ResizeNearest {
 /// `F.interpolate(x, size=(out_h, out_w))` (default `mode="nearest"`, PyTorch's legacy
 /// `floor(dst * in / out)` indexing, not `nearest-exact`). `x` is (N, C, H, W).
 pub fn resize_nearest(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} nearest resize", crate::profile::stage_name()),
+        || resize_nearest_untimed(x, out_h, out_w),
+    )
+}
+
+fn resize_nearest_untimed(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
     let (_, _, h, w) = x.dims4()?;
     if (h, w) == (out_h, out_w) {
         return Ok(x.clone());
@@ -261,6 +275,13 @@ impl CustomOp1 for UpsampleBilinear {
 
 /// `nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True)` on (N, C, H, W).
 pub fn upsample_bilinear2x(x: &Tensor) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} bilinear x2 upsampling", crate::profile::stage_name()),
+        || upsample_bilinear2x_untimed(x),
+    )
+}
+
+fn upsample_bilinear2x_untimed(x: &Tensor) -> Result<Tensor> {
     let (_, _, h, w) = x.dims4()?;
     upsample_bilinear(x, 2 * h, 2 * w)
 }
@@ -563,7 +584,9 @@ impl CustomOp2 for WinogradConv {
         let budget = (2usize << 20) / (16 * (c + o) * tw).max(1);
         let rows_b = budget.clamp(1, th).min(th.div_ceil(2 * threads)).max(1);
         let nblocks = th.div_ceil(rows_b);
-        let mut out = vec![0f32; o * oh * ow];
+        // Every element is written below (the tiles cover the output), so the buffer is
+        // not zeroed first.
+        let mut out: Vec<f32> = Vec::with_capacity(o * oh * ow);
         let dst = SharedMut(out.as_mut_ptr());
         (0..nblocks).into_par_iter().for_each_init(
             || (Vec::<f32>::new(), Vec::<f32>::new(), Vec::<f32>::new()),
@@ -700,8 +723,19 @@ impl CustomOp2 for WinogradConv {
                 }
             },
         );
+        // SAFETY: all o*oh*ow elements were written (each block writes every column of
+        // its output rows, the blocks cover all rows).
+        unsafe { out.set_len(o * oh * ow) };
         Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
     }
+}
+
+/// Per-image results as one batch; a single image is only reshaped (no copy).
+fn stack_batch(mut outs: Vec<Tensor>) -> Result<Tensor> {
+    if outs.len() == 1 {
+        return outs.pop().unwrap().unsqueeze(0);
+    }
+    Tensor::stack(&outs, 0)
 }
 
 /// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` (no bias) by Winograd F(2x2,3x3),
@@ -715,7 +749,7 @@ pub fn conv3x3_winograd(x: &Tensor, u: &Tensor, padding: usize) -> Result<Tensor
                 .apply_op2_no_bwd(u, &WinogradConv { pad: padding })
         })
         .collect::<Result<Vec<_>>>()?;
-    Tensor::stack(&outs, 0)
+    stack_batch(outs)
 }
 
 /// Square-kernel 2-D convolution `(N, C, H, W) * (O, C, k, k)` (no bias). Stride 1: k*k
@@ -752,7 +786,7 @@ pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<T
                 )
             })
             .collect::<Result<Vec<_>>>()?;
-        return Tensor::stack(&outs, 0);
+        return stack_batch(outs);
     }
     const CHUNK_BYTES: usize = 16 << 20;
     let rows_per_chunk = (CHUNK_BYTES / (4 * c * k * k * ow).max(1)).clamp(1, oh);
@@ -781,11 +815,68 @@ pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<T
         };
         outs.push(y.reshape((o, oh, ow))?);
     }
-    Tensor::stack(&outs, 0)
+    stack_batch(outs)
 }
 
 // ---------------------------------------------------------------------------------------
 // Per-channel affine: ((x + bias) * scale) + shift in one pass
+
+/// ELU (alpha 1): `y` for `y > 0`, else `expm1(y)`, branch-free so that loops over it
+/// vectorise. `expm1` within 2 ulp of the correctly rounded value (tested against
+/// `f32::exp_m1`): a Taylor polynomial for |y| < 1/2, `exp(y) - 1` below (`exp` by
+/// Cody-Waite reduction and a degree-7 polynomial), -1 below -88.
+#[inline(always)]
+pub fn elu1(y: f32) -> f32 {
+    let x = y.clamp(-88.0, 0.0);
+    // expm1(x) for |x| < 1/2: x + x^2/2! + ... + x^10/10!.
+    let mut p = 1.0 / 3_628_800.0f32;
+    p = p * x + 1.0 / 362_880.0;
+    p = p * x + 1.0 / 40_320.0;
+    p = p * x + 1.0 / 5_040.0;
+    p = p * x + 1.0 / 720.0;
+    p = p * x + 1.0 / 120.0;
+    p = p * x + 1.0 / 24.0;
+    p = p * x + 1.0 / 6.0;
+    p = p * x + 0.5;
+    let small = (p * x) * x + x;
+    // exp(x) - 1 otherwise: x = n ln2 + r, |r| <= ln2/2.
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
+    let n = (x * std::f32::consts::LOG2_E + MAGIC) - MAGIC;
+    let r = (x - n * 0.693_145_75) - n * 1.428_606_8e-6;
+    let mut e = 1.0 / 5_040.0f32;
+    e = e * r + 1.0 / 720.0;
+    e = e * r + 1.0 / 120.0;
+    e = e * r + 1.0 / 24.0;
+    e = e * r + 1.0 / 6.0;
+    e = e * r + 0.5;
+    e = e * r + 1.0;
+    e = e * r + 1.0;
+    let scale = f32::from_bits((((n as i32) + 127).max(0) as u32) << 23);
+    let large = e * scale - 1.0;
+    let m = if x > -0.5 { small } else { large };
+    if y > 0.0 {
+        y
+    } else {
+        m
+    }
+}
+
+/// [`elu1`] over a slice, compiled for AVX-512 when the CPU has it (same results: no
+/// FMA contraction, the same operations in the same order, 16 lanes at a time).
+fn elu_slice(v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn wide(v: &mut [f32]) {
+            v.iter_mut().for_each(|y| *y = elu1(*y));
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked above).
+            return unsafe { wide(v) };
+        }
+    }
+    v.iter_mut().for_each(|y| *y = elu1(*y));
+}
 
 /// An activation applied at the end of a fused elementwise op.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -797,18 +888,13 @@ pub enum Act {
 }
 
 impl Act {
+    /// The activation over a slice, in place (a loop the compiler vectorises).
     #[inline]
-    fn apply(self, y: f32) -> f32 {
+    fn apply_slice(self, v: &mut [f32]) {
         match self {
-            Act::None => y,
-            Act::Relu => y.max(0.0),
-            Act::Elu => {
-                if y > 0.0 {
-                    y
-                } else {
-                    y.exp_m1()
-                }
-            }
+            Act::None => {}
+            Act::Relu => v.iter_mut().for_each(|y| *y = y.max(0.0)),
+            Act::Elu => elu_slice(v),
         }
     }
 
@@ -858,8 +944,9 @@ impl CustomOp1 for ChannelAffine {
                     if let Some(t) = t {
                         y += t;
                     }
-                    *o = self.act.apply(y);
+                    *o = y;
                 }
+                self.act.apply_slice(o);
             });
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
@@ -869,6 +956,19 @@ impl CustomOp1 for ChannelAffine {
 /// conv bias followed by an eval-mode BatchNorm and an activation, with PyTorch's
 /// roundings, in one pass on CPU.
 pub fn channel_affine(
+    x: &Tensor,
+    bias: Option<&Tensor>,
+    scale: Option<&Tensor>,
+    shift: Option<&Tensor>,
+    act: Act,
+) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} bias/BatchNorm/activation", crate::profile::stage_name()),
+        || channel_affine_untimed(x, bias, scale, shift, act),
+    )
+}
+
+fn channel_affine_untimed(
     x: &Tensor,
     bias: Option<&Tensor>,
     scale: Option<&Tensor>,
@@ -927,8 +1027,9 @@ impl CustomOp2 for AddAct {
             .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
             .for_each(|(o, (a, b))| {
                 for ((o, &x), &y) in o.iter_mut().zip(a).zip(b) {
-                    *o = self.0.apply(x + y);
+                    *o = x + y;
                 }
+                self.0.apply_slice(o);
             });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
@@ -936,6 +1037,13 @@ impl CustomOp2 for AddAct {
 
 /// `act(a + b)` for two tensors of the same shape (a residual add and its activation).
 pub fn add_act(a: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} residual add + activation", crate::profile::stage_name()),
+        || add_act_untimed(a, b, act),
+    )
+}
+
+fn add_act_untimed(a: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
     if a.device().is_cpu() && a.dtype() == DType::F32 && b.dtype() == DType::F32 {
         return a.contiguous()?.apply_op2_no_bwd(&b.contiguous()?, &AddAct(act));
     }
@@ -1079,6 +1187,32 @@ mod tests {
         .unwrap();
         let y = flat(&grid_sample(&x, &g, Padding::Zeros).unwrap());
         assert_eq!(y, vec![1., 2., 3., 4., 10., 20., 30., 40.]);
+    }
+
+    #[test]
+    fn elu_matches_exp_m1() {
+        // (0.0 and -0.0 count as equal.)
+        let ulp = |a: f32, b: f32| {
+            if a == b {
+                0
+            } else {
+                (a.to_bits() as i64 - b.to_bits() as i64).abs()
+            }
+        };
+        let mut worst = 0;
+        let mut x = -100.0f32;
+        while x < 1.0 {
+            let want = if x > 0.0 { x } else { x.exp_m1() };
+            worst = worst.max(ulp(elu1(x), want));
+            x += 1e-4 + x.abs() * 1e-4;
+        }
+        for x in [
+            0.0f32, -0.0, -1e-30, -1e-7, -0.49999, -0.5, -0.50001, -87.9, -88.0, -1e9, 3.5,
+        ] {
+            let want = if x > 0.0 { x } else { x.exp_m1() };
+            worst = worst.max(ulp(elu1(x), want));
+        }
+        assert!(worst <= 2, "worst error {worst} ulp");
     }
 
     #[test]
