@@ -6,7 +6,7 @@ export CARGO_TARGET_DIR ?= /var/tmp/p3d-target
 BIN := $(CARGO_TARGET_DIR)/release/p3d-tools
 CARGO := cargo
 
-.PHONY: deps build test demo bench lint fmt clean
+.PHONY: deps build test demo bench bench-infer lint fmt clean
 
 # System packages the build needs (Debian). Safe to rerun. libhdf5-dev (serial
 # HDF5, for `nyu extract`) is found by hdf5-metno-sys through pkg-config `hdf5`
@@ -46,6 +46,11 @@ demo: build
 
 bench: build
 	bench/bench_eval.sh
+
+# The P3Depth forward and cold start against PyTorch CPU (installs torch into
+# bench/.venv on first use); BENCHMARKS.md, section "P3Depth forward".
+bench-infer: deps
+	bench/bench_infer.sh
 
 lint:
 	$(CARGO) fmt --all -- --check

@@ -4,7 +4,15 @@
 # p3d-testweights-v1 ResNet-101 weights, at 426x560 (NYU eval size) and 352x1216 (KITTI
 # benchmark crop). Each measurement runs in its own process so that peak RSS is per run.
 #
-#   bench/bench_infer.sh    # ITERS=3 WARMUP=1 ROUNDS=2 SIZES="426x560 352x1216" THREADS=2
+#   bench/bench_infer.sh    # ITERS=3 WARMUP=1 ROUNDS=2 SIZES="426x560 352x1216" THREADS=2 COLD=3
+#   make bench-infer        # the same
+#
+# Then the per-stage wall times of one candle forward per size (P3D_PROFILE=1,
+# bench/out/profile-<size>.txt), and the cold start: COLD rounds of one-image processes,
+# alternating, time to the first depth map (wall of the whole process) for
+#   p3d-tools infer --dataset nyu  on a 480x640 PNG (426x560 network input) with the
+#     test weights as .safetensors and as a Lightning-style .ckpt, and
+#   bench/p3depth_torch.py first   (import torch, load the same file, one 426x560 forward).
 #
 # The two implementations alternate for ROUNDS rounds; the summary takes, per size and
 # implementation, the fastest single forward (min) and the median of the per-round medians,
@@ -12,12 +20,13 @@
 #
 # Results: one JSON object per run in bench/out/infer.jsonl, and a summary table.
 #
-# Recorded (2026-12-13, this project's 2-core x86_64 AVX-512 machine, shared with other
-# builds, load average ~2-3; best of 2 rounds x 3 forwards; candle = p3d-core with the
-# default unfolded BatchNorm, torch = 2.15.0 CPU):
-#   426x560   candle 3.25 s (CPU 5.0 s, peak RSS 732 MiB)  torch 2.07 s (CPU 4.2 s, 1291 MiB)
-#   352x1216  candle 5.24 s (CPU 9.1 s, peak RSS 1097 MiB) torch 3.78 s (CPU 7.5 s, 1591 MiB)
-#   ratio candle/torch: wall 1.57 / 1.38, CPU time 1.21 / 1.21, peak RSS 0.57 / 0.69
+# Recorded (2026-12-15, this project's 2-core x86_64 AVX-512 machine, heavily shared: load
+# average 5-9; candle = p3d-core with Winograd F(2x2,3x3) in the decoder, unfolded BatchNorm;
+# torch = 2.15.0 from PyPI on the CPU): see BENCHMARKS.md, section "P3Depth forward", for the
+# table and why the loaded wall ratios overstate the speed-up.
+#   426x560   candle 3.77 s (CPU 3.73 s, 837 MiB)   torch 11.66 s (CPU 9.36 s, 1293 MiB)
+#   352x1216  candle 9.44 s (CPU 6.92 s, 1061 MiB)  torch 15.23 s (CPU 13.13 s, 1608 MiB)
+#   one thread each, 426x560: CPU per forward candle 3.09 s, torch 4.19 s
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -39,9 +48,14 @@ if ! "$PY" -c "import torch" 2>/dev/null; then
 fi
 
 cargo build --release -p p3d-core --example bench_infer >&2
+cargo build --release --bin p3d-tools >&2
 BIN="$CARGO_TARGET_DIR/release/examples/bench_infer"
+TOOLS="$CARGO_TARGET_DIR/release/p3d-tools"
 WEIGHTS="$OUT/testweights-r101.safetensors"
+CKPT="$OUT/testweights-r101.ckpt"
 [ -f "$WEIGHTS" ] || "$BIN" --write-weights "$WEIGHTS"
+[ -f "$CKPT" ] || "$PY" bench/p3depth_torch.py write-ckpt "$WEIGHTS" "$CKPT"
+COLD="${COLD:-3}"
 
 echo "== PyTorch implementation vs golden (fixtures/model/p3depth_forward.safetensors)" >&2
 "$PY" bench/p3depth_torch.py check "$WEIGHTS" fixtures/model/p3depth_forward.safetensors >&2
@@ -58,6 +72,47 @@ for round in $(seq "$ROUNDS"); do
     done
 done
 echo "== load average after: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+
+for size in $SIZES; do
+    P3D_PROFILE=1 "$BIN" --weights "$WEIGHTS" --size "$size" --iters 1 --warmup 1 \
+        2> "$OUT/profile-$size.txt" > /dev/null
+    echo "== per-stage wall seconds, one forward at $size (bench/out/profile-$size.txt)" >&2
+    cat "$OUT/profile-$size.txt" >&2
+done
+
+COLDRES="$OUT/coldstart.tsv"
+: > "$COLDRES"
+PNG=fixtures/inpaint/nyu/rgb_00000.png
+echo "== cold start, load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+for round in $(seq "$COLD"); do
+    for w in "$WEIGHTS" "$CKPT"; do
+        /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$TOOLS" infer --checkpoint "$w" \
+            --input "$PNG" --out "$OUT/cold.npy" --dataset nyu --overwrite --quiet > /dev/null
+        printf 'candle\t%s\t%s\n' "${w##*.}" "$(cat "$OUT/time.txt")" >> "$COLDRES"
+        /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$PY" bench/p3depth_torch.py first "$w" \
+            --size 426x560 --threads "$THREADS" > "$OUT/first.json"
+        printf 'torch\t%s\t%s\t%s\n' "${w##*.}" "$(cat "$OUT/time.txt")" "$(cat "$OUT/first.json")" >> "$COLDRES"
+    done
+done
+echo "== cold start, load average after: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+
+python3 - "$COLDRES" <<'EOF'
+import json, sys
+rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
+best = {}
+for r in rows:
+    wall, user, sys_s, rss = (float(v) for v in r[2].split())
+    extra = json.loads(r[3]) if len(r) > 3 else {}
+    k = (r[0], r[1])
+    if k not in best or wall < best[k][0]:
+        best[k] = (wall, user, sys_s, rss / 1024, extra)
+print("time to first depth (whole process, best of rounds):")
+for (impl, fmt), (wall, user, sys_s, rss, extra) in sorted(best.items()):
+    more = "".join(f" {k} {extra[k]} s" for k in ("import_s", "load_s", "forward_s") if k in extra)
+    print(f"  {impl:<7} .{fmt:<12} wall {wall:5.2f} s  user {user:5.2f} s  sys {sys_s:4.2f} s  "
+          f"peak RSS {rss:5.0f} MiB{more}")
+EOF
+
 
 python3 - "$RES" <<'EOF'
 import json, statistics, sys
