@@ -8,7 +8,7 @@ CARGO := cargo
 
 PREFIX ?= /usr/local
 
-.PHONY: deps build test demo bench lint fmt clean install fuzz
+.PHONY: deps build test demo bench bench-infer lint fmt clean install fuzz
 
 # System packages the build needs (Debian). Safe to rerun. libhdf5-dev (serial
 # HDF5, for `nyu extract`) is found by hdf5-metno-sys through pkg-config `hdf5`
@@ -69,6 +69,11 @@ fuzz: deps
 	$(CARGO) build --release --example fuzz
 	nice -n 19 $(CARGO_TARGET_DIR)/release/examples/fuzz --from $(FUZZ_FROM) --iters $(FUZZ_ITERS) \
 	  $(if $(filter-out all,$(FUZZ_TARGETS)),--target $(FUZZ_TARGETS))
+
+# The P3Depth forward and cold start against PyTorch CPU (installs torch into
+# bench/.venv on first use); BENCHMARKS.md, section "P3Depth forward".
+bench-infer: deps
+	bench/bench_infer.sh
 
 lint:
 	$(CARGO) fmt --all -- --check

@@ -9,23 +9,62 @@
 use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{Conv2dConfig, VarBuilder};
 
+/// A convolution's weights, as its algorithm needs them.
+enum ConvWeights {
+    /// (O, C, k, k), for [`crate::ops::conv2d`].
+    Direct(Tensor),
+    /// Stride-1 3x3 on CPU/f32: the Winograd-transformed filter (16, O, C) of
+    /// [`crate::ops::winograd_filter`]; the original weights are not kept.
+    Winograd(Tensor),
+}
+
 /// A 2-D convolution with an optional per-channel bias (added after the convolution).
 struct Conv2d {
-    w: Tensor,
+    w: ConvWeights,
     b: Option<Tensor>,
     cfg: Conv2dConfig,
 }
 
 impl Conv2d {
-    fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig) -> Self {
+    /// `winograd`: use Winograd if the convolution qualifies (stride-1 3x3, CPU/f32).
+    fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig, winograd: bool) -> Self {
+        let dims = w.dims();
+        let winograd = winograd
+            && cfg.stride == 1
+            && dims.len() == 4
+            && dims[2..] == [3, 3]
+            && w.device().is_cpu()
+            && w.dtype() == DType::F32
+            && crate::ops::winograd_enabled();
+        let w = match winograd.then(|| crate::ops::winograd_filter(&w)) {
+            Some(Ok(u)) => ConvWeights::Winograd(u),
+            _ => ConvWeights::Direct(w),
+        };
         Self { w, b, cfg }
     }
-}
 
-impl Conv2d {
+    /// The convolution alone. (The model's forward casts its input to the model's device
+    /// and dtype, CPU/f32 for Winograd weights.)
+    fn conv(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let kind = || {
+            let st = crate::profile::stage_name();
+            match &self.w {
+                ConvWeights::Winograd(_) => format!("{st} conv 3x3 stride 1 (Winograd)"),
+                ConvWeights::Direct(w) => {
+                    let k = w.dims().get(3).copied().unwrap_or(0);
+                    format!("{st} conv {k}x{k} stride {}", self.cfg.stride)
+                }
+            }
+        };
+        crate::profile::time(kind, || match &self.w {
+            ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding),
+            ConvWeights::Direct(w) => crate::ops::conv2d(x, w, self.cfg.stride, self.cfg.padding),
+        })
+    }
+
     /// The convolution, its bias and `act`, the last two fused in one pass.
     fn forward_act(&self, x: &Tensor, act: Act) -> candle_core::Result<Tensor> {
-        let y = crate::ops::conv2d(x, &self.w, self.cfg.stride, self.cfg.padding)?;
+        let y = self.conv(x)?;
         if self.b.is_none() && act == Act::None {
             return Ok(y);
         }
@@ -75,7 +114,7 @@ impl ConvBn {
             None => self.conv.forward_act(x, act),
             Some((a, t)) => {
                 let c = &self.conv;
-                let y = crate::ops::conv2d(x, &c.w, c.cfg.stride, c.cfg.padding)?;
+                let y = c.conv(x)?;
                 crate::ops::channel_affine(&y, c.b.as_ref(), Some(a), Some(t), act)
             }
         }
@@ -99,6 +138,7 @@ fn conv_bn(
     stride: usize,
     padding: usize,
     bias: bool,
+    winograd: bool,
 ) -> Result<ConvBn> {
     let w = conv.get((cout, cin, k, k), "weight")?;
     let b = if bias { Some(conv.get(cout, "bias")?) } else { None };
@@ -115,7 +155,7 @@ fn conv_bn(
         let shift = (f(&beta)? - f(&mean)?.mul(&alpha)?)?;
         let (alpha, shift) = (alpha.to_dtype(w.dtype())?, shift.to_dtype(w.dtype())?);
         return Ok(ConvBn {
-            conv: Conv2d::new(w, b, conv_cfg(stride, padding)),
+            conv: Conv2d::new(w, b, conv_cfg(stride, padding), winograd),
             post: Some((alpha.reshape((1, cout, 1, 1))?, shift.reshape((1, cout, 1, 1))?)),
         });
     }
@@ -130,15 +170,23 @@ fn conv_bn(
     };
     let bf = ((b0 - f64v(&mean)?)?.mul(&scale)? + f64v(&beta)?)?.to_dtype(w.dtype())?;
     Ok(ConvBn {
-        conv: Conv2d::new(wf, Some(bf), conv_cfg(stride, padding)),
+        conv: Conv2d::new(wf, Some(bf), conv_cfg(stride, padding), winograd),
         post: None,
     })
 }
 
-fn conv(vb: VarBuilder, cin: usize, cout: usize, k: usize, padding: usize, bias: bool) -> Result<Conv2d> {
+fn conv(
+    vb: VarBuilder,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    padding: usize,
+    bias: bool,
+    winograd: bool,
+) -> Result<Conv2d> {
     let w = vb.get((cout, cin, k, k), "weight")?;
     let b = if bias { Some(vb.get(cout, "bias")?) } else { None };
-    Ok(Conv2d::new(w, b, conv_cfg(1, padding)))
+    Ok(Conv2d::new(w, b, conv_cfg(1, padding), winograd))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -171,8 +219,11 @@ impl Bottleneck {
             1,
             0,
             false,
+            false,
         )?;
-        // torchvision "v1.5": the stride sits on the 3x3 convolution.
+        // torchvision "v1.5": the stride sits on the 3x3 convolution. The encoder's 3x3
+        // convolutions stay direct: they are 7% of the multiplications (at 1/4 to 1/32
+        // resolution), and their Winograd filters would add ~65 MB to the resident weights.
         let conv2 = conv_bn(
             fold,
             vb.pp("conv2"),
@@ -183,8 +234,20 @@ impl Bottleneck {
             stride,
             1,
             false,
+            false,
         )?;
-        let conv3 = conv_bn(fold, vb.pp("conv3"), vb.pp("bn3"), planes, out, 1, 1, 0, false)?;
+        let conv3 = conv_bn(
+            fold,
+            vb.pp("conv3"),
+            vb.pp("bn3"),
+            planes,
+            out,
+            1,
+            1,
+            0,
+            false,
+            false,
+        )?;
         let downsample = if down {
             let d = vb.pp("downsample");
             Some(conv_bn(
@@ -196,6 +259,7 @@ impl Bottleneck {
                 1,
                 stride,
                 0,
+                false,
                 false,
             )?)
         } else {
@@ -231,7 +295,7 @@ pub struct ResNetEncoder {
 impl ResNetEncoder {
     /// `fold`: fold the BatchNorms into the convolutions (see [`ModelOptions`]).
     pub fn new(vb: VarBuilder, blocks: [usize; 4], fold: bool) -> Result<Self> {
-        let conv1 = conv_bn(fold, vb.pp("conv1"), vb.pp("bn1"), 3, 64, 7, 2, 3, false)?;
+        let conv1 = conv_bn(fold, vb.pp("conv1"), vb.pp("bn1"), 3, 64, 7, 2, 3, false, false)?;
         let mut inplanes = 64;
         let mut layers = Vec::with_capacity(4);
         for (li, (&n, planes)) in blocks.iter().zip([64, 128, 256, 512]).enumerate() {
@@ -277,12 +341,13 @@ struct Ftb {
 }
 
 impl Ftb {
-    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize) -> Result<Self> {
+    /// `winograd`: whether its 3x3 convolutions may use Winograd (see [`Conv2d::new`]).
+    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, winograd: bool) -> Result<Self> {
         let br = vb.pp("conv_branch");
         Ok(Self {
-            conv1: conv(vb.pp("conv1"), cin, mid, 3, 1, true)?,
-            conv_a: conv_bn(fold, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true)?,
-            conv_b: conv(br.pp("4"), mid, mid, 3, 1, true)?,
+            conv1: conv(vb.pp("conv1"), cin, mid, 3, 1, true, winograd)?,
+            conv_a: conv_bn(fold, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true, winograd)?,
+            conv_b: conv(br.pp("4"), mid, mid, 3, 1, true, winograd)?,
         })
     }
 
@@ -305,8 +370,8 @@ struct Ffm {
 impl Ffm {
     fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, out: usize) -> Result<Self> {
         Ok(Self {
-            ftb1: Ftb::new(fold, vb.pp("ftb1"), cin, mid)?,
-            ftb2: Ftb::new(fold, vb.pp("ftb2"), mid, out)?,
+            ftb1: Ftb::new(fold, vb.pp("ftb1"), cin, mid, true)?,
+            ftb2: Ftb::new(fold, vb.pp("ftb2"), mid, out, true)?,
         })
     }
 
@@ -330,8 +395,8 @@ impl Ao {
     fn new(fold: bool, vb: VarBuilder, cin: usize, out: usize) -> Result<Self> {
         let ac = vb.pp("adapt_conv");
         Ok(Self {
-            conv0: conv_bn(fold, ac.pp("0"), ac.pp("1"), cin, cin / 2, 3, 1, 1, true)?,
-            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true)?,
+            conv0: conv_bn(fold, ac.pp("0"), ac.pp("1"), cin, cin / 2, 3, 1, 1, true, true)?,
+            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true, true)?,
         })
     }
 
@@ -351,7 +416,7 @@ struct Lpg {
 impl Lpg {
     fn new(vb: VarBuilder, cin: usize, ratio: usize, max_depth: f64) -> Result<Self> {
         Ok(Self {
-            reduce: conv(vb.pp("reduce_feat"), cin, 4, 1, 0, false)?,
+            reduce: conv(vb.pp("reduce_feat"), cin, 4, 1, 0, false, false)?,
             ratio,
             max_depth,
         })
@@ -427,8 +492,10 @@ impl Decoder {
         };
         let ao_in = if ms { inch[0] + 4 } else { inch[0] };
         Ok(Self {
-            conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3])?,
-            conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true)?,
+            // The bottleneck's convolutions (at 1/32 resolution, <1% of the multiplications,
+            // 68 MB of weights) stay direct: Winograd would add ~50 MB for no gain.
+            conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3], false)?,
+            conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true, false)?,
             ffm2_depth: Ffm::new(fold, vb.pp("ffm2_depth"), inch[2], mid[2], mid[2])?,
             ffm1_depth: Ffm::new(fold, vb.pp("ffm1_depth"), inch[1], mid[1], mid[1])?,
             ffm0_depth: Ffm::new(fold, vb.pp("ffm0_depth"), inch[0], mid[0], mid[0])?,
@@ -461,7 +528,10 @@ impl Decoder {
                 let g4 = resize_nearest(&l4.forward(&d4)?, h, w)?;
                 let g3 = resize_nearest(&l3.forward(&d3)?, h, w)?;
                 let g2 = resize_nearest(&l2.forward(&d2)?, h, w)?;
-                Tensor::cat(&[&d2, &g2, &g3, &g4, &g5], 1)?
+                crate::profile::time(
+                    || "decoder concatenation".into(),
+                    || Tensor::cat(&[&d2, &g2, &g3, &g4, &g5], 1),
+                )?
             }
             None => d2,
         };
@@ -564,6 +634,28 @@ pub struct ModelOptions {
     pub fold_batchnorm: bool,
 }
 
+/// Keeps glibc's allocator from returning the forward's large tensors to the kernel.
+///
+/// By default glibc serves allocations above its (dynamic) mmap threshold with fresh
+/// `mmap`s and trims the heap top above 2x that, so most activation buffers of a forward
+/// pass are new pages, zeroed by the kernel on first touch: measured at 426x560, 1.5 s of
+/// system time in a process's first forward and 0.3-0.7 s in each later one. With the
+/// threshold at its maximum (32 MiB) and trimming off, freed buffers are reused. Called
+/// once, when a model is built; a process-wide setting, harmless for other allocations.
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: mallopt only changes allocator parameters; the values are in range.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+            }
+        });
+    }
+}
+
 /// The P3Depth network.
 pub struct P3Depth {
     cfg: P3DepthConfig,
@@ -585,6 +677,8 @@ impl P3Depth {
 
     pub fn new_with_options(vb: VarBuilder, cfg: &P3DepthConfig, opts: ModelOptions) -> Result<Self> {
         cfg.validate()?;
+        tune_allocator();
+        crate::profile::enable_from_env();
         let device = vb.device().clone();
         let dtype = vb.dtype();
         let fold = opts.fold_batchnorm;
@@ -635,9 +729,16 @@ impl P3Depth {
             });
         }
         let x = x.to_dtype(self.dtype)?.to_device(&self.device)?;
-        let feats = self.encoder.forward(&x)?;
-        let dec = self.decoder.forward(&feats)?;
-        P3DepthOutput::from_features(&self.cfg, feats[3].clone(), dec.depth_feat, dec.offset_feat)
+        use crate::profile::{set_stage, time, Stage};
+        set_stage(Stage::Encoder);
+        let feats = time(|| "encoder (total)".into(), || self.encoder.forward(&x))?;
+        set_stage(Stage::Decoder);
+        let dec = time(|| "decoder (total)".into(), || self.decoder.forward(&feats))?;
+        set_stage(Stage::Head);
+        time(
+            || "head: planes, offsets, refinement, fusion (total)".into(),
+            || P3DepthOutput::from_features(&self.cfg, feats[3].clone(), dec.depth_feat, dec.offset_feat),
+        )
     }
 }
 

@@ -144,6 +144,13 @@ impl CustomOp2 for GridSample {
 /// normalised coordinates where -1 and +1 are the centres of the corner pixels.
 /// Returns (N, C, H_out, W_out).
 pub fn grid_sample(input: &Tensor, grid: &Tensor, padding: Padding) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} grid_sample", crate::profile::stage_name()),
+        || grid_sample_untimed(input, grid, padding),
+    )
+}
+
+fn grid_sample_untimed(input: &Tensor, grid: &Tensor, padding: Padding) -> Result<Tensor> {
     let dtype = input.dtype();
     on_cpu(&[input, grid], |t| {
         t[0].apply_op2_no_bwd(&t[1], &GridSample { padding })
@@ -198,6 +205,13 @@ impl CustomOp1 for ResizeNearest {
 /// `F.interpolate(x, size=(out_h, out_w))` (default `mode="nearest"`, PyTorch's legacy
 /// `floor(dst * in / out)` indexing, not `nearest-exact`). `x` is (N, C, H, W).
 pub fn resize_nearest(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} nearest resize", crate::profile::stage_name()),
+        || resize_nearest_untimed(x, out_h, out_w),
+    )
+}
+
+fn resize_nearest_untimed(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
     let (_, _, h, w) = x.dims4()?;
     if (h, w) == (out_h, out_w) {
         return Ok(x.clone());
@@ -261,6 +275,13 @@ impl CustomOp1 for UpsampleBilinear {
 
 /// `nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True)` on (N, C, H, W).
 pub fn upsample_bilinear2x(x: &Tensor) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} bilinear x2 upsampling", crate::profile::stage_name()),
+        || upsample_bilinear2x_untimed(x),
+    )
+}
+
+fn upsample_bilinear2x_untimed(x: &Tensor) -> Result<Tensor> {
     let (_, _, h, w) = x.dims4()?;
     upsample_bilinear(x, 2 * h, 2 * w)
 }
@@ -449,6 +470,288 @@ impl CustomOp2 for ShiftedConv {
     }
 }
 
+// ---------------------------------------------------------------------------------------
+// Winograd F(2x2, 3x3) for the stride-1 3x3 convolutions
+
+/// Whether the stride-1 3x3 convolutions use Winograd F(2x2,3x3) (the default on CPU/f32).
+/// `P3D_CONV3X3=direct` in the environment selects the direct convolution instead (read
+/// once, when the first model is built).
+pub fn winograd_enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("P3D_CONV3X3").map_or(true, |v| v != "direct"))
+}
+
+/// The Winograd F(2x2,3x3) filter transform `U = G g G^T` of (O, C, 3, 3) weights, computed
+/// in f64 and rounded once to f32, laid out (16, O, C): one O x C matrix per transformed
+/// position, the left operand of that position's matrix product. Done once, at load time.
+pub fn winograd_filter(w: &Tensor) -> Result<Tensor> {
+    let (o, c, kh, kw) = w.dims4()?;
+    if (kh, kw) != (3, 3) {
+        candle_core::bail!("winograd_filter: expected 3x3 weights, got {kh}x{kw}");
+    }
+    let w = w.to_dtype(DType::F32)?.contiguous()?;
+    let (storage, layout) = w.storage_and_layout();
+    let g = match &*storage {
+        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "winograd_filter")?,
+        _ => candle_core::bail!("winograd_filter: CPU weights expected"),
+    };
+    const G: [[f64; 3]; 4] = [
+        [1.0, 0.0, 0.0],
+        [0.5, 0.5, 0.5],
+        [0.5, -0.5, 0.5],
+        [0.0, 0.0, 1.0],
+    ];
+    let oc = o * c;
+    let mut u = vec![0f32; 16 * oc];
+    let dst = SharedMut(u.as_mut_ptr());
+    g.par_chunks(9 * c).enumerate().for_each(|(oi, row)| {
+        for (ci, k) in row.chunks_exact(9).enumerate() {
+            let k: [f64; 9] = std::array::from_fn(|i| k[i] as f64);
+            let mut t = [[0f64; 3]; 4];
+            for (i, gi) in G.iter().enumerate() {
+                for j in 0..3 {
+                    t[i][j] = gi[0] * k[j] + gi[1] * k[3 + j] + gi[2] * k[6 + j];
+                }
+            }
+            for (i, ti) in t.iter().enumerate() {
+                for (j, gj) in G.iter().enumerate() {
+                    // SAFETY: index < 16*oc; each (oi, ci) pair is written by one task only.
+                    unsafe {
+                        *dst.ptr().add((i * 4 + j) * oc + oi * c + ci) =
+                            (ti[0] * gj[0] + ti[1] * gj[1] + ti[2] * gj[2]) as f32;
+                    }
+                }
+            }
+        }
+    });
+    Tensor::from_vec(u, (16, o, c), w.device())
+}
+
+/// A pointer that rayon tasks may share; each task writes a disjoint set of elements.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f32);
+// SAFETY: only used for writes to disjoint elements (see WinogradConv).
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
+
+impl SharedMut {
+    /// The pointer (a method, so that closures capture the whole `SharedMut`).
+    fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
+
+/// Stride-1 3x3 convolution of one (C, H, W) image by Winograd F(2x2,3x3): the output is
+/// cut into 2x2 tiles; blocks of tile rows run in parallel, each cache-sized: transform the
+/// 4x4 input patches (`B^T d B`), multiply per transformed position (16 matrix products,
+/// (O x C) x (C x tiles), `gemm`), transform back (`A^T M A`). 4 multiplications per output
+/// instead of 9. Second operand: [`winograd_filter`]'s (16, O, C).
+struct WinogradConv {
+    pad: usize,
+}
+
+impl CustomOp2 for WinogradConv {
+    fn name(&self) -> &'static str {
+        "p3d-winograd-f2x2-3x3"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s1, l1, "conv input")?;
+        let u = f32_slice(s2, l2, "winograd filter")?;
+        let (c, h, w) = match l1.dims() {
+            &[c, h, w] => (c, h, w),
+            d => candle_core::bail!("winograd conv: expected (C, H, W), got {d:?}"),
+        };
+        let o = match l2.dims() {
+            &[16, o, c2] if c2 == c => o,
+            d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
+        };
+        let p = self.pad;
+        if h + 2 * p < 3 || w + 2 * p < 3 {
+            candle_core::bail!("winograd conv: input {h}x{w} too small");
+        }
+        let (oh, ow) = (h + 2 * p - 2, w + 2 * p - 2);
+        let (th, tw) = (oh.div_ceil(2), ow.div_ceil(2));
+        // Tile rows per block: transformed input and products of a block within ~8 MiB,
+        // and at least two blocks per thread when the image allows it.
+        let threads = rayon::current_num_threads().max(1);
+        let budget = (2usize << 20) / (16 * (c + o) * tw).max(1);
+        let rows_b = budget.clamp(1, th).min(th.div_ceil(2 * threads)).max(1);
+        let nblocks = th.div_ceil(rows_b);
+        // Every element is written below (the tiles cover the output), so the buffer is
+        // not zeroed first.
+        let mut out: Vec<f32> = Vec::with_capacity(o * oh * ow);
+        let dst = SharedMut(out.as_mut_ptr());
+        (0..nblocks).into_par_iter().for_each_init(
+            || (Vec::<f32>::new(), Vec::<f32>::new(), Vec::<f32>::new()),
+            |(v, m, rows), b| {
+                let ty0 = b * rows_b;
+                let ty1 = (ty0 + rows_b).min(th);
+                let nt = (ty1 - ty0) * tw;
+                v.resize(16 * c * nt, 0.0);
+                m.resize(16 * o * nt, 0.0);
+                // Input transform, V[xi][ci][t] = (B^T d B)[xi], a tile row at a time: the
+                // column transform B^T over 4 zero-padded input rows, then the row transform
+                // over the tiles, each a loop over contiguous memory.
+                let wp = 2 * tw + 2;
+                rows.resize(8 * wp, 0.0);
+                let (d, q) = rows.split_at_mut(4 * wp);
+                let cn = c * nt;
+                for ci in 0..c {
+                    let src = &x[ci * h * w..(ci + 1) * h * w];
+                    for ty in ty0..ty1 {
+                        for r in 0..4 {
+                            let dr = &mut d[r * wp..(r + 1) * wp];
+                            let iy = (2 * ty + r) as isize - p as isize;
+                            if iy < 0 || iy >= h as isize {
+                                dr.fill(0.0);
+                                continue;
+                            }
+                            let sr = &src[iy as usize * w..(iy as usize + 1) * w];
+                            // dr[j] = input column j - p.
+                            let n = w.min(wp - p);
+                            dr[..p].fill(0.0);
+                            dr[p..p + n].copy_from_slice(&sr[..n]);
+                            dr[p + n..].fill(0.0);
+                        }
+                        let (d0, d1, d2, d3) = (&d[..wp], &d[wp..2 * wp], &d[2 * wp..3 * wp], &d[3 * wp..]);
+                        for j in 0..wp {
+                            q[j] = d0[j] - d2[j];
+                            q[wp + j] = d1[j] + d2[j];
+                            q[2 * wp + j] = d2[j] - d1[j];
+                            q[3 * wp + j] = d1[j] - d3[j];
+                        }
+                        let t0 = ci * nt + (ty - ty0) * tw;
+                        for r in 0..4 {
+                            let qr = &q[r * wp..(r + 1) * wp];
+                            let (v0, rest) = v[(r * 4) * cn..].split_at_mut(cn);
+                            let (v1, rest) = rest.split_at_mut(cn);
+                            let (v2, v3) = rest.split_at_mut(cn);
+                            let (v0, v1, v2, v3) = (
+                                &mut v0[t0..t0 + tw],
+                                &mut v1[t0..t0 + tw],
+                                &mut v2[t0..t0 + tw],
+                                &mut v3[t0..t0 + tw],
+                            );
+                            for tx in 0..tw {
+                                let (a, b, cc, dd) =
+                                    (qr[2 * tx], qr[2 * tx + 1], qr[2 * tx + 2], qr[2 * tx + 3]);
+                                v0[tx] = a - cc;
+                                v1[tx] = b + cc;
+                                v2[tx] = cc - b;
+                                v3[tx] = b - dd;
+                            }
+                        }
+                    }
+                }
+                // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
+                for xi in 0..16 {
+                    // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
+                    // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t].
+                    unsafe {
+                        gemm::gemm(
+                            o,
+                            nt,
+                            c,
+                            m.as_mut_ptr().add(xi * o * nt),
+                            1,
+                            nt as isize,
+                            false,
+                            u.as_ptr().add(xi * o * c),
+                            1,
+                            c as isize,
+                            v.as_ptr().add(xi * c * nt),
+                            1,
+                            nt as isize,
+                            0.0,
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            gemm::Parallelism::None,
+                        );
+                    }
+                }
+                // Output transform, Y = A^T M A, into this block's output rows: the column
+                // transform A^T over the 16 product streams, then the row transform.
+                let on = o * nt;
+                rows.resize(16 * tw, 0.0);
+                let mut line = vec![0f32; 2 * tw];
+                for oi in 0..o {
+                    for ty in ty0..ty1 {
+                        let t0 = oi * nt + (ty - ty0) * tw;
+                        let (a0, a1) = rows[..8 * tw].split_at_mut(4 * tw);
+                        for s in 0..4 {
+                            let m0 = &m[s * on + t0..s * on + t0 + tw];
+                            let m1 = &m[(4 + s) * on + t0..(4 + s) * on + t0 + tw];
+                            let m2 = &m[(8 + s) * on + t0..(8 + s) * on + t0 + tw];
+                            let m3 = &m[(12 + s) * on + t0..(12 + s) * on + t0 + tw];
+                            let (r0, r1) = (&mut a0[s * tw..(s + 1) * tw], &mut a1[s * tw..(s + 1) * tw]);
+                            for tx in 0..tw {
+                                r0[tx] = m0[tx] + m1[tx] + m2[tx];
+                                r1[tx] = m1[tx] - m2[tx] - m3[tx];
+                            }
+                        }
+                        for (r, ar) in [&*a0, &*a1].into_iter().enumerate() {
+                            let y = 2 * ty + r;
+                            if y >= oh {
+                                continue;
+                            }
+                            let (s0, s1, s2, s3) =
+                                (&ar[..tw], &ar[tw..2 * tw], &ar[2 * tw..3 * tw], &ar[3 * tw..]);
+                            for tx in 0..tw {
+                                line[2 * tx] = s0[tx] + s1[tx] + s2[tx];
+                                line[2 * tx + 1] = s1[tx] - s2[tx] - s3[tx];
+                            }
+                            // SAFETY: row y of channel oi lies in this block's output rows
+                            // (2*ty0..2*ty1), which no other block writes; ow <= 2*tw.
+                            unsafe {
+                                std::ptr::copy_nonoverlapping(
+                                    line.as_ptr(),
+                                    dst.ptr().add(oi * oh * ow + y * ow),
+                                    ow,
+                                );
+                            }
+                        }
+                    }
+                }
+            },
+        );
+        // SAFETY: all o*oh*ow elements were written (each block writes every column of
+        // its output rows, the blocks cover all rows).
+        unsafe { out.set_len(o * oh * ow) };
+        Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
+    }
+}
+
+/// Per-image results as one batch; a single image is only reshaped (no copy).
+fn stack_batch(mut outs: Vec<Tensor>) -> Result<Tensor> {
+    if outs.len() == 1 {
+        return outs.pop().unwrap().unsqueeze(0);
+    }
+    Tensor::stack(&outs, 0)
+}
+
+/// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` (no bias) by Winograd F(2x2,3x3),
+/// `u` being [`winograd_filter`] of the weights. CPU, f32.
+pub fn conv3x3_winograd(x: &Tensor, u: &Tensor, padding: usize) -> Result<Tensor> {
+    let n = x.dim(0)?;
+    let outs = (0..n)
+        .map(|b| {
+            x.get(b)?
+                .contiguous()?
+                .apply_op2_no_bwd(u, &WinogradConv { pad: padding })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    stack_batch(outs)
+}
+
 /// Square-kernel 2-D convolution `(N, C, H, W) * (O, C, k, k)` (no bias). Stride 1: k*k
 /// accumulated matrix products over shifted views of the padded input. Otherwise:
 /// im2col + matrix product, in chunks of output rows so that the column matrix stays
@@ -483,7 +786,7 @@ pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<T
                 )
             })
             .collect::<Result<Vec<_>>>()?;
-        return Tensor::stack(&outs, 0);
+        return stack_batch(outs);
     }
     const CHUNK_BYTES: usize = 16 << 20;
     let rows_per_chunk = (CHUNK_BYTES / (4 * c * k * k * ow).max(1)).clamp(1, oh);
@@ -512,11 +815,68 @@ pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<T
         };
         outs.push(y.reshape((o, oh, ow))?);
     }
-    Tensor::stack(&outs, 0)
+    stack_batch(outs)
 }
 
 // ---------------------------------------------------------------------------------------
 // Per-channel affine: ((x + bias) * scale) + shift in one pass
+
+/// ELU (alpha 1): `y` for `y > 0`, else `expm1(y)`, branch-free so that loops over it
+/// vectorise. `expm1` within 2 ulp of the correctly rounded value (tested against
+/// `f32::exp_m1`): a Taylor polynomial for |y| < 1/2, `exp(y) - 1` below (`exp` by
+/// Cody-Waite reduction and a degree-7 polynomial), -1 below -88.
+#[inline(always)]
+pub fn elu1(y: f32) -> f32 {
+    let x = y.clamp(-88.0, 0.0);
+    // expm1(x) for |x| < 1/2: x + x^2/2! + ... + x^10/10!.
+    let mut p = 1.0 / 3_628_800.0f32;
+    p = p * x + 1.0 / 362_880.0;
+    p = p * x + 1.0 / 40_320.0;
+    p = p * x + 1.0 / 5_040.0;
+    p = p * x + 1.0 / 720.0;
+    p = p * x + 1.0 / 120.0;
+    p = p * x + 1.0 / 24.0;
+    p = p * x + 1.0 / 6.0;
+    p = p * x + 0.5;
+    let small = (p * x) * x + x;
+    // exp(x) - 1 otherwise: x = n ln2 + r, |r| <= ln2/2.
+    const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23: adding it rounds to an integer
+    let n = (x * std::f32::consts::LOG2_E + MAGIC) - MAGIC;
+    let r = (x - n * 0.693_145_75) - n * 1.428_606_8e-6;
+    let mut e = 1.0 / 5_040.0f32;
+    e = e * r + 1.0 / 720.0;
+    e = e * r + 1.0 / 120.0;
+    e = e * r + 1.0 / 24.0;
+    e = e * r + 1.0 / 6.0;
+    e = e * r + 0.5;
+    e = e * r + 1.0;
+    e = e * r + 1.0;
+    let scale = f32::from_bits((((n as i32) + 127).max(0) as u32) << 23);
+    let large = e * scale - 1.0;
+    let m = if x > -0.5 { small } else { large };
+    if y > 0.0 {
+        y
+    } else {
+        m
+    }
+}
+
+/// [`elu1`] over a slice, compiled for AVX-512 when the CPU has it (same results: no
+/// FMA contraction, the same operations in the same order, 16 lanes at a time).
+fn elu_slice(v: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx512f")]
+        unsafe fn wide(v: &mut [f32]) {
+            v.iter_mut().for_each(|y| *y = elu1(*y));
+        }
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked above).
+            return unsafe { wide(v) };
+        }
+    }
+    v.iter_mut().for_each(|y| *y = elu1(*y));
+}
 
 /// An activation applied at the end of a fused elementwise op.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -528,18 +888,13 @@ pub enum Act {
 }
 
 impl Act {
+    /// The activation over a slice, in place (a loop the compiler vectorises).
     #[inline]
-    fn apply(self, y: f32) -> f32 {
+    fn apply_slice(self, v: &mut [f32]) {
         match self {
-            Act::None => y,
-            Act::Relu => y.max(0.0),
-            Act::Elu => {
-                if y > 0.0 {
-                    y
-                } else {
-                    y.exp_m1()
-                }
-            }
+            Act::None => {}
+            Act::Relu => v.iter_mut().for_each(|y| *y = y.max(0.0)),
+            Act::Elu => elu_slice(v),
         }
     }
 
@@ -589,8 +944,9 @@ impl CustomOp1 for ChannelAffine {
                     if let Some(t) = t {
                         y += t;
                     }
-                    *o = self.act.apply(y);
+                    *o = y;
                 }
+                self.act.apply_slice(o);
             });
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
@@ -600,6 +956,19 @@ impl CustomOp1 for ChannelAffine {
 /// conv bias followed by an eval-mode BatchNorm and an activation, with PyTorch's
 /// roundings, in one pass on CPU.
 pub fn channel_affine(
+    x: &Tensor,
+    bias: Option<&Tensor>,
+    scale: Option<&Tensor>,
+    shift: Option<&Tensor>,
+    act: Act,
+) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} bias/BatchNorm/activation", crate::profile::stage_name()),
+        || channel_affine_untimed(x, bias, scale, shift, act),
+    )
+}
+
+fn channel_affine_untimed(
     x: &Tensor,
     bias: Option<&Tensor>,
     scale: Option<&Tensor>,
@@ -658,8 +1027,9 @@ impl CustomOp2 for AddAct {
             .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
             .for_each(|(o, (a, b))| {
                 for ((o, &x), &y) in o.iter_mut().zip(a).zip(b) {
-                    *o = self.0.apply(x + y);
+                    *o = x + y;
                 }
+                self.0.apply_slice(o);
             });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
@@ -667,6 +1037,13 @@ impl CustomOp2 for AddAct {
 
 /// `act(a + b)` for two tensors of the same shape (a residual add and its activation).
 pub fn add_act(a: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} residual add + activation", crate::profile::stage_name()),
+        || add_act_untimed(a, b, act),
+    )
+}
+
+fn add_act_untimed(a: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
     if a.device().is_cpu() && a.dtype() == DType::F32 && b.dtype() == DType::F32 {
         return a.contiguous()?.apply_op2_no_bwd(&b.contiguous()?, &AddAct(act));
     }
@@ -810,6 +1187,61 @@ mod tests {
         .unwrap();
         let y = flat(&grid_sample(&x, &g, Padding::Zeros).unwrap());
         assert_eq!(y, vec![1., 2., 3., 4., 10., 20., 30., 40.]);
+    }
+
+    #[test]
+    fn elu_matches_exp_m1() {
+        // (0.0 and -0.0 count as equal.)
+        let ulp = |a: f32, b: f32| {
+            if a == b {
+                0
+            } else {
+                (a.to_bits() as i64 - b.to_bits() as i64).abs()
+            }
+        };
+        let mut worst = 0;
+        let mut x = -100.0f32;
+        while x < 1.0 {
+            let want = if x > 0.0 { x } else { x.exp_m1() };
+            worst = worst.max(ulp(elu1(x), want));
+            x += 1e-4 + x.abs() * 1e-4;
+        }
+        for x in [
+            0.0f32, -0.0, -1e-30, -1e-7, -0.49999, -0.5, -0.50001, -87.9, -88.0, -1e9, 3.5,
+        ] {
+            let want = if x > 0.0 { x } else { x.exp_m1() };
+            worst = worst.max(ulp(elu1(x), want));
+        }
+        assert!(worst <= 2, "worst error {worst} ulp");
+    }
+
+    #[test]
+    fn winograd_matches_direct_convolution() {
+        // Odd and even sizes (partial edge tiles), pad 0 and 1, one and several blocks.
+        for (c, h, w, o, pad) in [
+            (4, 9, 8, 6, 1),
+            (3, 6, 7, 4, 0),
+            (5, 3, 3, 2, 1),
+            (8, 41, 23, 16, 1),
+        ] {
+            let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
+            let wt = Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap();
+            let u = winograd_filter(&wt).unwrap();
+            let a = conv3x3_winograd(&x, &u, pad).unwrap();
+            let b = x.conv2d(&wt, pad, 1, 1, 1).unwrap();
+            assert_eq!(a.dims(), b.dims());
+            let d: f32 = (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert!(d < 1e-4, "{c} {h} {w} {o} {pad}: {d}");
+        }
     }
 
     #[test]
