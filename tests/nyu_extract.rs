@@ -975,3 +975,60 @@ fn other_scenes_give_a_plainly_sorted_list() {
     assert_eq!(lines, sorted);
     assert_eq!(lines.len(), 654);
 }
+
+/// Every input that crashed the HDF5 C library under fuzzing (segfault or
+/// abort inside libhdf5; RELIABILITY.md) goes through `nyu extract`, whose
+/// HDF5 reading runs in a supervised child: a clear error naming the file and
+/// exit 2, never a crash of the command. (The slow ones, minutes inside the
+/// library, are left out.)
+#[test]
+fn hdf5_crashers_become_clear_errors() {
+    let known = common::fixtures().join("fuzz/known/nyu_mat");
+    let mut files: Vec<_> = std::fs::read_dir(&known)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("abort-"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 100, "{} crashers", files.len());
+    let mut crashes_caught = 0;
+    for mat in &files {
+        let dir = tmp();
+        let out = dir.path().join("out");
+        let o = run(&[
+            "nyu",
+            "extract",
+            mat.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--layout",
+            "flat",
+            "--split",
+            "all",
+            "--depths",
+            "raw",
+            "-j",
+            "1",
+            "--quiet",
+        ]);
+        let err = stderr(&o);
+        assert!(
+            matches!(o.status.code(), Some(1 | 2)),
+            "{}: {:?}\n{err}",
+            mat.display(),
+            o.status
+        );
+        assert!(
+            err.contains(mat.to_str().unwrap()),
+            "{}: the error names the file: {err}",
+            mat.display()
+        );
+        crashes_caught += err.contains("the HDF5 library crashed") as usize;
+    }
+    assert!(crashes_caught > 0, "no crash reached the supervisor");
+    eprintln!(
+        "{} known HDF5 crashers: {crashes_caught} crashes reported as errors, the rest refused earlier",
+        files.len()
+    );
+}

@@ -18,4 +18,6 @@ pub enum Outcome {
     Success,
     /// Results were written but some items failed (exit 1).
     SomeFailed,
+    /// A supervised child already said what went wrong: exit with its status.
+    Exit(u8),
 }

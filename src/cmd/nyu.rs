@@ -1,6 +1,6 @@
 //! `p3d-tools nyu`: the official NYU Depth v2 labeled set.
 use crate::cmd::Outcome;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use p3d_tools::nyu::{
     bts_target, extract, flat_targets, official_split, split_of, write_bts_list, write_list, BtsEntry,
@@ -126,7 +126,53 @@ pub struct ExtractArgs {
 
 pub fn run(args: NyuArgs) -> Result<Outcome> {
     match args.command {
-        NyuCommand::Extract(a) => run_extract(a),
+        NyuCommand::Extract(a) if std::env::var_os(SUPERVISED).is_some() => {
+            // The child ends with its supervisor (a signal sent to the
+            // supervisor alone would otherwise leave it running).
+            // SAFETY: prctl with PR_SET_PDEATHSIG takes a signal number and
+            // touches no memory.
+            unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) };
+            run_extract(a)
+        }
+        NyuCommand::Extract(a) => supervise(&a.mat),
+    }
+}
+
+/// Set in the child that does the extraction.
+const SUPERVISED: &str = "P3D_NYU_EXTRACT_CHILD";
+
+/// Runs this same command in a child process and reports how it ended.
+/// Why: the .mat is parsed by the HDF5 C library, which can crash (SIGSEGV,
+/// SIGABRT) on a damaged file however the file is checked beforehand
+/// (RELIABILITY.md: 156 such inputs). In a child, a crash becomes a clear
+/// error naming the file; every output is written atomically, so what the
+/// child finished is whole and a rerun resumes.
+fn supervise(mat: &std::path::Path) -> Result<Outcome> {
+    use std::os::unix::process::ExitStatusExt;
+    let exe = std::env::current_exe().context("finding the p3d-tools executable")?;
+    let status = std::process::Command::new(exe)
+        .args(std::env::args_os().skip(1))
+        .env(SUPERVISED, "1")
+        .status()
+        .context("starting the extraction process")?;
+    match (status.code(), status.signal()) {
+        (Some(0), _) => Ok(Outcome::Success),
+        (Some(1), _) => Ok(Outcome::SomeFailed),
+        (Some(code), _) => Ok(Outcome::Exit(code.clamp(0, 255) as u8)),
+        // Interrupted: end the same way (the signal reached this process too).
+        (None, Some(sig @ (2 | 15))) => Ok(Outcome::Exit(128 + sig as u8)),
+        (None, Some(9)) => bail!(
+            "{}: the extraction process was killed (signal 9; the system may have run out of \
+             memory reading this file); files written so far are whole, and a rerun resumes",
+            mat.display()
+        ),
+        (None, sig) => bail!(
+            "{}: the HDF5 library crashed reading this file (signal {}): it is damaged, truncated \
+             or not a MATLAB v7.3 file; files written before the crash are whole, and a rerun \
+             resumes after the file is replaced",
+            mat.display(),
+            sig.map_or("unknown".into(), |s| s.to_string())
+        ),
     }
 }
 
