@@ -236,6 +236,16 @@ fn images_missing_from_one_set_are_listed_and_left_out() {
     assert_eq!(missing.len(), 1);
     assert_eq!(missing[0]["id"], "office/00003");
     assert_eq!(missing[0]["missing_in"], "B");
+    // A broken ground truth fails the image for both sets (it is decoded once).
+    std::fs::write(dir.path().join("gt/kitchen/00000.png"), b"broken").unwrap();
+    let j = compare(dir.path(), &[], 1);
+    assert_eq!(j["images"], 4);
+    let failed = j["failed"].as_array().unwrap();
+    assert_eq!(failed.len(), 1, "{failed:?}");
+    assert_eq!(
+        (failed[0]["set"].as_str(), failed[0]["id"].as_str()),
+        (Some("both"), Some("kitchen/00000"))
+    );
     // One --pred is a usage error.
     let (gt, a) = (dir.path().join("gt"), dir.path().join("a"));
     let mut args = vec!["compare", "--gt", p(&gt), "--pred", p(&a)];

@@ -6,13 +6,16 @@ use crate::cmd::eval::{pairing_of, parse_ci, ProtocolFlags};
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use p3d_tools::eval::{score_pairing, ImageScore};
+use p3d_tools::eval::{score, ImageScore};
+use p3d_tools::io::read_depth;
 use p3d_tools::metrics::{Metrics, METRIC_NAMES};
+use p3d_tools::pairs::Pair;
 use p3d_tools::paper_table::{self, Format, Row};
-use p3d_tools::report::{write_json, Failure};
+use p3d_tools::report::write_json;
 use p3d_tools::stats::{paired_diff_ci, sign_flip_p, PermutationKind, DEFAULT_SEED};
+use rayon::prelude::*;
 use serde_json::{json, Value};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::PathBuf;
 
 const AFTER_HELP: &str = "\
@@ -104,39 +107,81 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     let (gt_scale, pred_scale) = args.protocol.scales();
     p3d_tools::batch::set_threads(args.jobs);
 
-    // Score each set; keep per-image scores by id.
-    let mut scored: Vec<BTreeMap<String, ImageScore>> = Vec::new();
-    let mut failed: Vec<(String, Failure)> = Vec::new();
+    // Pair the ground truth with each set, then score the images both sets
+    // have in one pass: each ground truth is decoded once for both.
+    let mut pairings = Vec::new();
     for (name, pred) in names.iter().zip(&args.pred) {
         let pairing = pairing_of(args.pairs.as_deref(), args.gt.as_deref(), Some(pred))
             .with_context(|| format!("prediction set {name}"))?;
         for extra in &pairing.extra {
             eprintln!("warning: {}: {}", extra.path.display(), extra.reason);
         }
-        let (results, fails) = score_pairing(&pairing, &configs, gt_scale, pred_scale, args.quiet);
-        failed.extend(fails.into_iter().map(|f| (name.clone(), f)));
-        scored.push(
-            results
-                .into_iter()
-                .next()
-                .expect("one protocol")
-                .images
-                .into_iter()
-                .collect(),
-        );
+        pairings.push(pairing);
     }
-    let (a, b) = (&scored[0], &scored[1]);
-    let common: Vec<&String> = a.keys().filter(|id| b.contains_key(*id)).collect();
-    let missing: Vec<Value> = a
-        .keys()
-        .filter(|id| !b.contains_key(*id))
-        .map(|id| json!({"id": id, "missing_in": names[1]}))
-        .chain(
-            b.keys()
-                .filter(|id| !a.contains_key(*id))
-                .map(|id| json!({"id": id, "missing_in": names[0]})),
-        )
+    let in_b: HashMap<&str, &Pair> = pairings[1].pairs.iter().map(|p| (p.id.as_str(), p)).collect();
+    let in_a: HashSet<&str> = pairings[0].pairs.iter().map(|p| p.id.as_str()).collect();
+    let joint: Vec<(&Pair, &Pair)> = pairings[0]
+        .pairs
+        .iter()
+        .filter_map(|a| in_b.get(a.id.as_str()).map(|b| (a, *b)))
         .collect();
+    // Every ground truth one of the sets lacks a prediction for.
+    let all_ids: BTreeSet<&str> = pairings
+        .iter()
+        .flat_map(|p| {
+            p.pairs
+                .iter()
+                .map(|x| x.id.as_str())
+                .chain(p.missing.iter().map(|m| m.id.as_str()))
+        })
+        .collect();
+    let missing: Vec<Value> = all_ids
+        .into_iter()
+        .filter_map(|id| match (in_a.contains(id), in_b.contains_key(id)) {
+            (true, true) => None,
+            (true, false) => Some(json!({"id": id, "missing_in": names[1]})),
+            (false, true) => Some(json!({"id": id, "missing_in": names[0]})),
+            (false, false) => Some(json!({"id": id, "missing_in": "both"})),
+        })
+        .collect();
+
+    let config = &configs[0];
+    let bar = p3d_tools::progress::bar(joint.len(), "compare", args.quiet);
+    let read = |path: &std::path::Path, scale| read_depth(path, scale).map_err(|e| e.to_string());
+    // An error names the set whose file failed (None: the ground truth).
+    type Failed = (Option<usize>, String);
+    let outcomes: Vec<(&str, Result<(ImageScore, ImageScore), Failed>)> = joint
+        .par_iter()
+        .map(|(pa, pb)| {
+            let scored = (|| {
+                let gt = read(&pa.gt, gt_scale).map_err(|e| (None, e))?;
+                let mut both = Vec::with_capacity(2);
+                for (set, pair) in [pa, pb].into_iter().enumerate() {
+                    let pred = read(&pair.pred, pred_scale).map_err(|e| (Some(set), e))?;
+                    both.push(score(&gt, &pred, config).map_err(|e| (Some(set), e))?);
+                }
+                Ok((both[0], both[1]))
+            })();
+            bar.inc(1);
+            (pa.id.as_str(), scored)
+        })
+        .collect();
+    bar.finish_and_clear();
+    let (mut a, mut b) = (BTreeMap::new(), BTreeMap::new());
+    let mut failed: Vec<(String, String, String)> = Vec::new();
+    for (id, outcome) in outcomes {
+        match outcome {
+            Ok((sa, sb)) => {
+                a.insert(id.to_string(), sa);
+                b.insert(id.to_string(), sb);
+            }
+            Err((set, reason)) => {
+                let set = set.map_or("both".to_string(), |k| names[k].clone());
+                failed.push((set, id.to_string(), reason))
+            }
+        }
+    }
+    let common: Vec<&String> = a.keys().collect();
     if common.is_empty() {
         bail!("the two prediction sets have no scored image in common; nothing to compare");
     }
@@ -182,13 +227,13 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         "metrics": metrics,
         "largest_differences": largest,
         "missing": missing,
-        "failed": failed.iter().map(|(set, f)| json!({"set": set, "id": f.id, "reason": f.reason})).collect::<Vec<_>>(),
+        "failed": failed.iter().map(|(set, id, reason)| json!({"set": set, "id": id, "reason": reason})).collect::<Vec<_>>(),
     });
 
     let table = human_table(&doc, &names, args.ci);
     let to_stdout = args.json.as_deref() == Some("-");
     let paper = args.format.map(|f| {
-        let rows: Vec<Row> = [a, b]
+        let rows: Vec<Row> = [&a, &b]
             .iter()
             .zip(&names)
             .filter_map(|(set, name)| {
@@ -209,8 +254,8 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     if let Some(target) = &args.json {
         write_json(target, &doc).context("writing --json")?;
     }
-    for (set, f) in &failed {
-        eprintln!("failed [{set}]: {}: {}", f.id, f.reason);
+    for (set, id, reason) in &failed {
+        eprintln!("failed [{set}]: {id}: {reason}");
     }
     for m in &missing {
         eprintln!(
