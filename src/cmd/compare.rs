@@ -149,8 +149,8 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     let bar = p3d_tools::progress::bar(joint.len(), "compare", args.quiet);
     let read = |path: &std::path::Path, scale| read_depth(path, scale).map_err(|e| e.to_string());
     // An error names the set whose file failed (None: the ground truth).
-    type Failed = (Option<usize>, String);
-    let outcomes: Vec<(&str, Result<(ImageScore, ImageScore), Failed>)> = joint
+    type Scored = Result<(ImageScore, ImageScore), (Option<usize>, String)>;
+    let outcomes: Vec<(&str, Scored)> = joint
         .par_iter()
         .map(|(pa, pb)| {
             let scored = (|| {
