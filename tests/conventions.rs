@@ -6,7 +6,6 @@ mod common;
 use common::*;
 use p3d_tools::io::{write_depth, DepthScale};
 use p3d_tools::DepthMap;
-use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
@@ -239,40 +238,29 @@ fn dash_reads_lists_from_stdin_and_writes_csv_to_stdout() {
     let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
     small_maps(&gt, 3);
     small_maps(&pred, 3);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_p3d-tools"))
-        .args([
-            "eval",
-            "--dataset",
-            "generic",
-            "--crop",
-            "none",
-            "--min-depth",
-            "0.1",
-            "--max-depth",
-            "10",
-        ])
-        .args([
-            "--pairs",
-            "-",
-            "--gt",
-            p(&gt),
-            "--pred",
-            p(&pred),
-            "--per-image",
-            "-",
-        ])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(b"00000.png 00000.png 518.8579\n00002.png 00002.png 518.8579\n")
-        .unwrap();
-    let o = child.wait_with_output().unwrap();
+    let args = [
+        "eval",
+        "--dataset",
+        "generic",
+        "--crop",
+        "none",
+        "--min-depth",
+        "0.1",
+        "--max-depth",
+        "10",
+        "--pairs",
+        "-",
+        "--gt",
+        p(&gt),
+        "--pred",
+        p(&pred),
+        "--per-image",
+        "-",
+    ];
+    let o = run_with_stdin(
+        &args,
+        b"00000.png 00000.png 518.8579\n00002.png 00002.png 518.8579\n",
+    );
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let csv = stdout(&o);
     assert!(csv.starts_with("id,protocol,valid_pixels,abs_rel"), "{csv}");

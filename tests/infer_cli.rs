@@ -266,35 +266,23 @@ fn convert_checkpoint_writes_what_the_ckpt_holds() {
 /// `--input -`: the image list comes from standard input (paths under --root).
 #[test]
 fn a_list_on_stdin_is_read() {
-    use std::io::Write;
     let dir = tempfile::tempdir().unwrap();
     image(&dir.path().join("a.png"), 140, 106);
     let out = dir.path().join("out");
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_p3d-tools"))
-        .args([
-            "infer",
-            "--quiet",
-            "--checkpoint",
-            p(weights()),
-            "--input",
-            "-",
-            "--root",
-            p(dir.path()),
-            "--out",
-            p(&out),
-        ])
-        .stdin(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let args = [
+        "infer",
+        "--quiet",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        "-",
+        "--root",
+        p(dir.path()),
+        "--out",
+        p(&out),
+    ];
     // A BTS-style list (rgb depth focal), as a split file would have it.
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(b"a.png a.png 518.8579\n")
-        .unwrap();
-    let o = child.wait_with_output().unwrap();
+    let o = run_with_stdin(&args, b"a.png a.png 518.8579\n");
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let written: Vec<_> = std::fs::read_dir(&out)
         .unwrap()

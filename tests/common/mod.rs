@@ -14,6 +14,21 @@ pub fn run(args: &[&str]) -> Output {
         .expect("the p3d-tools binary runs")
 }
 
+/// Runs `args` with `input` on standard input.
+pub fn run_with_stdin(args: &[&str], input: &[u8]) -> Output {
+    use std::io::Write;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_p3d-tools"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the p3d-tools binary starts");
+    child.stdin.take().unwrap().write_all(input).unwrap();
+    child.wait_with_output().expect("the p3d-tools binary runs")
+}
+
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
