@@ -88,7 +88,7 @@ impl Metrics {
     pub fn compute_f32(gt: &[f32], pred: &[f32]) -> Metrics {
         assert_eq!(gt.len(), pred.len());
         assert!(!gt.is_empty(), "metrics need at least one valid pixel");
-        let m = accumulate(gt, pred);
+        let m = accumulate_f32(gt, pred);
         Metrics {
             d1: m.d1,
             d2: m.d2,
@@ -109,90 +109,456 @@ impl Metrics {
                 let p: Vec<f32> = pred.iter().map(|&v| v as f32).collect();
                 Metrics::compute_f32(&g, &p)
             }
-            Precision::F64 => accumulate(gt, pred),
+            Precision::F64 => accumulate_f64(gt, pred),
         }
     }
 }
 
-/// Per-pixel arithmetic in `T` (divisions, differences, thresholds), sums in
-/// f64 (the reference's pairwise float32 sums differ from these by ~1e-7
-/// relative). Logarithms come from [`ln`], computed in f64 on the same values.
-trait Real: Copy + PartialOrd + std::ops::Sub<Output = Self> + std::ops::Div<Output = Self> {
-    fn abs(self) -> Self;
-    fn f64(self) -> f64;
-    fn threshold(k: i32) -> Self;
+/// The per-image sums every metric is built from, accumulated in f64.
+#[derive(Clone, Copy, Debug, Default)]
+struct Sums {
+    abs_rel: f64,
+    sq_rel: f64,
+    sq: f64,
+    /// e = ln p - ln g, summed, squared, absolute.
+    e: f64,
+    e_sq: f64,
+    e_abs: f64,
+    within: [u64; 3],
 }
 
-impl Real for f32 {
-    fn abs(self) -> Self {
-        f32::abs(self)
+impl Sums {
+    fn add(&mut self, s: &Sums) {
+        self.abs_rel += s.abs_rel;
+        self.sq_rel += s.sq_rel;
+        self.sq += s.sq;
+        self.e += s.e;
+        self.e_sq += s.e_sq;
+        self.e_abs += s.e_abs;
+        for k in 0..3 {
+            self.within[k] += s.within[k];
+        }
     }
-    fn f64(self) -> f64 {
-        self as f64
-    }
-    fn threshold(k: i32) -> Self {
-        1.25f32.powi(k)
+
+    fn finish(&self, n: usize) -> Metrics {
+        let n = n as f64;
+        let mean_e = self.e / n;
+        Metrics {
+            abs_rel: self.abs_rel / n,
+            sq_rel: self.sq_rel / n,
+            rmse: (self.sq / n).sqrt(),
+            rmse_log: (self.e_sq / n).sqrt(),
+            // log10 p - log10 g = e / ln 10.
+            log10: self.e_abs / n * std::f64::consts::LOG10_E,
+            // A perfect prediction gives 0 - 0; rounding must not turn it into NaN.
+            silog: 100.0 * (self.e_sq / n - mean_e * mean_e).max(0.0).sqrt(),
+            d1: self.within[0] as f64 / n,
+            d2: self.within[1] as f64 / n,
+            d3: self.within[2] as f64 / n,
+        }
     }
 }
 
-impl Real for f64 {
-    fn abs(self) -> Self {
-        f64::abs(self)
-    }
-    fn f64(self) -> f64 {
-        self
-    }
-    fn threshold(k: i32) -> Self {
-        1.25f64.powi(k)
-    }
+/// Pixels per accumulator row: every lane keeps its own f64 sums, so the loop
+/// vectorises without reassociating a sum, and the result is the same on every
+/// CPU (the AVX2 build and the baseline build add in the same order).
+const LANES: usize = 8;
+
+/// Lane-wise accumulators; `acc[k][i]` is sum k of lane i.
+struct Lanes {
+    acc: [[f64; LANES]; 6],
+    /// Float32 partial sums of the last (at most [`FLUSH`]) rows of pixels,
+    /// added into `acc` then: f64 adds do not vectorise as well, and a run of
+    /// 32 float32 additions loses ~1e-7 relative of a partial, nothing a
+    /// metric's 6th digit can show.
+    part: [[f32; LANES]; 6],
+    pending: u32,
+    within: [[u32; LANES]; 3],
 }
 
-fn accumulate<T: Real>(gt: &[T], pred: &[T]) -> Metrics {
-    let (t1, t2, t3) = (T::threshold(1), T::threshold(2), T::threshold(3));
-    let log_g: Vec<f64> = gt.iter().map(|g| ln(g.f64())).collect();
-    let log_p: Vec<f64> = pred.iter().map(|p| ln(p.f64())).collect();
-    let (mut abs_rel, mut sq_rel, mut sq) = (0.0, 0.0, 0.0);
-    let (mut c1, mut c2, mut c3) = (0usize, 0usize, 0usize);
-    for (&g, &p) in gt.iter().zip(pred) {
-        let ratio = {
-            let (a, b) = (g / p, p / g);
-            if a > b {
-                a
-            } else {
-                b
+const FLUSH: u32 = 32;
+
+impl Lanes {
+    fn new() -> Self {
+        Lanes {
+            acc: [[0.0; LANES]; 6],
+            part: [[0.0; LANES]; 6],
+            pending: 0,
+            within: [[0; LANES]; 3],
+        }
+    }
+
+    #[inline(always)]
+    fn flush(&mut self) {
+        for (acc, part) in self.acc.iter_mut().zip(&mut self.part) {
+            for i in 0..LANES {
+                acc[i] += f64::from(part[i]);
+                part[i] = 0.0;
             }
+        }
+        self.pending = 0;
+    }
+
+    /// One row of [`LANES`] pixels, the pixels where `valid`: the per-pixel
+    /// terms in float32, as the reference's float32 arrays compute them
+    /// (`np.maximum(g/p, p/g)`, `np.abs(g-p)/g`, `(g-p)**2/g`,
+    /// `np.log(p) - np.log(g)`), summed in runs of float32 then in f64
+    /// (see `part`). Each step is a loop over the
+    /// lanes, which the compiler turns into one vector instruction; the terms
+    /// of an invalid pixel may be NaN and are selected away, not multiplied by 0.
+    #[inline(always)]
+    fn add_f32(&mut self, g: &[f32; LANES], p: &[f32; LANES], valid: &[bool; LANES]) {
+        let mut ratio = [0.0f32; LANES];
+        let mut d = [0.0f32; LANES];
+        let mut e = [0.0f32; LANES];
+        for i in 0..LANES {
+            ratio[i] = (g[i] / p[i]).max(p[i] / g[i]);
+            d[i] = g[i] - p[i];
+            e[i] = ln_f32(p[i]) - ln_f32(g[i]);
+        }
+        for (k, t) in [1.25f32, 1.5625, 1.953125].into_iter().enumerate() {
+            for i in 0..LANES {
+                self.within[k][i] += (valid[i] && ratio[i] < t) as u32;
+            }
+        }
+        // (No closures here: they would not inherit the caller's AVX2.)
+        let mut terms = [[0.0f32; LANES]; 6];
+        for i in 0..LANES {
+            terms[0][i] = d[i].abs() / g[i];
+            terms[1][i] = d[i] * d[i] / g[i];
+            terms[2][i] = d[i] * d[i];
+            terms[3][i] = e[i];
+            terms[4][i] = e[i] * e[i];
+            terms[5][i] = e[i].abs();
+        }
+        for (part, term) in self.part.iter_mut().zip(&terms) {
+            for i in 0..LANES {
+                part[i] += if valid[i] { term[i] } else { 0.0 };
+            }
+        }
+        self.pending += 1;
+        if self.pending == FLUSH {
+            self.flush();
+        }
+    }
+
+    /// The same in float64 (the float64 protocols).
+    #[inline(always)]
+    fn add_f64(&mut self, i: usize, g: f64, p: f64) {
+        let ratio = (g / p).max(p / g);
+        for (k, t) in [1.25f64, 1.5625, 1.953125].into_iter().enumerate() {
+            self.within[k][i] += (ratio < t) as u32;
+        }
+        let d = g - p;
+        let e = ln(p) - ln(g);
+        self.acc[0][i] += d.abs() / g;
+        self.acc[1][i] += d * d / g;
+        self.acc[2][i] += d * d;
+        self.acc[3][i] += e;
+        self.acc[4][i] += e * e;
+        self.acc[5][i] += e.abs();
+    }
+
+    /// Lanes summed in a fixed order.
+    fn total(&self) -> Sums {
+        let sum = |k: usize| {
+            let whole = self.acc[k].iter().sum::<f64>();
+            whole + self.part[k].iter().map(|&p| f64::from(p)).sum::<f64>()
         };
-        c1 += (ratio < t1) as usize;
-        c2 += (ratio < t2) as usize;
-        c3 += (ratio < t3) as usize;
-        let diff = (g - p).f64();
-        let gf = g.f64();
-        abs_rel += (g - p).abs().f64() / gf;
-        sq_rel += diff * diff / gf;
-        sq += diff * diff;
+        let count = |k: usize| self.within[k].iter().map(|&c| u64::from(c)).sum::<u64>();
+        Sums {
+            abs_rel: sum(0),
+            sq_rel: sum(1),
+            sq: sum(2),
+            e: sum(3),
+            e_sq: sum(4),
+            e_abs: sum(5),
+            within: [count(0), count(1), count(2)],
+        }
     }
-    // e = ln p - ln g; log10 p - log10 g = e / ln 10.
-    let (mut e_sum, mut e_sq, mut e_abs) = (0.0, 0.0, 0.0);
-    for (lg, lp) in log_g.iter().zip(&log_p) {
-        let e = lp - lg;
-        e_sum += e;
-        e_sq += e * e;
-        e_abs += e.abs();
+}
+
+/// One pass over the pixels, a lane per position modulo [`LANES`]. Blocks of
+/// 2^31 pixels keep the u32 counters from wrapping.
+macro_rules! fused_pass {
+    ($name:ident, $t:ty, $add:ident) => {
+        #[inline(always)]
+        fn $name(gt: &[$t], pred: &[$t]) -> Sums {
+            let mut total = Sums::default();
+            for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
+                let mut lanes = Lanes::new();
+                let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
+                let (gr, pr) = (gc.remainder(), pc.remainder());
+                for (g, p) in gc.zip(pc) {
+                    for i in 0..LANES {
+                        lanes.$add(i, g[i], p[i]);
+                    }
+                }
+                for (i, (&g, &p)) in gr.iter().zip(pr).enumerate() {
+                    lanes.$add(i, g, p);
+                }
+                total.add(&lanes.total());
+            }
+            total
+        }
+    };
+}
+
+/// The gathered pixels, a lane per position modulo [`LANES`]; the last row
+/// is padded with invalid pixels.
+#[inline(always)]
+fn sums_f32_body(gt: &[f32], pred: &[f32]) -> Sums {
+    let mut total = Sums::default();
+    for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
+        let mut lanes = Lanes::new();
+        let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
+        let (gr, pr) = (gc.remainder(), pc.remainder());
+        for (g, p) in gc.zip(pc) {
+            lanes.add_f32(g.try_into().unwrap(), p.try_into().unwrap(), &[true; LANES]);
+        }
+        let (mut g, mut p, mut valid) = ([1.0f32; LANES], [1.0f32; LANES], [false; LANES]);
+        g[..gr.len()].copy_from_slice(gr);
+        p[..pr.len()].copy_from_slice(pr);
+        valid[..gr.len()].fill(true);
+        lanes.add_f32(&g, &p, &valid);
+        total.add(&lanes.total());
     }
-    let n = gt.len() as f64;
-    let mean_e = e_sum / n;
-    Metrics {
-        abs_rel: abs_rel / n,
-        sq_rel: sq_rel / n,
-        rmse: (sq / n).sqrt(),
-        rmse_log: (e_sq / n).sqrt(),
-        log10: e_abs / n * std::f64::consts::LOG10_E,
-        // A perfect prediction gives 0 - 0; rounding must not turn it into NaN.
-        silog: 100.0 * (e_sq / n - mean_e * mean_e).max(0.0).sqrt(),
-        d1: c1 as f64 / n,
-        d2: c2 as f64 / n,
-        d3: c3 as f64 / n,
+    total
+}
+
+fused_pass!(sums_f64_body, f64, add_f64);
+
+/// What one pixel of a float32 protocol without scaling goes through before
+/// the metrics, so that masking, clipping and every sum run in one pass over
+/// the crop: valid = `gt_min < g < gt_max`; the prediction is clipped to
+/// `[min, max]` first (`clip_first`), NaN becomes `min` (`nan_to_min`), it is
+/// clipped again (`clip_after`) and floored (`floor`).
+#[derive(Clone, Copy, Debug)]
+pub struct PixelRule {
+    pub gt_min: f32,
+    pub gt_max: f32,
+    pub min: f32,
+    pub max: f32,
+    pub clip_first: bool,
+    pub nan_to_min: bool,
+    pub clip_after: bool,
+    pub floor: Option<f32>,
+}
+
+impl PixelRule {
+    #[inline(always)]
+    fn clip(&self, x: f32) -> f32 {
+        if x < self.min {
+            self.min
+        } else if x > self.max {
+            self.max
+        } else {
+            x
+        }
     }
+}
+
+/// Finite, positive and not subnormal (a bit test, so that it vectorises):
+/// the bits of such a float lie in [2^23, 255 * 2^23).
+#[inline(always)]
+fn positive_normal(x: f32) -> bool {
+    x.to_bits().wrapping_sub(0x0080_0000) < 0x7f00_0000
+}
+
+/// The masked pass: rows of (ground truth, prediction) of equal length. `None`
+/// when the image needs the general path: no valid pixel, or a valid pixel
+/// whose prediction is NaN, not positive, infinite or subnormal (the general
+/// path names the problem, or computes in f64).
+#[inline(always)]
+fn masked_body(rows: &[(&[f32], &[f32])], rule: &PixelRule) -> Option<(Sums, usize)> {
+    let mut lanes = Lanes::new();
+    let mut counts = MaskCounts::default();
+    for (grow, prow) in rows {
+        let (gc, pc) = (grow.chunks_exact(LANES), prow.chunks_exact(LANES));
+        let (gr, pr) = (gc.remainder(), pc.remainder());
+        for (g, p) in gc.zip(pc) {
+            masked_chunk(
+                &mut lanes,
+                &mut counts,
+                rule,
+                g.try_into().unwrap(),
+                p.try_into().unwrap(),
+                LANES,
+            );
+        }
+        let (mut g, mut p) = ([0.0f32; LANES], [1.0f32; LANES]);
+        g[..gr.len()].copy_from_slice(gr);
+        p[..pr.len()].copy_from_slice(pr);
+        masked_chunk(&mut lanes, &mut counts, rule, &g, &p, gr.len());
+    }
+    let n: u64 = counts.valid.iter().map(|&c| u64::from(c)).sum();
+    let bad: u32 = counts.anomalies.iter().sum();
+    (n > 0 && bad == 0).then(|| (lanes.total(), n as usize))
+}
+
+#[derive(Default)]
+struct MaskCounts {
+    valid: [u32; LANES],
+    /// Valid pixels the float32 pass cannot take (see [`masked_body`]).
+    anomalies: [u32; LANES],
+}
+
+/// One row of [`LANES`] pixels of which the first `len` exist.
+#[inline(always)]
+fn masked_chunk(
+    lanes: &mut Lanes,
+    counts: &mut MaskCounts,
+    rule: &PixelRule,
+    g: &[f32; LANES],
+    p: &[f32; LANES],
+    len: usize,
+) {
+    // One loop per step, each a vector instruction or two (the flags are the
+    // same for every pixel, so they are tested once per row, not per lane).
+    let mut q = *p;
+    if rule.clip_first {
+        for x in &mut q {
+            *x = rule.clip(*x);
+        }
+    }
+    if rule.nan_to_min {
+        for x in &mut q {
+            *x = if x.is_nan() { rule.min } else { *x };
+        }
+    }
+    if rule.clip_after {
+        for x in &mut q {
+            *x = rule.clip(*x);
+        }
+    }
+    if let Some(f) = rule.floor {
+        for x in &mut q {
+            *x = x.max(f);
+        }
+    }
+    let mut valid = [false; LANES];
+    for i in 0..LANES {
+        valid[i] = (i < len) & (g[i] > rule.gt_min) & (g[i] < rule.gt_max);
+        counts.valid[i] += valid[i] as u32;
+        counts.anomalies[i] += (valid[i] & !(positive_normal(q[i]) & positive_normal(g[i]))) as u32;
+    }
+    lanes.add_f32(g, &q, &valid);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn masked_avx2(rows: &[(&[f32], &[f32])], rule: &PixelRule) -> Option<(Sums, usize)> {
+    masked_body(rows, rule)
+}
+
+/// The float32 suite (as [`Metrics::compute_f32`]) over the valid pixels of
+/// `rows` under `rule`, in one pass without gathering them; with the count of
+/// valid pixels. `None`: take the general path (see [`masked_body`]). At most
+/// 2^32 pixels per lane, i.e. 34 G pixels per image.
+pub fn masked_f32(rows: &[(&[f32], &[f32])], rule: &PixelRule) -> Option<(Metrics, usize)> {
+    #[cfg(target_arch = "x86_64")]
+    let sums = if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        unsafe { masked_avx2(rows, rule) }
+    } else {
+        masked_body(rows, rule)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let sums = masked_body(rows, rule);
+    let (sums, n) = sums?;
+    let m = sums.finish(n);
+    Some((
+        Metrics {
+            d1: m.d1,
+            d2: m.d2,
+            d3: m.d3,
+            ..m.rounded_to_f32()
+        },
+        n,
+    ))
+}
+
+/// The same code compiled for AVX2, chosen at run time: 8 float32 lanes per
+/// instruction instead of 4, with identical results.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn sums_f32_avx2(gt: &[f32], pred: &[f32]) -> Sums {
+    sums_f32_body(gt, pred)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn sums_f64_avx2(gt: &[f64], pred: &[f64]) -> Sums {
+    sums_f64_body(gt, pred)
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Float32 terms. `ln_f32` needs normal inputs: a subnormal pixel (only an
+/// unclipped, scaled prediction can be one) sends the image to the f64 pass.
+fn accumulate_f32(gt: &[f32], pred: &[f32]) -> Metrics {
+    let normal = |v: &[f32]| v.iter().all(|&x| positive_normal(x));
+    if !(normal(gt) && normal(pred)) {
+        let widen = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
+        return accumulate_f64(&widen(gt), &widen(pred));
+    }
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { sums_f32_avx2(gt, pred) }.finish(gt.len());
+    }
+    sums_f32_body(gt, pred).finish(gt.len())
+}
+
+fn accumulate_f64(gt: &[f64], pred: &[f64]) -> Metrics {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { sums_f64_avx2(gt, pred) }.finish(gt.len());
+    }
+    sums_f64_body(gt, pred).finish(gt.len())
+}
+
+/// Natural logarithm of a positive, normal, finite f32, in f32, branch-free so
+/// that it vectorises: Cephes' `logf` (x = 2^k m, m in [sqrt(1/2), sqrt(2)),
+/// a degree-9 polynomial in m - 1, ln 2 split in two parts); within 1 ulp of
+/// the correctly rounded value on the depths metrics see, like numpy's own
+/// float32 `np.log`, which is what the float32 reference code calls.
+#[inline(always)]
+pub fn ln_f32(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let mut k = ((bits >> 23) as i32 - 126) as f32;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f00_0000); // in [0.5, 1)
+    let small = m < std::f32::consts::FRAC_1_SQRT_2;
+    k -= if small { 1.0 } else { 0.0 };
+    let x = if small { m + m } else { m } - 1.0;
+    let z = x * x;
+    let mut y = 0.070_376_836f32;
+    for c in [
+        -0.115_146_1,
+        0.116_769_984,
+        -0.124_201_41,
+        0.142_493_23,
+        -0.166_680_57,
+        0.200_007_14,
+        -0.249_999_94,
+        0.333_333_3,
+    ] {
+        y = y * x + c;
+    }
+    y = y * x * z;
+    y += -0.000_212_194_44 * k;
+    y += -0.5 * z;
+    x + y + 0.693_359_4 * k
 }
 
 /// Natural logarithm of a positive, finite, normal f64, branch-free so that
@@ -257,6 +623,125 @@ mod tests {
         }
         assert_eq!(ln(1.0), 0.0);
         assert!(worst < 1e-14);
+    }
+
+    #[test]
+    fn ln_f32_is_within_one_ulp_of_the_rounded_value() {
+        // Every 97th float32 from 1e-4 to 1e6 (depths, ratios and scaled
+        // predictions live there), against ln in f64 rounded to f32.
+        let (mut x, mut worst) = (1e-4f32, 0u32);
+        while x < 1e6 {
+            let (ours, exact) = (ln_f32(x), (f64::from(x)).ln() as f32);
+            let ulps = (ours.to_bits() as i64 - exact.to_bits() as i64).unsigned_abs() as u32;
+            // Around ln = 0 the ulp shrinks without bound; compare absolutely there.
+            if (ours - exact).abs() > 1e-7 {
+                worst = worst.max(ulps);
+            }
+            x = f32::from_bits(x.to_bits() + 97);
+        }
+        assert!(worst <= 1, "ln_f32 is off by {worst} ulp");
+        assert_eq!(ln_f32(1.0), 0.0);
+    }
+
+    #[test]
+    fn lanes_and_remainders_give_the_plain_sums() {
+        // 8 lanes, 37 pixels (a remainder of 5): the fused pass against a
+        // straightforward f64 loop over the same float32 terms.
+        let g: Vec<f32> = (0..37).map(|i| 0.5 + i as f32 * 0.25).collect();
+        let p: Vec<f32> = (0..37).map(|i| 0.7 + (i * 7 % 11) as f32 * 0.3).collect();
+        let m = Metrics::compute_f32(&g, &p);
+        let n = g.len() as f64;
+        let (mut abs_rel, mut sq, mut e2, mut d1) = (0.0, 0.0, 0.0, 0usize);
+        for (&g, &p) in g.iter().zip(&p) {
+            let (g, p) = (f64::from(g), f64::from(p));
+            abs_rel += (g - p).abs() / g;
+            sq += (g - p) * (g - p);
+            e2 += (p.ln() - g.ln()).powi(2);
+            d1 += ((g / p).max(p / g) < 1.25) as usize;
+        }
+        assert!((m.abs_rel - abs_rel / n).abs() < 1e-6 * m.abs_rel);
+        assert!((m.rmse - (sq / n).sqrt()).abs() < 1e-6 * m.rmse);
+        assert!((m.rmse_log - (e2 / n).sqrt()).abs() < 1e-6 * m.rmse_log);
+        assert_eq!(m.d1, d1 as f64 / n);
+        // The baseline build of the same pass gives the same bits as the one
+        // chosen at run time.
+        assert_eq!(
+            sums_f32_body(&g, &p).finish(g.len()).rmse_log,
+            accumulate_f32(&g, &p).rmse_log
+        );
+    }
+
+    #[test]
+    fn the_masked_pass_equals_gathering_the_valid_pixels_first() {
+        // 7 rows of 13 (a remainder of 5 per row), gt with holes and values
+        // beyond the cap, predictions beyond the clip and NaN where gt is invalid.
+        let (w, h) = (13usize, 7usize);
+        let g: Vec<f32> = (0..w * h)
+            .map(|i| match i % 9 {
+                0 => 0.0,
+                4 => 12.0,
+                _ => 0.3 + (i * 37 % 101) as f32 * 0.09,
+            })
+            .collect();
+        let p: Vec<f32> = (0..w * h)
+            .map(|i| {
+                if i % 9 == 0 {
+                    f32::NAN
+                } else {
+                    (i * 53 % 97) as f32 * 0.11
+                }
+            })
+            .collect();
+        let rule = PixelRule {
+            gt_min: 1e-3,
+            gt_max: 10.0,
+            min: 1e-3,
+            max: 10.0,
+            clip_first: true,
+            nan_to_min: false,
+            clip_after: false,
+            floor: None,
+        };
+        let rows: Vec<(&[f32], &[f32])> = (0..h)
+            .map(|r| (&g[r * w..(r + 1) * w], &p[r * w..(r + 1) * w]))
+            .collect();
+        let (masked, n) = masked_f32(&rows, &rule).expect("no anomalies");
+        let (vg, vp): (Vec<f32>, Vec<f32>) = g
+            .iter()
+            .zip(&p)
+            .filter(|(g, _)| **g > 1e-3 && **g < 10.0)
+            .map(|(g, p)| (*g, p.clamp(1e-3, 10.0)))
+            .unzip();
+        assert_eq!(n, vg.len());
+        let gathered = Metrics::compute_f32(&vg, &vp);
+        assert_eq!(
+            (masked.d1, masked.d2, masked.d3),
+            (gathered.d1, gathered.d2, gathered.d3)
+        );
+        for (a, b) in masked.values().iter().zip(gathered.values()) {
+            assert!((a - b).abs() <= 1e-6 * b.abs(), "{a} vs {b}");
+        }
+        // A NaN prediction at a valid pixel sends the image to the general path.
+        let mut p2 = p.clone();
+        p2[1] = f32::NAN;
+        let rule_no_clip = PixelRule {
+            clip_first: false,
+            ..rule
+        };
+        let rows2: Vec<(&[f32], &[f32])> = (0..h)
+            .map(|r| (&g[r * w..(r + 1) * w], &p2[r * w..(r + 1) * w]))
+            .collect();
+        assert!(masked_f32(&rows2, &rule_no_clip).is_none());
+        // No valid pixel: the general path names it.
+        let none: Vec<(&[f32], &[f32])> = vec![(&g[..1], &p[..1])];
+        assert!(masked_f32(&none, &rule).is_none());
+    }
+
+    #[test]
+    fn subnormal_predictions_take_the_f64_pass() {
+        let m = Metrics::compute_f32(&[1.0, 1.0], &[1e-40, 1.0]);
+        let expected = (f64::from(1e-40f32).ln().powi(2) / 2.0).sqrt() as f32 as f64;
+        assert!((m.rmse_log - expected).abs() < 1e-6 * expected, "{}", m.rmse_log);
     }
 
     #[test]

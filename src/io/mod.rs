@@ -96,7 +96,8 @@ pub fn read_depth(path: &Path, scale: DepthScale) -> Result<DepthMap> {
     let format = DepthFormat::from_path(path)?;
     let scale = scale.for_format(format);
     let mut map = match format {
-        DepthFormat::Png => png::read_u16(path)?,
+        // The PNG reader divides as it converts.
+        DepthFormat::Png => return png::read_u16(path, scale),
         DepthFormat::Exr => exr::read(path)?,
         DepthFormat::Npy => npy::read_depth(path)?,
         DepthFormat::Pfm => pfm::read(path)?,

@@ -4,7 +4,9 @@ use crate::error::{Error, Result};
 use std::io::Write;
 use std::path::Path;
 
-pub fn read_u16(path: &Path) -> Result<DepthMap> {
+/// The stored integers, each divided by `scale` (1 keeps them as they are):
+/// one pass from the decoded bytes to metres.
+pub fn read_u16(path: &Path, scale: f32) -> Result<DepthMap> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let bad = |e: png::DecodingError| Error::format(path, format!("not a readable PNG: {e}"));
     // The png crate directly, without conversions: the decode is the main
@@ -25,9 +27,11 @@ pub fn read_u16(path: &Path) -> Result<DepthMap> {
     }
     let mut buf = vec![0u8; width * height * 2];
     reader.next_frame(&mut buf).map_err(bad)?;
+    // Division (not multiplication by 1/scale) so values are bit-identical
+    // to numpy's `png.astype(np.float32) / 1000.0` in the reference scripts.
     let data = buf
         .chunks_exact(2)
-        .map(|b| u16::from_be_bytes([b[0], b[1]]) as f32)
+        .map(|b| u16::from_be_bytes([b[0], b[1]]) as f32 / scale)
         .collect();
     DepthMap::new(width, height, data)
 }
