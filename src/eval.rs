@@ -13,7 +13,7 @@
 use crate::crop::{KB_HEIGHT, KB_WIDTH};
 use crate::depth::{DepthMap, Rect};
 use crate::io::{read_depth, DepthScale};
-use crate::metrics::{Metrics, Precision};
+use crate::metrics::{masked_f32, Metrics, PixelRule, Precision};
 use crate::pairs::{Pair, Pairing};
 use crate::protocol::{EvalConfig, GtWindow, ResizeRule};
 use crate::report::{Failure, ProtocolResult};
@@ -143,31 +143,64 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
     // (so a gt of exactly the cap, e.g. 10 m, is excluded in every protocol).
     let (min, max) = (cfg.min_depth as f32, cfg.max_depth as f32);
     let (gt_min, gt_max) = (cfg.gt_min as f32, cfg.gt_max as f32);
-    let mut g = Vec::with_capacity(crop.height() * crop.width());
-    let mut pr = Vec::with_capacity(g.capacity());
-    let mut nan = 0usize;
-    for r in crop.top..crop.bottom {
-        let (grow, prow) = (frame.gt.row(r), frame.pred.row(r));
-        for c in crop.left..crop.right {
-            let gv = grow[c];
-            if !(gv > gt_min && gv < gt_max) {
-                continue;
-            }
-            let mut pv = prow[c];
-            if p.clip_before_scaling {
-                pv = clip(pv, min, max);
-            }
-            if pv.is_nan() {
-                if p.nan_to_min {
-                    pv = min;
+    // Float32 protocols without scaling: mask, clip and every metric's sums
+    // in one pass over the crop. Anything unusual (no valid pixel, a NaN or
+    // non-positive prediction, a subnormal) takes the general path below,
+    // which names it.
+    if p.scaling == Scaling::None && p.precision == Precision::F32 {
+        let rule = PixelRule {
+            gt_min,
+            gt_max,
+            min,
+            max,
+            clip_first: p.clip_before_scaling,
+            nan_to_min: p.nan_to_min,
+            clip_after: p.clip_after_scaling,
+            floor: p.final_floor.map(|f| f as f32),
+        };
+        let rows: Vec<(&[f32], &[f32])> = (crop.top..crop.bottom)
+            .map(|r| {
+                (
+                    &frame.gt.row(r)[crop.left..crop.right],
+                    &frame.pred.row(r)[crop.left..crop.right],
+                )
+            })
+            .collect();
+        if let Some((metrics, valid_pixels)) = masked_f32(&rows, &rule) {
+            return Ok(ImageScore {
+                valid_pixels,
+                metrics: if p.float32_results {
+                    metrics.rounded_to_f32()
                 } else {
-                    nan += 1;
-                }
-            }
-            g.push(gv);
-            pr.push(pv);
+                    metrics
+                },
+                resized_from: frame.resized_from,
+                crop_off_size,
+            });
         }
     }
+
+    // Branch-free compaction: every pixel is written at the next free slot,
+    // which only advances for a valid one.
+    let cap = crop.height() * crop.width();
+    let (mut g, mut pr) = (vec![0.0f32; cap + 1], vec![0.0f32; cap + 1]);
+    let (mut n, mut nan) = (0usize, 0usize);
+    let (clip_first, nan_to_min) = (p.clip_before_scaling, p.nan_to_min);
+    for r in crop.top..crop.bottom {
+        let grow = &frame.gt.row(r)[crop.left..crop.right];
+        let prow = &frame.pred.row(r)[crop.left..crop.right];
+        for (&gv, &pv) in grow.iter().zip(prow) {
+            let valid = gv > gt_min && gv < gt_max;
+            let pv = if clip_first { clip(pv, min, max) } else { pv };
+            let pv = if nan_to_min && pv.is_nan() { min } else { pv };
+            nan += (valid && pv.is_nan()) as usize;
+            g[n] = gv;
+            pr[n] = pv;
+            n += valid as usize;
+        }
+    }
+    g.truncate(n);
+    pr.truncate(n);
     if g.is_empty() {
         return Err(format!(
             "no valid pixels: no ground truth in ({}, {}) m inside the {} crop ({crop})",
@@ -291,51 +324,107 @@ pub fn score_pairing(
     pred_scale: DepthScale,
     quiet: bool,
 ) -> (Vec<ProtocolResult>, Vec<Failure>) {
-    let mut failed: Vec<Failure> = pairing
-        .missing
-        .iter()
-        .map(|m| Failure {
+    score_sets(&[(None, pairing)], configs, gt_scale, pred_scale, quiet)
+}
+
+/// Several prediction sets against the same ground truth (`eval --pred A
+/// --pred B`): every ground truth is decoded once for all the sets. The
+/// results come set by set, each set's configs in order, labelled with the
+/// set's name; so do the failures.
+pub fn score_sets(
+    sets: &[(Option<&str>, &Pairing)],
+    configs: &[EvalConfig],
+    gt_scale: DepthScale,
+    pred_scale: DepthScale,
+    quiet: bool,
+) -> (Vec<ProtocolResult>, Vec<Failure>) {
+    let label = |set: usize| sets[set].0.map(str::to_string);
+    let mut failed: Vec<Failure> = Vec::new();
+    for (set, (_, pairing)) in sets.iter().enumerate() {
+        failed.extend(pairing.missing.iter().map(|m| Failure {
             id: m.id.clone(),
+            set: label(set),
             protocol: None,
             gt: Some(m.path.clone()),
             pred: None,
             reason: m.reason.clone(),
-        })
-        .collect();
-    let bar = crate::progress::bar(pairing.pairs.len(), "eval", quiet);
-    let load = |pair: &Pair| -> Result<(DepthMap, DepthMap), String> {
-        let gt = read_depth(&pair.gt, gt_scale).map_err(|e| e.to_string())?;
-        let pred = read_depth(&pair.pred, pred_scale).map_err(|e| e.to_string())?;
-        Ok((gt, pred))
-    };
-    let outcomes: Vec<(&Pair, Result<Vec<_>, String>)> = pairing
-        .pairs
+        }));
+    }
+    // The ground truths in the pairings' order, each with its prediction in
+    // every set.
+    let mut items: Vec<(&Pair, Vec<Option<&Pair>>)> = Vec::new();
+    let mut index: std::collections::HashMap<&str, usize> = Default::default();
+    for (set, (_, pairing)) in sets.iter().enumerate() {
+        for pair in &pairing.pairs {
+            let k = *index.entry(pair.id.as_str()).or_insert_with(|| {
+                items.push((pair, vec![None; sets.len()]));
+                items.len() - 1
+            });
+            items[k].1[set] = Some(pair);
+        }
+    }
+    let bar = crate::progress::bar(items.len(), "eval", quiet);
+    let read = |path: &std::path::Path, scale| read_depth(path, scale).map_err(|e| e.to_string());
+    type Scores = Result<Vec<Result<ImageScore, ScoreError>>, String>;
+    // Per item: the ground truth's own error, or one outcome per set.
+    let outcomes: Vec<Result<Vec<Option<Scores>>, String>> = items
         .par_iter()
-        .map(|pair| {
-            let scored =
-                load(pair).map(|(gt, pred)| configs.iter().map(|cfg| score(&gt, &pred, cfg)).collect());
+        .map(|(first, in_sets)| {
+            let scored = read(&first.gt, gt_scale).map(|gt| {
+                in_sets
+                    .iter()
+                    .map(|pair| {
+                        pair.map(|pair| {
+                            read(&pair.pred, pred_scale)
+                                .map(|pred| configs.iter().map(|cfg| score(&gt, &pred, cfg)).collect())
+                        })
+                    })
+                    .collect()
+            });
             bar.inc(1);
-            (pair, scored)
+            scored
         })
         .collect();
     bar.finish_and_clear();
 
-    let mut results: Vec<ProtocolResult> = configs.iter().map(|c| ProtocolResult::new(c.clone())).collect();
-    for (pair, outcome) in outcomes {
-        let fail = |protocol: Option<&str>, reason: String| Failure {
-            id: pair.id.clone(),
+    let mut results: Vec<ProtocolResult> = (0..sets.len())
+        .flat_map(|set| {
+            configs.iter().map(move |c| ProtocolResult {
+                set: label(set),
+                ..ProtocolResult::new(c.clone())
+            })
+        })
+        .collect();
+    for ((first, in_sets), outcome) in items.iter().zip(outcomes) {
+        let fail = |set: usize, protocol: Option<&str>, reason: String| Failure {
+            id: first.id.clone(),
+            set: label(set),
             protocol: protocol.map(str::to_string),
-            gt: Some(pair.gt.clone()),
-            pred: Some(pair.pred.clone()),
+            gt: Some(first.gt.clone()),
+            pred: in_sets[set].map(|p| p.pred.clone()),
             reason,
         };
-        match outcome {
-            Err(reason) => failed.push(fail(None, reason)),
-            Ok(scores) => {
-                for (result, s) in results.iter_mut().zip(scores) {
-                    match s {
-                        Ok(s) => result.images.push((pair.id.clone(), s)),
-                        Err(reason) => failed.push(fail(Some(result.config.protocol.name), reason)),
+        let per_set = match outcome {
+            Ok(per_set) => per_set,
+            Err(reason) => {
+                // An unreadable ground truth fails the image in every set that has it.
+                for set in (0..sets.len()).filter(|&s| in_sets[s].is_some()) {
+                    failed.push(fail(set, None, reason.clone()));
+                }
+                continue;
+            }
+        };
+        for (set, scores) in per_set.into_iter().enumerate() {
+            match scores {
+                None => {}
+                Some(Err(reason)) => failed.push(fail(set, None, reason)),
+                Some(Ok(scores)) => {
+                    let row = &mut results[set * configs.len()..(set + 1) * configs.len()];
+                    for (result, s) in row.iter_mut().zip(scores) {
+                        match s {
+                            Ok(s) => result.images.push((first.id.clone(), s)),
+                            Err(reason) => failed.push(fail(set, Some(result.config.protocol.name), reason)),
+                        }
                     }
                 }
             }

@@ -36,14 +36,25 @@ const COLUMNS: [(usize, &str, &str, bool); 8] = [
 /// The names of the CSV columns, in paper order.
 const CSV_NAMES: [&str; 8] = ["abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "d1", "d2", "d3"];
 
-/// One row per protocol result (label: the protocol), with its bootstrap
+/// One row per protocol result (label: the protocol, or the prediction set), with its bootstrap
 /// interval when there is one; results without a scored image are left out.
 pub fn rows_of(results: &[crate::report::ProtocolResult]) -> Vec<Row> {
+    // Rows are named by prediction set when there are several, by protocol
+    // otherwise, by both when there are several of each.
+    let several_protocols = results
+        .iter()
+        .any(|r| r.config.protocol.name != results[0].config.protocol.name);
     results
         .iter()
         .filter_map(|r| {
+            let protocol = r.config.protocol.name;
+            let label = match &r.set {
+                Some(set) if several_protocols => format!("{set} / {protocol}"),
+                Some(set) => set.clone(),
+                None => protocol.to_string(),
+            };
             r.mean().map(|m| Row {
-                label: r.config.protocol.name.to_string(),
+                label,
                 metrics: m,
                 ci: r.ci.as_ref().map(|b| b.bounds),
             })

@@ -16,6 +16,9 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug, Serialize)]
 pub struct Failure {
     pub id: String,
+    /// The prediction set (`eval --pred A --pred B`), when there are several.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub set: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub protocol: Option<String>,
     pub gt: Option<PathBuf>,
@@ -26,6 +29,8 @@ pub struct Failure {
 /// One protocol's scores over the dataset.
 #[derive(Clone, Debug)]
 pub struct ProtocolResult {
+    /// The prediction set's name, when `eval` scores several.
+    pub set: Option<String>,
     pub config: EvalConfig,
     /// (image id, score), sorted by id.
     pub images: Vec<(String, ImageScore)>,
@@ -45,6 +50,7 @@ pub struct Bootstrap {
 impl ProtocolResult {
     pub fn new(config: EvalConfig) -> Self {
         ProtocolResult {
+            set: None,
             config,
             images: Vec::new(),
             ci: None,
@@ -128,6 +134,9 @@ fn finite_or_null(v: f64) -> Value {
 /// The `--json` document: one protocol's object, or for several
 /// `{"protocol": "all", ..., "results": [...], "failed": [...]}`.
 pub fn json_document(results: &[ProtocolResult], failed: &[Failure]) -> Value {
+    if results.iter().any(|r| r.set.is_some()) {
+        return sets_document(results, failed);
+    }
     if let [only] = results {
         return only.to_json(failed);
     }
@@ -141,21 +150,59 @@ pub fn json_document(results: &[ProtocolResult], failed: &[Failure]) -> Value {
     })
 }
 
-/// Human table: one row per protocol, metrics to 4 decimals.
+/// Several prediction sets: `{"sets": [{"name": A, ...that set's document},
+/// ...]}`, each set's document as [`json_document`] gives it for one set.
+fn sets_document(results: &[ProtocolResult], failed: &[Failure]) -> Value {
+    let mut names: Vec<&str> = Vec::new();
+    for r in results {
+        let name = r.set.as_deref().unwrap_or("");
+        if !names.contains(&name) {
+            names.push(name);
+        }
+    }
+    let sets: Vec<Value> = names
+        .iter()
+        .map(|name| {
+            let of_set = |set: &Option<String>| set.as_deref().unwrap_or("") == *name;
+            let rs: Vec<ProtocolResult> = results
+                .iter()
+                .filter(|r| of_set(&r.set))
+                .map(|r| ProtocolResult {
+                    set: None,
+                    ..r.clone()
+                })
+                .collect();
+            let fs: Vec<Failure> = failed.iter().filter(|f| of_set(&f.set)).cloned().collect();
+            let mut doc = json_document(&rs, &fs);
+            if let Value::Object(map) = &mut doc {
+                map.insert("name".into(), json!(name));
+            }
+            doc
+        })
+        .collect();
+    json!({ "sets": sets })
+}
+
+/// Human table: one row per protocol (and prediction set), metrics to 4 decimals.
 pub fn table(results: &[ProtocolResult]) -> String {
+    let with_sets = results.iter().any(|r| r.set.is_some());
     let mut header = vec!["protocol", "scale", "crop", "cap_m", "images", "valid_px"];
+    if with_sets {
+        header.insert(0, "set");
+    }
     header.extend(METRIC_NAMES);
     let mut rows: Vec<Vec<String>> = vec![header.iter().map(|s| s.to_string()).collect()];
     for r in results {
         let c = &r.config;
-        let mut row = vec![
+        let mut row: Vec<String> = r.set.iter().cloned().collect();
+        row.extend([
             c.protocol.name.to_string(),
             c.protocol.scaling.name().to_string(),
             c.crop.name().to_string(),
             caps(c),
             r.images.len().to_string(),
             r.valid_pixels().to_string(),
-        ];
+        ]);
         match (r.mean(), &r.ci) {
             (Some(m), Some(b)) => row.extend(
                 m.values()
@@ -168,7 +215,7 @@ pub fn table(results: &[ProtocolResult]) -> String {
         }
         rows.push(row);
     }
-    align(&rows)
+    align(&rows, if with_sets { 4 } else { 3 })
 }
 
 /// The caps for the table: `1e-3-80`, plus the ground-truth range where it differs.
@@ -180,7 +227,8 @@ fn caps(c: &crate::protocol::EvalConfig) -> String {
     s
 }
 
-fn align(rows: &[Vec<String>]) -> String {
+/// Columns before `text_columns` are left-aligned, the numbers right-aligned.
+fn align(rows: &[Vec<String>], text_columns: usize) -> String {
     let ncol = rows[0].len();
     let width: Vec<usize> = (0..ncol)
         .map(|i| rows.iter().map(|r| r[i].len()).max().unwrap_or(0))
@@ -191,7 +239,7 @@ fn align(rows: &[Vec<String>]) -> String {
             .iter()
             .enumerate()
             .map(|(i, cell)| {
-                if i < 3 {
+                if i < text_columns {
                     format!("{cell:<w$}", w = width[i])
                 } else {
                     format!("{cell:>w$}", w = width[i])
@@ -215,16 +263,21 @@ pub fn write_per_image_csv(path: &Path, results: &[ProtocolResult]) -> Result<()
 fn per_image_rows(out: &mut dyn Write, results: &[ProtocolResult]) -> std::io::Result<()> {
     {
         let mut w = csv::Writer::from_writer(out);
+        let with_sets = results.iter().any(|r| r.set.is_some());
         let mut header = vec!["id", "protocol", "valid_pixels"];
+        if with_sets {
+            header.insert(0, "set");
+        }
         header.extend(METRIC_NAMES);
         w.write_record(&header)?;
         for r in results {
             for (id, s) in &r.images {
-                let mut rec = vec![
+                let mut rec: Vec<String> = r.set.iter().cloned().collect();
+                rec.extend([
                     id.clone(),
                     r.config.protocol.name.to_string(),
                     s.valid_pixels.to_string(),
-                ];
+                ]);
                 rec.extend(s.metrics.values().iter().map(|v| v.to_string()));
                 w.write_record(&rec)?;
             }
@@ -236,6 +289,8 @@ fn per_image_rows(out: &mut dyn Write, results: &[ProtocolResult]) -> std::io::R
 /// Per-scene means (scene = first path component of the id), per protocol.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneRow {
+    /// The prediction set, when `eval` scores several.
+    pub set: Option<String>,
     pub protocol: String,
     pub scene: String,
     pub images: usize,
@@ -253,6 +308,7 @@ pub fn scene_summary(results: &[ProtocolResult]) -> Vec<SceneRow> {
         }
         for (scene, scores) in groups {
             rows.push(SceneRow {
+                set: r.set.clone(),
                 protocol: r.config.protocol.name.to_string(),
                 scene: if scene.is_empty() {
                     "(root)".into()
@@ -278,16 +334,21 @@ pub fn write_summary(path: &Path, results: &[ProtocolResult]) -> Result<()> {
     match ext.as_deref() {
         Some("csv") => write_atomically(path, |out| {
             let mut w = csv::Writer::from_writer(out);
+            let with_sets = rows.iter().any(|r| r.set.is_some());
             let mut header = vec!["protocol", "scene", "images", "valid_pixels"];
+            if with_sets {
+                header.insert(0, "set");
+            }
             header.extend(METRIC_NAMES);
             w.write_record(&header)?;
             for r in &rows {
-                let mut rec = vec![
+                let mut rec: Vec<String> = r.set.iter().cloned().collect();
+                rec.extend([
                     r.protocol.clone(),
                     r.scene.clone(),
                     r.images.to_string(),
                     r.valid_pixels.to_string(),
-                ];
+                ]);
                 rec.extend(r.metrics.values().iter().map(|v| v.to_string()));
                 w.write_record(&rec)?;
             }
@@ -321,6 +382,10 @@ fn write_parquet(path: &Path, rows: &[SceneRow]) -> Result<()> {
             rows.iter().map(|r| r.valid_pixels as u64).collect::<Vec<_>>(),
         ),
     ];
+    if rows.iter().any(|r| r.set.is_some()) {
+        let sets: Vec<&str> = rows.iter().map(|r| r.set.as_deref().unwrap_or("")).collect();
+        columns.insert(0, Column::new("set".into(), sets));
+    }
     for (i, name) in METRIC_NAMES.iter().enumerate() {
         let v: Vec<f64> = rows.iter().map(|r| r.metrics.values()[i]).collect();
         columns.push(Column::new((*name).into(), v));

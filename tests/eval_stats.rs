@@ -283,6 +283,97 @@ fn formats_print_the_paper_columns() {
     assert!(csv.starts_with("name,"), "{csv}");
 }
 
+#[test]
+fn several_prediction_sets_give_one_row_each() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = errors(6);
+    let doubled: Vec<f32> = e.iter().map(|x| 2.0 * x).collect();
+    dataset(dir.path(), &[("a", e), ("b", doubled)]);
+    let (gt, a, b) = (dir.path().join("gt"), dir.path().join("a"), dir.path().join("b"));
+    let two = |extra: &[&str], code: i32| -> std::process::Output {
+        let mut args = vec![
+            "eval",
+            "--quiet",
+            "--gt",
+            p(&gt),
+            "--pred",
+            p(&a),
+            "--pred",
+            p(&b),
+        ];
+        args.extend(FLAGS);
+        args.extend(extra);
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(code), "{}", stderr(&o));
+        o
+    };
+    // Each set's figures are exactly what a run on that set alone gives.
+    let o = two(&["--name", "A", "--name", "B", "--json", "-"], 0);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let sets = j["sets"].as_array().unwrap();
+    assert_eq!(sets.len(), 2);
+    for (set, dir_name, name) in [(&sets[0], "a", "A"), (&sets[1], "b", "B")] {
+        let alone = eval(dir.path(), dir_name, &[]);
+        assert_eq!(set["name"], name);
+        assert_eq!(set["images"], 6);
+        assert_eq!(set["metrics"], alone["metrics"], "set {name}");
+    }
+    let (ra, rb) = (
+        sets[0]["metrics"]["abs_rel"].as_f64().unwrap(),
+        sets[1]["metrics"]["abs_rel"].as_f64().unwrap(),
+    );
+    assert!((rb / ra - 2.0).abs() < 1e-5, "{ra} {rb}");
+    // Paper tables: one row per set, named by the path's last component.
+    let csv = stdout(&two(&["--format", "csv"], 0));
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 3, "{csv}");
+    assert!(rows[1].starts_with("a,") && rows[2].starts_with("b,"), "{csv}");
+    let tex = stdout(&two(
+        &["--format", "latex", "--name", "Ours", "--name", "Theirs"],
+        0,
+    ));
+    let ours = tex.lines().find(|l| l.starts_with("Ours")).unwrap();
+    assert!(ours.contains("\\textbf"), "the better set is bold: {tex}");
+    // Per-image rows carry the set.
+    let per = stdout(&two(&["--per-image", "-"], 0));
+    assert!(per.starts_with("set,id,protocol,valid_pixels,abs_rel"), "{per}");
+    assert_eq!(per.lines().filter(|l| l.starts_with("a,")).count(), 6);
+    assert_eq!(per.lines().filter(|l| l.starts_with("b,")).count(), 6);
+    // A prediction missing from one set fails there only; a broken ground
+    // truth fails the image in both sets.
+    std::fs::remove_file(dir.path().join("b/office/00003.npy")).unwrap();
+    std::fs::write(dir.path().join("gt/kitchen/00000.png"), b"broken").unwrap();
+    let o = two(&["--json", "-"], 1);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let sets = j["sets"].as_array().unwrap();
+    assert_eq!(
+        (sets[0]["images"].as_u64(), sets[1]["images"].as_u64()),
+        (Some(5), Some(4))
+    );
+    let failed_ids = |k: usize| -> Vec<String> {
+        let mut v: Vec<String> = sets[k]["failed"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["id"].as_str().unwrap().to_string())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(failed_ids(0), ["kitchen/00000"]);
+    assert_eq!(failed_ids(1), ["kitchen/00000", "office/00003"]);
+    // Usage errors: a --name count that does not match, a report of two sets.
+    two(&["--name", "A"], 2);
+    let page = dir.path().join("r.html");
+    let o = two(&["--report", p(&page)], 2);
+    assert!(
+        stderr(&o).contains("--report shows one prediction set"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!page.exists());
+}
+
 /// True if the PNG has real content: not a single colour.
 fn non_blank(png: &Path) -> bool {
     let img = image::open(png).unwrap().to_rgb8();

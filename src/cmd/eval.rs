@@ -4,7 +4,7 @@ use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use p3d_tools::crop::Crop;
-use p3d_tools::eval::score_pairing;
+use p3d_tools::eval::score_sets;
 use p3d_tools::html_report::{render_html, ReportInput};
 use p3d_tools::io::{write_atomically, DepthScale};
 use p3d_tools::pairs::{pair_directories, pair_from_list, Pair, Pairing};
@@ -56,9 +56,18 @@ pub struct EvalArgs {
     /// Ground truth: a depth file or a directory tree (e.g. nyu/test).
     #[arg(long, value_name = "PATH")]
     gt: Option<PathBuf>,
-    /// Predictions: a depth file or a directory tree (e.g. out/nyu).
+    /// Predictions: a depth file or a directory tree (e.g. out/nyu). Give it
+    /// several times to score several models against the same ground truth
+    /// (each ground truth decoded once), one row per set, e.g.
+    /// --pred out/p3depth --pred out/bts --format latex.
     #[arg(long, value_name = "PATH")]
-    pred: Option<PathBuf>,
+    pred: Vec<PathBuf>,
+    /// The name of each --pred set, in order (default: the last component of
+    /// its path), e.g. --name P3Depth --name BTS. With names (or several
+    /// --pred) tables label rows by set, CSVs gain a `set` column and the JSON
+    /// is {"sets": [{"name", ...one set's document}, ...]}.
+    #[arg(long, value_name = "NAME")]
+    name: Vec<String>,
     /// A CSV with columns id,gt,pred (paths relative to the CSV), or a BTS split
     /// file (`rgb depth focal`, relative to --gt and --pred), `-` for standard
     /// input, e.g. splits/nyudepthv2_test_files_with_gt.txt.
@@ -116,18 +125,35 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     let configs = args.protocol.configs(true, args.quiet)?;
     let (gt_scale, pred_scale) = args.protocol.scales();
 
-    let pairing = pairing(&args)?;
-    for extra in &pairing.extra {
-        eprintln!("warning: {}: {}", extra.path.display(), extra.reason);
+    let names = set_names(&args.pred, &args.name)?;
+    if names.len() > 1 && args.report.is_some() {
+        bail!("--report shows one prediction set; give one --pred (or use `p3d-tools compare` for two sets)");
     }
-    if pairing.pairs.is_empty() {
-        for m in &pairing.missing {
+    let mut pairings = Vec::new();
+    for (k, name) in names.iter().enumerate() {
+        let pairing = pairing_of(
+            args.pairs.as_deref(),
+            args.gt.as_deref(),
+            args.pred.get(k).map(|p| p.as_path()),
+        );
+        let pairing = match (name, args.pred.len()) {
+            (Some(name), 2..) => pairing.with_context(|| format!("prediction set {name}"))?,
+            _ => pairing?,
+        };
+        for extra in &pairing.extra {
+            eprintln!("warning: {}: {}", extra.path.display(), extra.reason);
+        }
+        pairings.push(pairing);
+    }
+    if pairings.iter().all(|p| p.pairs.is_empty()) {
+        for m in pairings.iter().flat_map(|p| &p.missing) {
             eprintln!("error: {}: {}", m.id, m.reason);
         }
         bail!("nothing to evaluate: no (ground truth, prediction) pairs were found");
     }
     p3d_tools::batch::set_threads(args.jobs);
-    let (mut results, failed) = score_pairing(&pairing, &configs, gt_scale, pred_scale, args.quiet);
+    let sets: Vec<(Option<&str>, &Pairing)> = names.iter().map(|n| n.as_deref()).zip(&pairings).collect();
+    let (mut results, failed) = score_sets(&sets, &configs, gt_scale, pred_scale, args.quiet);
     if let Some(n) = args.bootstrap {
         for r in results.iter_mut() {
             r.bootstrap(n as usize, args.ci, args.seed);
@@ -139,7 +165,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     if let Some(path) = &args.report {
         let input = ReportInput {
             results: &results,
-            pairs: &pairing.pairs,
+            pairs: &pairings[0].pairs,
             rgb_dir: args.rgb.as_deref(),
             gt_scale,
             pred_scale,
@@ -326,8 +352,48 @@ fn scale_of(explicit: Option<f32>, png: f32) -> DepthScale {
     }
 }
 
-fn pairing(args: &EvalArgs) -> Result<Pairing> {
-    pairing_of(args.pairs.as_deref(), args.gt.as_deref(), args.pred.as_deref())
+/// The name of each prediction set: None for a single set (the output keeps
+/// its one-set form), else --name or the last component of the path, made
+/// unique with the whole path where two coincide.
+fn set_names(preds: &[PathBuf], names: &[String]) -> Result<Vec<Option<String>>> {
+    if preds.len() <= 1 {
+        if names.len() > 1 {
+            bail!("{} --name values for {} --pred", names.len(), preds.len());
+        }
+        return Ok(vec![names.first().cloned()]);
+    }
+    if !names.is_empty() && names.len() != preds.len() {
+        bail!(
+            "give one --name per --pred ({} --pred, {} --name), or none",
+            preds.len(),
+            names.len()
+        );
+    }
+    if !names.is_empty() {
+        let mut seen = std::collections::HashSet::new();
+        if let Some(dup) = names.iter().find(|n| !seen.insert(n.as_str())) {
+            bail!("--name {dup} is given twice; each prediction set needs its own name");
+        }
+        return Ok(names.iter().cloned().map(Some).collect());
+    }
+    let short = |p: &PathBuf| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| p.display().to_string())
+    };
+    let shorts: Vec<String> = preds.iter().map(short).collect();
+    Ok(preds
+        .iter()
+        .zip(&shorts)
+        .map(|(p, s)| {
+            let unique = shorts.iter().filter(|t| *t == s).count() == 1;
+            Some(if unique {
+                s.clone()
+            } else {
+                p.display().to_string()
+            })
+        })
+        .collect())
 }
 
 /// The (ground truth, prediction) pairs of a list file, two directories or two files.
