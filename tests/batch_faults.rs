@@ -314,3 +314,129 @@ fn a_batch_killed_midway_leaves_only_whole_outputs_and_a_rerun_completes() {
         );
     }
 }
+
+#[test]
+fn eval_and_pointcloud_check_their_output_files_before_any_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gt = fixtures().join("eval/nyu/gt/sync_depth_00000.png");
+    let pred_dir = tmp.path().join("pred");
+    std::fs::create_dir_all(&pred_dir).unwrap();
+    let pred = pred_dir.join("rgb_00000.png");
+    std::fs::copy(fixtures().join("eval/nyu/pred/rgb_00000.png"), &pred).unwrap();
+    let before = snapshot(&pred);
+    let a_dir = tmp.path().join("a_dir");
+    std::fs::create_dir_all(&a_dir).unwrap();
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--quiet",
+            "--dataset",
+            "nyu",
+            "--gt",
+            p(&gt),
+            "--pred",
+            p(&pred),
+        ];
+        args.extend(extra);
+        let out = run(&args);
+        (out.status.code(), stderr(&out))
+    };
+    // The output is the prediction itself: refused, the prediction untouched.
+    for flag in ["--json", "--per-image", "--summary", "--report"] {
+        let (code, err) = eval(&[flag, p(&pred)]);
+        assert_eq!(code, Some(2), "{flag}: {err}");
+        assert!(
+            err.contains(flag) && err.contains("is the input"),
+            "{flag}: {err}"
+        );
+    }
+    assert_eq!(snapshot(&pred), before);
+    // An output that is a directory.
+    let (code, err) = eval(&["--json", p(&a_dir)]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("is a directory"), "{err}");
+    // Two flags naming one file.
+    let same = tmp.path().join("x.csv");
+    let (code, err) = eval(&["--per-image", p(&same), "--summary", p(&same)]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--per-image and --summary both name"), "{err}");
+    assert!(!same.exists());
+    // A single-frame point cloud onto its own depth file.
+    let depth = tmp.path().join("d.png");
+    std::fs::copy(&gt, &depth).unwrap();
+    let rgb = fixtures().join("inpaint/nyu/rgb_00000.png");
+    let d_before = snapshot(&depth);
+    let out = run(&[
+        "pointcloud",
+        "--rgb",
+        p(&rgb),
+        "--depth",
+        p(&depth),
+        "--intrinsics",
+        "518.86,519.47,325.58,253.74",
+        "--out",
+        p(&depth),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("is the input"), "{}", stderr(&out));
+    assert_eq!(snapshot(&depth), d_before);
+    let out = run(&[
+        "pointcloud",
+        "--rgb",
+        p(&rgb),
+        "--depth",
+        p(&depth),
+        "--intrinsics",
+        "518.86,519.47,325.58,253.74",
+        "--out",
+        p(&a_dir),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("is a directory"), "{}", stderr(&out));
+}
+
+#[test]
+fn two_processes_writing_one_tree_leave_every_output_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (input, output, reference) = (
+        tmp.path().join("in"),
+        tmp.path().join("out"),
+        tmp.path().join("ref"),
+    );
+    std::fs::create_dir_all(&input).unwrap();
+    // Large enough that the two runs overlap (each takes ~0.2 s).
+    for k in 0..40 {
+        noisy_png(&input.join(format!("{k:02}.png")), 320, 240, k);
+    }
+    let resize = |out: &Path| -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_p3d-tools"));
+        c.args([
+            "resize",
+            "--quiet",
+            "--overwrite",
+            "-j",
+            "1",
+            "--to",
+            "48x36",
+            p(&input),
+            p(out),
+        ]);
+        c
+    };
+    assert!(resize(&reference).status().unwrap().success());
+    // Two writers of the same tree at once, several times over.
+    for _ in 0..3 {
+        let mut a = resize(&output).spawn().unwrap();
+        let mut b = resize(&output).spawn().unwrap();
+        assert!(a.wait().unwrap().success() && b.wait().unwrap().success());
+        for k in 0..40 {
+            let name = format!("{k:02}.png");
+            let (ours, theirs) = (
+                std::fs::read(output.join(&name)).unwrap(),
+                std::fs::read(reference.join(&name)).unwrap(),
+            );
+            assert!(ours == theirs, "{name} differs from a single writer's output");
+        }
+        assert!(leftovers(&output).is_empty(), "{:?}", leftovers(&output));
+    }
+}

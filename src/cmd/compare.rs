@@ -104,6 +104,22 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         n => bail!("give no --name or two (one per --pred), got {n}"),
     };
     let configs = args.protocol.configs(false, args.quiet)?;
+    let json_file = args
+        .json
+        .as_deref()
+        .filter(|j| *j != "-")
+        .map(std::path::Path::new);
+    let inputs: Vec<&std::path::Path> = args
+        .pairs
+        .iter()
+        .chain(&args.gt)
+        .chain(&args.pred)
+        .map(|p| p.as_path())
+        .collect();
+    crate::cmd::eval::check_outputs(
+        &json_file.map(|p| ("--json", p)).into_iter().collect::<Vec<_>>(),
+        &inputs,
+    )?;
     let (gt_scale, pred_scale) = args.protocol.scales();
     p3d_tools::batch::set_threads(args.jobs);
 

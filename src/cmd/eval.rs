@@ -124,6 +124,29 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     }
     let configs = args.protocol.configs(true, args.quiet)?;
     let (gt_scale, pred_scale) = args.protocol.scales();
+    let outputs: Vec<(&str, &Path)> = [
+        (
+            "--json",
+            args.json.as_deref().filter(|j| *j != "-").map(Path::new),
+        ),
+        (
+            "--per-image",
+            args.per_image.as_deref().filter(|p| !p3d_tools::io::is_stdio(p)),
+        ),
+        ("--summary", args.summary.as_deref()),
+        ("--report", args.report.as_deref()),
+    ]
+    .into_iter()
+    .filter_map(|(flag, path)| path.map(|p| (flag, p)))
+    .collect();
+    let inputs: Vec<&Path> = args
+        .pairs
+        .iter()
+        .chain(&args.gt)
+        .chain(&args.pred)
+        .map(PathBuf::as_path)
+        .collect();
+    check_outputs(&outputs, &inputs)?;
 
     let names = set_names(&args.pred, &args.name)?;
     if names.len() > 1 && args.report.is_some() {
@@ -198,6 +221,24 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
         );
         Ok(Outcome::SomeFailed)
     }
+}
+
+/// Before any work: every output file can be written (not a directory, not an
+/// input, its folder writable), and no two flags name the same file.
+pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[&Path]) -> Result<()> {
+    for (i, (flag, path)) in outputs.iter().enumerate() {
+        if let Some((other, _)) = outputs[..i].iter().find(|(_, p)| p == path) {
+            bail!(
+                "{other} and {flag} both name {}; give each output its own file",
+                path.display()
+            );
+        }
+        let mut checks: Vec<(Option<&Path>, &Path)> =
+            inputs.iter().map(|input| (Some(*input), *path)).collect();
+        checks.push((None, *path));
+        p3d_tools::batch::check_outputs(checks).with_context(|| format!("{flag} {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// Says on stderr where a protocol resized predictions or met a crop on a

@@ -103,6 +103,10 @@ pub fn run(args: PointcloudArgs) -> Result<Outcome> {
             depth_scale: args.depth_scale.unwrap_or(1000.0),
             max_depth: args.max_depth,
         };
+        batch::check_outputs([
+            (Some(rgb.as_path()), args.out.as_path()),
+            (Some(depth.as_path()), args.out.as_path()),
+        ])?;
         let n = convert(&frame, stride, &args.out).map_err(anyhow::Error::msg)?;
         println!("{}: {n} points", args.out.display());
         return Ok(Outcome::Success);
@@ -125,6 +129,11 @@ pub fn run(args: PointcloudArgs) -> Result<Outcome> {
         let Some(row) = rows.iter().find(|r| &r.id == id) else {
             bail!("{}: no row with id {id:?}", manifest.display());
         };
+        batch::check_outputs([
+            (Some(manifest.as_path()), args.out.as_path()),
+            (Some(row.rgb.as_path()), args.out.as_path()),
+            (Some(row.depth.as_path()), args.out.as_path()),
+        ])?;
         let n =
             convert(&frame_of(row, flag_scale, flag_max), stride, &args.out).map_err(anyhow::Error::msg)?;
         println!("{}: {n} points", args.out.display());
