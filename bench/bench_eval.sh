@@ -34,13 +34,19 @@ echo "machine: $(nproc) cores, $(lscpu | sed -n 's/^Model name: *//p')"
 cat "$OUT"/gt/* "$OUT"/pred/* > /dev/null
 run_numpy="env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE $VENV/bin/python bench/eval_bts_numpy.py $OUT/gt $OUT/pred"
 run_rust="$BIN eval --quiet --dataset nyu --protocol bts --gt $OUT/gt --pred $OUT/pred"
-run_decode="$BIN eval --quiet --dataset nyu --protocol bts -j 1 --gt $OUT/gt --pred $OUT/pred"
+run_one="$BIN eval --quiet --dataset nyu --protocol bts -j 1 --gt $OUT/gt --pred $OUT/pred"
+run_boot="$BIN eval --quiet --dataset nyu --protocol bts --bootstrap 1000 --gt $OUT/gt --pred $OUT/pred"
 if command -v hyperfine > /dev/null; then
   hyperfine --warmup 1 --runs "${RUNS:-5}" -N --export-markdown bench/out/eval.md \
-    -n numpy-bts "$run_numpy" -n p3d-tools "$run_rust" -n "p3d-tools -j1" "$run_decode"
+    -n numpy-bts "$run_numpy" -n p3d-tools "$run_rust" -n "p3d-tools -j1" "$run_one" \
+    -n "p3d-tools --bootstrap 1000" "$run_boot"
   cat bench/out/eval.md
 else
-  for cmd in "$run_numpy" "$run_rust" "$run_decode"; do
+  for cmd in "$run_numpy" "$run_rust" "$run_one" "$run_boot"; do
     /usr/bin/time -f "%e s  $cmd" $cmd > /dev/null
   done
 fi
+# The decode floor (every pair decoded in parallel, nothing scored) and the
+# scoring cost per pair, best of 3.
+cargo build --release --example eval_floor 2> /dev/null
+for _ in 1 2 3; do "$TARGET/release/examples/eval_floor" "$OUT/gt" "$OUT/pred"; done

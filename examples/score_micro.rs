@@ -6,6 +6,9 @@ use p3d_tools::metrics::Metrics;
 use p3d_tools::protocol::{protocol, Dataset, EvalConfig, Overrides};
 use std::time::Instant;
 
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn best(n: usize, mut f: impl FnMut() -> f64) -> (f64, f64) {
     let mut b = f64::MAX;
     let mut x = 0.0;
