@@ -10,16 +10,37 @@ PREFIX ?= /usr/local
 
 .PHONY: deps build test demo bench bench-infer lint fmt clean install fuzz
 
-# System packages the build needs (Debian). Safe to rerun. libhdf5-dev (serial
-# HDF5, for `nyu extract`) is found by hdf5-metno-sys through pkg-config `hdf5`
-# (hdf5-serial.pc) or its built-in /usr/include/hdf5/serial path: no HDF5_DIR needed.
-# libturbojpeg0-dev (libjpeg-turbo's TurboJPEG, for `nyu extract`'s JPEGs as OpenCV
-# writes them) is found by turbojpeg-sys through pkg-config `libturbojpeg`.
+# System packages the build needs (Debian). Safe to rerun.
+# HDF5 (for `nyu extract`) is no system package: hdf5-metno's `static` feature
+# builds the HDF5 C library that the hdf5-metno-src crate ships (2.x) with cmake,
+# which must be 3.26 or newer (bookworm's is 3.25, so there it comes from
+# bookworm-backports, on the mirror the machine's own Debian sources name). Its
+# deflate filter links the system zlib (zlib1g-dev), found by libz-sys through
+# pkg-config `zlib` (.cargo/config.toml sets LIBZ_SYS_STATIC=0, so libz-sys does
+# not compile a copy of its own). libturbojpeg0-dev (libjpeg-turbo's TurboJPEG, for
+# `nyu extract`'s JPEGs as OpenCV writes them) is found by turbojpeg-sys through
+# pkg-config `libturbojpeg`.
 deps:
 	@if ! command -v cc > /dev/null || ! command -v pkg-config > /dev/null \
-	    || ! { pkg-config --exists hdf5 || test -e /usr/include/hdf5/serial/hdf5.h; } \
-	    || ! pkg-config --exists libturbojpeg; then \
-	  apt-get update -qq && apt-get install -y -qq build-essential pkg-config libhdf5-dev libturbojpeg0-dev; \
+	    || ! pkg-config --exists zlib || ! pkg-config --exists libturbojpeg; then \
+	  apt-get update -qq && apt-get install -y -qq build-essential pkg-config zlib1g-dev libturbojpeg0-dev; \
+	fi
+	@v=$$(cmake --version 2> /dev/null | sed -n '1s/^cmake version //p'); \
+	if [ -z "$$v" ] || ! dpkg --compare-versions "$$v" ge 3.26; then \
+	  . /etc/os-release; \
+	  if [ "$$VERSION_CODENAME" = bookworm ]; then \
+	    d=/etc/apt/sources.list.d; \
+	    if [ -e $$d/debian.sources ]; then \
+	      test -e $$d/bookworm-backports.sources || awk -v RS= 'NR == 1 { print; exit }' $$d/debian.sources \
+	        | sed 's/^Suites:.*/Suites: bookworm-backports/' > $$d/bookworm-backports.sources; \
+	    else \
+	      test -e $$d/bookworm-backports.list || sed -n 's/^\(deb .* \)bookworm main.*/\1bookworm-backports main/p' \
+	        /etc/apt/sources.list | head -n 1 > $$d/bookworm-backports.list; \
+	    fi; \
+	    apt-get update -qq && apt-get install -y -qq -t bookworm-backports cmake; \
+	  else \
+	    apt-get update -qq && apt-get install -y -qq cmake; \
+	  fi; \
 	fi
 	@# Headless Chromium renders `eval --report` pages in the report test.
 	@command -v chromium > /dev/null || { apt-get update -qq && apt-get install -y -qq chromium; }
