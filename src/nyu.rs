@@ -282,6 +282,15 @@ impl Rgb {
     }
 }
 
+/// The version of the HDF5 C library this program runs, as the library itself
+/// reports it (`H5get_libversion`). It is the copy hdf5-metno-src builds from
+/// its bundled sources and links statically (hdf5-metno's `static` feature),
+/// not a system libhdf5: 1.10.8's crashes on damaged files are why
+/// (RELIABILITY.md, `nyu_mat`). `p3d-tools --version` prints it.
+pub fn hdf5_version() -> (u8, u8, u8) {
+    hdf5::library_version()
+}
+
 /// An open `nyu_depth_v2_labeled.mat` (or any HDF5 file with the same layout).
 pub struct LabeledSet {
     path: PathBuf,

@@ -297,6 +297,23 @@ fn pngs(dir: &Path) -> Vec<String> {
     v
 }
 
+/// The binary reads with the HDF5 library built from hdf5-metno-src (2.x), not a
+/// system libhdf5: 1.10.8 segfaulted on 153 damaged files that 2.x refuses
+/// (RELIABILITY.md, `nyu_mat`). `--version` asks the linked library itself.
+#[test]
+fn the_linked_hdf5_is_the_bundled_2x() {
+    let o = run(&["--version"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = common::stdout(&o);
+    let version = out
+        .lines()
+        .find_map(|l| l.strip_prefix("HDF5 "))
+        .unwrap_or_else(|| panic!("no HDF5 line in --version: {out}"));
+    let major: u32 = version.split('.').next().unwrap().parse().unwrap();
+    assert!(major >= 2, "HDF5 {version} is linked, not the bundled 2.x");
+    assert!(version.contains("linked statically"), "{version}");
+}
+
 #[test]
 fn rounding_cases_are_what_the_test_claims() {
     // 1.2344999 -> 1234, 1.2345001 -> 1235, 70 m and 65.5354 m clamp to 65535,

@@ -1,6 +1,6 @@
 //! The `p3d-tools` binary: parse the command line, dispatch to `cmd/`, map the
 //! outcome to an exit status (0 ok, 1 some items failed, 2 error).
-use clap::{CommandFactory, Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
 
 #[path = "../cmd/mod.rs"]
@@ -63,7 +63,17 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // `--version` also names the HDF5 library `nyu extract` reads with, asked of
+    // the library itself; only then, so that no other command starts HDF5 here.
+    let mut command = Cli::command();
+    if std::env::args_os().skip(1).any(|a| a == "--version") {
+        let (major, minor, release) = p3d_tools::nyu::hdf5_version();
+        command = command.long_version(format!(
+            "{}\nHDF5 {major}.{minor}.{release} (built from hdf5-metno-src, linked statically)",
+            env!("CARGO_PKG_VERSION")
+        ));
+    }
+    let cli = Cli::from_arg_matches(&command.get_matches()).unwrap_or_else(|e| e.exit());
     let outcome = match cli.command {
         Command::Eval(args) => cmd::eval::run(args),
         Command::Compare(args) => cmd::compare::run(args),
