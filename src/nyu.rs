@@ -338,6 +338,133 @@ fn check_chunks(path: &Path, ds: &hdf5::Dataset, name: &str, file_len: u64) -> R
     Ok(())
 }
 
+/// HDF5 2.x reads a local heap's free list by following each free block's
+/// `next` offset to the end marker, with no guard against a loop: a free block
+/// that leads back to one already listed (two fuzzed inputs: offset 48 -> 48 in
+/// the root group's heap) makes `H5HL__fl_deserialize` allocate a list node per
+/// turn until memory runs out (7-15 s to the fuzzer's 4 GiB; the whole machine's
+/// memory without a limit). Every lookup by name (`images`, `depths`, ...) reads
+/// the root group's heap, so its free list is walked here first, by the format's
+/// rules, and a loop is an error. What this does not know (superblock v2/v3,
+/// object header v2, a symbol-table message in a continuation block, a group
+/// without a local heap) and any damage the library itself stops at is left to
+/// the library.
+fn check_root_heap(path: &Path, len: u64) -> Result<()> {
+    let Ok(mut file) = std::fs::File::open(path) else {
+        return Ok(()); // the library reports it
+    };
+    match root_heap_loop(&mut file, len) {
+        Ok(Some((heap, block))) => Err(Error::format(
+            path,
+            format!(
+                "the root group's local heap (address {heap}) has a free list that loops back to \
+                 offset {block} (damaged file?)"
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// The first free-list offset that the root group's local heap lists twice, with
+/// the heap's address; `None` where the list ends, or where the library's own
+/// checks end the walk with an error.
+fn root_heap_loop(file: &mut std::fs::File, len: u64) -> std::io::Result<Option<(u64, u64)>> {
+    use std::io::{Read, Seek, SeekFrom};
+    fn read_at(file: &mut std::fs::File, at: u64, buf: &mut [u8]) -> std::io::Result<()> {
+        file.seek(SeekFrom::Start(at))?;
+        file.read_exact(buf)
+    }
+    fn le(b: &[u8]) -> u64 {
+        b.iter().rev().fold(0, |a, &x| (a << 8) | x as u64)
+    }
+    // The superblock is at 0 or at 512 * 2^k (after a user block; MATLAB's is
+    // 512), and every address is relative to where it is.
+    let mut base = 0u64;
+    let mut sig = [0u8; 8];
+    loop {
+        if base.saturating_add(8) > len {
+            return Ok(None);
+        }
+        read_at(file, base, &mut sig)?;
+        if &sig == b"\x89HDF\r\n\x1a\n" {
+            break;
+        }
+        base = if base == 0 { 512 } else { base * 2 };
+    }
+    let mut sb = [0u8; 104];
+    read_at(file, base, &mut sb)?;
+    let (version, o, l) = (sb[8], sb[13] as usize, sb[14] as usize);
+    if version > 1 || !matches!(o, 2 | 4 | 8) || !matches!(l, 2 | 4 | 8) {
+        return Ok(None);
+    }
+    // Base, free-space, end-of-file and driver addresses, then the root group's
+    // symbol-table entry: link name offset, object header address, cache type,
+    // reserved, and a scratch pad that caches the B-tree and heap addresses.
+    let entry = 24 + if version == 1 { 4 } else { 0 } + 4 * o;
+    let header = le(&sb[entry + o..entry + 2 * o]);
+    let cache_type = le(&sb[entry + 2 * o..entry + 2 * o + 4]);
+    let mut heaps = Vec::new();
+    if cache_type == 1 {
+        heaps.push(le(&sb[entry + 2 * o + 8 + o..entry + 2 * o + 8 + 2 * o]));
+    }
+    // The root object header (version 1): its symbol-table message (type 0x11:
+    // B-tree address, heap address) is the one the library reads.
+    let mut prefix = [0u8; 16];
+    if let Some(at) = base.checked_add(header) {
+        if read_at(file, at, &mut prefix).is_ok() && prefix[0] == 1 {
+            let size = (le(&prefix[8..12]) as usize).min(1 << 16);
+            let mut msgs = vec![0u8; size];
+            if read_at(file, at + 16, &mut msgs).is_ok() {
+                let mut p = 0;
+                while p + 8 <= size {
+                    let (kind, n) = (le(&msgs[p..p + 2]), le(&msgs[p + 2..p + 4]) as usize);
+                    if kind == 0x11 && p + 8 + 2 * o <= size {
+                        heaps.push(le(&msgs[p + 8 + o..p + 8 + 2 * o]));
+                    }
+                    p += 8 + n;
+                }
+            }
+        }
+    }
+    heaps.dedup();
+    for heap in heaps {
+        // "HEAP", version 0, 3 reserved, data size, free-list head, data address.
+        let mut h = vec![0u8; 8 + 2 * l + o];
+        let Some(at) = base.checked_add(heap) else {
+            continue;
+        };
+        if read_at(file, at, &mut h).is_err() || &h[..5] != b"HEAP\0" {
+            continue;
+        }
+        let (size, mut free) = (le(&h[8..8 + l]), le(&h[8 + l..8 + 2 * l]));
+        let Some(data) = base.checked_add(le(&h[8 + 2 * l..])) else {
+            continue;
+        };
+        let mut listed = std::collections::HashSet::new();
+        let mut block = vec![0u8; 2 * l];
+        // 1 ends the list. Each block starts with the next block's offset and its
+        // own size; the library refuses a block beyond the data, a next offset of
+        // 0 and a size beyond the data, so only a loop goes on for ever.
+        while free != 1 {
+            if free.checked_add(2 * l as u64).is_none_or(|end| end > size) {
+                break;
+            }
+            if !listed.insert(free) {
+                return Ok(Some((heap, free)));
+            }
+            if read_at(file, data.saturating_add(free), &mut block).is_err() {
+                break;
+            }
+            let (next, n) = (le(&block[..l]), le(&block[l..]));
+            if next == 0 || free.checked_add(n).is_none_or(|end| end > size) {
+                break;
+            }
+            free = next;
+        }
+    }
+    Ok(None)
+}
+
 /// The largest frame [`LabeledSet::open`] accepts (NYU's are 640 x 480).
 pub const MAX_FRAME_PIXELS: usize = 1 << 26;
 
@@ -349,6 +476,7 @@ impl LabeledSet {
         if meta.is_dir() {
             return Err(Error::format(path, "is a directory, not a .mat file"));
         }
+        check_root_heap(path, meta.len())?;
         let file = hdf5::File::with_options()
             // Each dataset gets a 64 MiB chunk cache: frames are read one at a
             // time, and a compressed chunk that spans several of them is then
