@@ -636,12 +636,18 @@ fn seeds_diode(dir: &Path) -> Vec<Vec<u8>> {
 }
 
 /// A tiny labeled-set `.mat` (HDF5): images 2 x 3 x 4 x 3 (chunked, deflate),
-/// depths float32 (chunked, deflate), rawDepths float64 (contiguous).
+/// depths float32 (chunked, deflate), rawDepths float64 (contiguous). In the
+/// earliest file format, as MATLAB v7.3 writes it (superblock 0, symbol-table
+/// groups with a local heap): HDF5 2.x would otherwise write superblock 2 and
+/// compact links, which no labeled set has.
 fn seeds_nyu_mat(dir: &Path) -> Vec<Vec<u8>> {
     let p = dir.join("seed.mat");
     {
         let (n, w, h) = (2usize, 4usize, 3usize);
-        let file = hdf5::File::create(&p).unwrap();
+        let file = hdf5::File::with_options()
+            .with_fapl(|p| p.libver_earliest())
+            .create(&p)
+            .unwrap();
         let images: Vec<u8> = (0..n * 3 * w * h).map(|i| (i * 7) as u8).collect();
         file.new_dataset::<u8>()
             .chunk((1, 3, w, h))

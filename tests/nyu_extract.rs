@@ -113,12 +113,15 @@ fn scene_of(k: usize) -> String {
 }
 
 /// Writes a MATLAB-v7.3-like file: HDF5 after a 512-byte user block that starts
-/// with MATLAB's text header; chunked, deflated datasets as MATLAB writes them.
+/// with MATLAB's text header, in the earliest file format (superblock 0,
+/// symbol-table groups; HDF5 2.x's default is superblock 2); chunked, deflated
+/// datasets as MATLAB writes them.
 fn write_mat(path: &Path, l: &Layout) {
     let (n, w, h) = (l.frames, l.width, l.height);
     let _no_fork = FORK.write().unwrap_or_else(|e| e.into_inner());
     {
         let file = hdf5::File::with_options()
+            .with_fapl(|p| p.libver_earliest())
             .with_fcpl(|p| p.userblock(512))
             .create(path)
             .expect("create the test .mat");
