@@ -996,23 +996,28 @@ fn other_scenes_give_a_plainly_sorted_list() {
     assert_eq!(lines.len(), 654);
 }
 
-/// Every input that crashed the HDF5 C library under fuzzing (segfault or
-/// abort inside libhdf5; RELIABILITY.md) goes through `nyu extract`, whose
-/// HDF5 reading runs in a supervised child: a clear error naming the file and
-/// exit 2, never a crash of the command. (The slow ones, minutes inside the
-/// library, are left out.)
+/// Every `nyu_mat` fuzz finding (`fixtures/fuzz/nyu_mat/`; RELIABILITY.md) goes
+/// through `nyu extract`: the 153 inputs that segfaulted or aborted Debian's
+/// HDF5 1.10.8, the 5 that took it seconds to minutes, and those that once
+/// crashed or stalled our own reader. With the bundled HDF5 2.x none crashes
+/// the library: each is an error naming the file (exit 2, or 1 where only some
+/// frames fail). The supervised child still stands between a crash inside the
+/// library and the command.
 #[test]
 fn hdf5_crashers_become_clear_errors() {
-    let known = common::fixtures().join("fuzz/known/nyu_mat");
-    let mut files: Vec<_> = std::fs::read_dir(&known)
+    let corpus = common::fixtures().join("fuzz/nyu_mat");
+    let mut files: Vec<_> = std::fs::read_dir(&corpus)
         .unwrap()
         .flatten()
         .map(|e| e.path())
-        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("abort-"))
         .collect();
     files.sort();
-    assert!(files.len() >= 100, "{} crashers", files.len());
-    let mut crashes_caught = 0;
+    let crashers = files
+        .iter()
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("abort-"))
+        .count();
+    assert!(crashers >= 150, "{crashers} crashers");
+    let mut crashes = Vec::new();
     for mat in &files {
         let dir = tmp();
         let out = dir.path().join("out");
@@ -1044,11 +1049,15 @@ fn hdf5_crashers_become_clear_errors() {
             "{}: the error names the file: {err}",
             mat.display()
         );
-        crashes_caught += err.contains("the HDF5 library crashed") as usize;
+        if err.contains("the HDF5 library crashed") {
+            crashes.push(err);
+        }
     }
-    assert!(crashes_caught > 0, "no crash reached the supervisor");
-    eprintln!(
-        "{} known HDF5 crashers: {crashes_caught} crashes reported as errors, the rest refused earlier",
-        files.len()
+    assert!(
+        crashes.is_empty(),
+        "{} of {} inputs crashed the HDF5 library:\n{}",
+        crashes.len(),
+        files.len(),
+        crashes.join("")
     );
 }
