@@ -144,9 +144,10 @@ const SUPERVISED: &str = "P3D_NYU_EXTRACT_CHILD";
 /// Runs this same command in a child process and reports how it ended.
 /// Why: the .mat is parsed by the HDF5 C library, which can crash (SIGSEGV,
 /// SIGABRT) on a damaged file however the file is checked beforehand
-/// (RELIABILITY.md: 156 such inputs). In a child, a crash becomes a clear
-/// error naming the file; every output is written atomically, so what the
-/// child finished is whole and a rerun resumes.
+/// (RELIABILITY.md: Debian's 1.10.8 did on 153 fuzzed inputs; the bundled 2.x
+/// on none found so far, but it is still C reading untrusted bytes). In a
+/// child, a crash becomes a clear error naming the file; every output is
+/// written atomically, so what the child finished is whole and a rerun resumes.
 fn supervise(mat: &std::path::Path) -> Result<Outcome> {
     use std::os::unix::process::ExitStatusExt;
     let exe = std::env::current_exe().context("finding the p3d-tools executable")?;
