@@ -113,12 +113,15 @@ fn scene_of(k: usize) -> String {
 }
 
 /// Writes a MATLAB-v7.3-like file: HDF5 after a 512-byte user block that starts
-/// with MATLAB's text header; chunked, deflated datasets as MATLAB writes them.
+/// with MATLAB's text header, in the earliest file format (superblock 0,
+/// symbol-table groups; HDF5 2.x's default is superblock 2); chunked, deflated
+/// datasets as MATLAB writes them.
 fn write_mat(path: &Path, l: &Layout) {
     let (n, w, h) = (l.frames, l.width, l.height);
     let _no_fork = FORK.write().unwrap_or_else(|e| e.into_inner());
     {
         let file = hdf5::File::with_options()
+            .with_fapl(|p| p.libver_earliest())
             .with_fcpl(|p| p.userblock(512))
             .create(path)
             .expect("create the test .mat");
@@ -295,6 +298,23 @@ fn pngs(dir: &Path) -> Vec<String> {
         .collect();
     v.sort();
     v
+}
+
+/// The binary reads with the HDF5 library built from hdf5-metno-src (2.x), not a
+/// system libhdf5: 1.10.8 segfaulted on 153 damaged files that 2.x refuses
+/// (RELIABILITY.md, `nyu_mat`). `--version` asks the linked library itself.
+#[test]
+fn the_linked_hdf5_is_the_bundled_2x() {
+    let o = run(&["--version"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = common::stdout(&o);
+    let version = out
+        .lines()
+        .find_map(|l| l.strip_prefix("HDF5 "))
+        .unwrap_or_else(|| panic!("no HDF5 line in --version: {out}"));
+    let major: u32 = version.split('.').next().unwrap().parse().unwrap();
+    assert!(major >= 2, "HDF5 {version} is linked, not the bundled 2.x");
+    assert!(version.contains("linked statically"), "{version}");
 }
 
 #[test]
@@ -976,23 +996,28 @@ fn other_scenes_give_a_plainly_sorted_list() {
     assert_eq!(lines.len(), 654);
 }
 
-/// Every input that crashed the HDF5 C library under fuzzing (segfault or
-/// abort inside libhdf5; RELIABILITY.md) goes through `nyu extract`, whose
-/// HDF5 reading runs in a supervised child: a clear error naming the file and
-/// exit 2, never a crash of the command. (The slow ones, minutes inside the
-/// library, are left out.)
+/// Every `nyu_mat` fuzz finding (`fixtures/fuzz/nyu_mat/`; RELIABILITY.md) goes
+/// through `nyu extract`: the 153 inputs that segfaulted or aborted Debian's
+/// HDF5 1.10.8, the 5 that took it seconds to minutes, and those that once
+/// crashed or stalled our own reader. With the bundled HDF5 2.x none crashes
+/// the library: each is an error naming the file (exit 2, or 1 where only some
+/// frames fail). The supervised child still stands between a crash inside the
+/// library and the command.
 #[test]
 fn hdf5_crashers_become_clear_errors() {
-    let known = common::fixtures().join("fuzz/known/nyu_mat");
-    let mut files: Vec<_> = std::fs::read_dir(&known)
+    let corpus = common::fixtures().join("fuzz/nyu_mat");
+    let mut files: Vec<_> = std::fs::read_dir(&corpus)
         .unwrap()
         .flatten()
         .map(|e| e.path())
-        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("abort-"))
         .collect();
     files.sort();
-    assert!(files.len() >= 100, "{} crashers", files.len());
-    let mut crashes_caught = 0;
+    let crashers = files
+        .iter()
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("abort-"))
+        .count();
+    assert!(crashers >= 150, "{crashers} crashers");
+    let mut crashes = Vec::new();
     for mat in &files {
         let dir = tmp();
         let out = dir.path().join("out");
@@ -1024,11 +1049,15 @@ fn hdf5_crashers_become_clear_errors() {
             "{}: the error names the file: {err}",
             mat.display()
         );
-        crashes_caught += err.contains("the HDF5 library crashed") as usize;
+        if err.contains("the HDF5 library crashed") {
+            crashes.push(err);
+        }
     }
-    assert!(crashes_caught > 0, "no crash reached the supervisor");
-    eprintln!(
-        "{} known HDF5 crashers: {crashes_caught} crashes reported as errors, the rest refused earlier",
-        files.len()
+    assert!(
+        crashes.is_empty(),
+        "{} of {} inputs crashed the HDF5 library:\n{}",
+        crashes.len(),
+        files.len(),
+        crashes.join("")
     );
 }
