@@ -21,7 +21,12 @@ fn main() {
     let name = args.get(3).map(String::as_str).unwrap_or("bts");
     let pairing = pair_directories(gt, pred).expect("pairs");
     let scale = DepthScale::png(1000.0);
-    let decode = |p: &p3d_tools::pairs::Pair| (read_depth(&p.gt, scale).unwrap(), read_depth(&p.pred, scale).unwrap());
+    let decode = |p: &p3d_tools::pairs::Pair| {
+        (
+            read_depth(&p.gt, scale).unwrap(),
+            read_depth(&p.pred, scale).unwrap(),
+        )
+    };
     let t = Instant::now();
     let checksum: f64 = pairing
         .pairs

@@ -13,7 +13,7 @@
 use crate::crop::{KB_HEIGHT, KB_WIDTH};
 use crate::depth::{DepthMap, Rect};
 use crate::io::{read_depth, DepthScale};
-use crate::metrics::{masked_f32, Metrics, PixelRule, Precision};
+use crate::metrics::{aligned, masked_f32, Aligned, Metrics, PixelRule, Precision};
 use crate::pairs::{Pair, Pairing};
 use crate::protocol::{EvalConfig, GtWindow, ResizeRule};
 use crate::report::{Failure, ProtocolResult};
@@ -217,18 +217,13 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         ));
     }
 
-    // Scaling fits in f64 on the f32 values; the f64 copies also serve the
-    // float64 protocols' arithmetic, and the identity needs none.
-    let widen = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    // The per-image fit, in f64 on the gathered f32 values.
     let disparity = p.scaling == Scaling::LstsqDisparity;
-    let wide = (p.precision == Precision::F64
-        || !matches!(p.scaling, Scaling::None | Scaling::LstsqDisparity))
-    .then(|| (widen(&g), widen(&pr)));
-    let fit = match (&wide, p.scaling) {
-        (_, Scaling::None) => Some((1.0, 0.0)),
+    let fit = match p.scaling {
+        Scaling::None => Some((1.0, 0.0)),
         // Marigold's least_square_disparity: gt disparity = 1/gt (float32)
         // where gt > 0, fitted over the valid pixels where pred > 0 too.
-        (_, Scaling::LstsqDisparity) => {
+        Scaling::LstsqDisparity => {
             let (gd, pd): (Vec<f64>, Vec<f64>) = g
                 .iter()
                 .zip(&pr)
@@ -237,8 +232,7 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
                 .unzip();
             p.scaling.fit(&gd, &pd)
         }
-        (Some((g64, p64)), s) => s.fit(g64, p64),
-        (None, _) => unreachable!("widened whenever depth scaling is on"),
+        s => s.fit(&g, &pr),
     };
     let (scale, shift) = fit.ok_or_else(|| {
         format!(
@@ -246,62 +240,22 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
             p.scaling.name()
         )
     })?;
-    let undefined = |bad: f64| {
+    // Scale, clip and floor each prediction inside the metric pass: in f32
+    // for the float32 protocols (as numpy/torch do), in f64 otherwise.
+    let align = Aligned {
+        scale,
+        shift,
+        disparity,
+        clip: p.clip_after_scaling.then_some((cfg.min_depth, cfg.max_depth)),
+        floor: p.final_floor,
+    };
+    let metrics = aligned(&g, &pr, &align, p.precision).map_err(|bad| {
         format!(
             "prediction is {bad} at a valid pixel after the {} protocol's clipping and scaling; \
              metrics would be undefined",
             p.name
         )
-    };
-    let metrics = match p.precision {
-        // float32 arrays: scale, clip and floor in f32, as numpy/torch do.
-        Precision::F32 => {
-            let identity = (scale, shift) == (1.0, 0.0)
-                && !disparity
-                && !p.clip_after_scaling
-                && p.final_floor.is_none();
-            if !identity {
-                let (s, t) = (scale as f32, shift as f32);
-                for v in pr.iter_mut() {
-                    let mut x = *v * s + t;
-                    if disparity {
-                        // Clip the aligned disparity (no zero disparity), then depth.
-                        x = 1.0 / x.max(1e-3);
-                    }
-                    if p.clip_after_scaling {
-                        x = clip(x, min, max);
-                    }
-                    if let Some(floor) = p.final_floor {
-                        x = x.max(floor as f32);
-                    }
-                    *v = x;
-                }
-            }
-            if let Some(bad) = pr.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
-                return Err(undefined(*bad as f64));
-            }
-            Metrics::compute_f32(&g, &pr)
-        }
-        Precision::F64 => {
-            let (g64, mut p64) = wide.expect("widened for float64");
-            for x in p64.iter_mut() {
-                *x = *x * scale + shift;
-                if disparity {
-                    *x = 1.0 / x.max(1e-3);
-                }
-                if p.clip_after_scaling {
-                    *x = x.clamp(cfg.min_depth, cfg.max_depth);
-                }
-                if let Some(floor) = p.final_floor {
-                    *x = x.max(floor);
-                }
-            }
-            if let Some(bad) = p64.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
-                return Err(undefined(*bad));
-            }
-            Metrics::compute(&g64, &p64, Precision::F64)
-        }
-    };
+    })?;
     Ok(ImageScore {
         valid_pixels: g.len(),
         metrics: if p.float32_results {

@@ -242,21 +242,43 @@ impl Lanes {
         }
     }
 
-    /// The same in float64 (the float64 protocols).
+    /// [`Lanes::add_f32`] in float64 (the float64 protocols), straight into
+    /// the f64 sums.
     #[inline(always)]
-    fn add_f64(&mut self, i: usize, g: f64, p: f64) {
-        let ratio = (g / p).max(p / g);
-        for (k, t) in [1.25f64, 1.5625, 1.953125].into_iter().enumerate() {
-            self.within[k][i] += (ratio < t) as u32;
+    fn add_f64(&mut self, g: &[f64; LANES], p: &[f64; LANES], valid: &[bool; LANES]) {
+        let mut ratio = [0.0f64; LANES];
+        let mut d = [0.0f64; LANES];
+        let mut e = [0.0f64; LANES];
+        // Four divisions a pixel, the slowest instruction here: p/g serves the
+        // ratio and the log error (ln p - ln g = ln(p/g), equal to within an
+        // ulp of the logarithms), d/g both relative errors.
+        let mut rel = [0.0f64; LANES];
+        for i in 0..LANES {
+            let q = p[i] / g[i];
+            ratio[i] = (g[i] / p[i]).max(q);
+            d[i] = g[i] - p[i];
+            rel[i] = d[i] / g[i];
+            e[i] = ln(q);
         }
-        let d = g - p;
-        let e = ln(p) - ln(g);
-        self.acc[0][i] += d.abs() / g;
-        self.acc[1][i] += d * d / g;
-        self.acc[2][i] += d * d;
-        self.acc[3][i] += e;
-        self.acc[4][i] += e * e;
-        self.acc[5][i] += e.abs();
+        for (k, t) in [1.25f64, 1.5625, 1.953125].into_iter().enumerate() {
+            for i in 0..LANES {
+                self.within[k][i] += (valid[i] && ratio[i] < t) as u32;
+            }
+        }
+        let mut terms = [[0.0f64; LANES]; 6];
+        for i in 0..LANES {
+            terms[0][i] = rel[i].abs();
+            terms[1][i] = d[i] * rel[i];
+            terms[2][i] = d[i] * d[i];
+            terms[3][i] = e[i];
+            terms[4][i] = e[i] * e[i];
+            terms[5][i] = e[i].abs();
+        }
+        for (acc, term) in self.acc.iter_mut().zip(&terms) {
+            for i in 0..LANES {
+                acc[i] += if valid[i] { term[i] } else { 0.0 };
+            }
+        }
     }
 
     /// Lanes summed in a fixed order.
@@ -276,32 +298,6 @@ impl Lanes {
             within: [count(0), count(1), count(2)],
         }
     }
-}
-
-/// One pass over the pixels, a lane per position modulo [`LANES`]. Blocks of
-/// 2^31 pixels keep the u32 counters from wrapping.
-macro_rules! fused_pass {
-    ($name:ident, $t:ty, $add:ident) => {
-        #[inline(always)]
-        fn $name(gt: &[$t], pred: &[$t]) -> Sums {
-            let mut total = Sums::default();
-            for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
-                let mut lanes = Lanes::new();
-                let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
-                let (gr, pr) = (gc.remainder(), pc.remainder());
-                for (g, p) in gc.zip(pc) {
-                    for i in 0..LANES {
-                        lanes.$add(i, g[i], p[i]);
-                    }
-                }
-                for (i, (&g, &p)) in gr.iter().zip(pr).enumerate() {
-                    lanes.$add(i, g, p);
-                }
-                total.add(&lanes.total());
-            }
-            total
-        }
-    };
 }
 
 /// The gathered pixels, a lane per position modulo [`LANES`]; the last row
@@ -326,7 +322,26 @@ fn sums_f32_body(gt: &[f32], pred: &[f32]) -> Sums {
     total
 }
 
-fused_pass!(sums_f64_body, f64, add_f64);
+/// [`sums_f32_body`] in float64.
+#[inline(always)]
+fn sums_f64_body(gt: &[f64], pred: &[f64]) -> Sums {
+    let mut total = Sums::default();
+    for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
+        let mut lanes = Lanes::new();
+        let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
+        let (gr, pr) = (gc.remainder(), pc.remainder());
+        for (g, p) in gc.zip(pc) {
+            lanes.add_f64(g.try_into().unwrap(), p.try_into().unwrap(), &[true; LANES]);
+        }
+        let (mut g, mut p, mut valid) = ([1.0f64; LANES], [1.0f64; LANES], [false; LANES]);
+        g[..gr.len()].copy_from_slice(gr);
+        p[..pr.len()].copy_from_slice(pr);
+        valid[..gr.len()].fill(true);
+        lanes.add_f64(&g, &p, &valid);
+        total.add(&lanes.total());
+    }
+    total
+}
 
 /// What one pixel of a float32 protocol without scaling goes through before
 /// the metrics, so that masking, clipping and every sum run in one pass over
@@ -476,6 +491,237 @@ pub fn masked_f32(rows: &[(&[f32], &[f32])], rule: &PixelRule) -> Option<(Metric
         },
         n,
     ))
+}
+
+/// What a gathered valid pixel's prediction goes through after the image's
+/// fit, before the metrics: `x * scale + shift`; for a fitted disparity
+/// `1 / max(x, 1e-3)`; then the clip to `clip` and the floor, where the
+/// protocol has them. Float32 protocols do this in float32 (the scale and
+/// shift rounded to f32 first, as numpy does with a float32 array), float64
+/// ones in f64.
+#[derive(Clone, Copy, Debug)]
+pub struct Aligned {
+    pub scale: f64,
+    pub shift: f64,
+    pub disparity: bool,
+    pub clip: Option<(f64, f64)>,
+    pub floor: Option<f64>,
+}
+
+impl Aligned {
+    #[inline(always)]
+    pub fn f32(&self, p: f32) -> f32 {
+        let mut x = p * self.scale as f32 + self.shift as f32;
+        if self.disparity {
+            x = 1.0 / x.max(1e-3);
+        }
+        if let Some((lo, hi)) = self.clip {
+            // pred[pred < lo] = lo; pred[pred > hi] = hi: NaN passes through.
+            let (lo, hi) = (lo as f32, hi as f32);
+            x = if x < lo {
+                lo
+            } else if x > hi {
+                hi
+            } else {
+                x
+            };
+        }
+        if let Some(f) = self.floor {
+            x = x.max(f as f32);
+        }
+        x
+    }
+
+    #[inline(always)]
+    pub fn f64(&self, p: f32) -> f64 {
+        let mut x = f64::from(p) * self.scale + self.shift;
+        if self.disparity {
+            x = 1.0 / x.max(1e-3);
+        }
+        if let Some((lo, hi)) = self.clip {
+            x = if x < lo {
+                lo
+            } else if x > hi {
+                hi
+            } else {
+                x
+            };
+        }
+        if let Some(f) = self.floor {
+            x = x.max(f);
+        }
+        x
+    }
+}
+
+/// The metrics of gathered valid pixels under `align`, in one pass without
+/// materialising the aligned prediction; `Err(v)` names a prediction that is
+/// not finite and positive after the alignment (the metrics are undefined).
+pub fn aligned(gt: &[f32], pred: &[f32], align: &Aligned, precision: Precision) -> Result<Metrics, f64> {
+    assert_eq!(gt.len(), pred.len());
+    assert!(!gt.is_empty(), "metrics need at least one valid pixel");
+    let sums = match precision {
+        Precision::F32 => dispatch_aligned_f32(gt, pred, align),
+        Precision::F64 => dispatch_aligned_f64(gt, pred, align),
+    };
+    if let Some(sums) = sums {
+        let m = sums.finish(gt.len());
+        return Ok(match precision {
+            Precision::F32 => Metrics {
+                d1: m.d1,
+                d2: m.d2,
+                d3: m.d3,
+                ..m.rounded_to_f32()
+            },
+            Precision::F64 => m,
+        });
+    }
+    // Something is not a positive normal number: name a bad value, or (a
+    // subnormal) take the general arithmetic on the materialised values.
+    match precision {
+        Precision::F32 => {
+            let q: Vec<f32> = pred.iter().map(|&p| align.f32(p)).collect();
+            if let Some(bad) = q.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                return Err(f64::from(*bad));
+            }
+            Ok(Metrics::compute_f32(gt, &q))
+        }
+        Precision::F64 => {
+            let q: Vec<f64> = pred.iter().map(|&p| align.f64(p)).collect();
+            if let Some(bad) = q.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                return Err(*bad);
+            }
+            let g: Vec<f64> = gt.iter().map(|&v| f64::from(v)).collect();
+            Ok(Metrics::compute(&g, &q, Precision::F64))
+        }
+    }
+}
+
+/// `None` when some aligned prediction is not a positive normal number.
+#[inline(always)]
+fn aligned_f32_body(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
+    let mut total = Sums::default();
+    let mut anomalies = 0u32;
+    for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
+        let mut lanes = Lanes::new();
+        let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
+        let (gr, pr) = (gc.remainder(), pc.remainder());
+        for (g, p) in gc.zip(pc) {
+            aligned_chunk_f32(
+                &mut lanes,
+                &mut anomalies,
+                align,
+                g.try_into().unwrap(),
+                p.try_into().unwrap(),
+                LANES,
+            );
+        }
+        let (mut g, mut p) = ([1.0f32; LANES], [1.0f32; LANES]);
+        g[..gr.len()].copy_from_slice(gr);
+        p[..pr.len()].copy_from_slice(pr);
+        aligned_chunk_f32(&mut lanes, &mut anomalies, align, &g, &p, gr.len());
+        total.add(&lanes.total());
+    }
+    (anomalies == 0).then_some(total)
+}
+
+/// One row of [`LANES`] gathered pixels of which the first `len` exist.
+/// (A function, not a closure: closures do not inherit the caller's AVX2.)
+#[inline(always)]
+fn aligned_chunk_f32(
+    lanes: &mut Lanes,
+    anomalies: &mut u32,
+    align: &Aligned,
+    g: &[f32; LANES],
+    p: &[f32; LANES],
+    len: usize,
+) {
+    let mut q = [0.0f32; LANES];
+    let mut valid = [false; LANES];
+    for i in 0..LANES {
+        q[i] = align.f32(p[i]);
+        valid[i] = i < len;
+        *anomalies += (valid[i] & !(positive_normal(q[i]) & positive_normal(g[i]))) as u32;
+    }
+    lanes.add_f32(g, &q, &valid);
+}
+
+/// [`aligned_chunk_f32`] in float64.
+#[inline(always)]
+fn aligned_chunk_f64(
+    lanes: &mut Lanes,
+    anomalies: &mut u32,
+    align: &Aligned,
+    g: &[f32; LANES],
+    p: &[f32; LANES],
+    len: usize,
+) {
+    let (mut g64, mut q) = ([0.0f64; LANES], [0.0f64; LANES]);
+    let mut valid = [false; LANES];
+    for i in 0..LANES {
+        g64[i] = f64::from(g[i]);
+        q[i] = align.f64(p[i]);
+        valid[i] = i < len;
+        *anomalies += (valid[i] & !(q[i].is_finite() & (q[i] >= f64::MIN_POSITIVE))) as u32;
+    }
+    lanes.add_f64(&g64, &q, &valid);
+}
+
+#[inline(always)]
+fn aligned_f64_body(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
+    let mut total = Sums::default();
+    let mut anomalies = 0u32;
+    for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
+        let mut lanes = Lanes::new();
+        let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
+        let (gr, pr) = (gc.remainder(), pc.remainder());
+        for (g, p) in gc.zip(pc) {
+            aligned_chunk_f64(
+                &mut lanes,
+                &mut anomalies,
+                align,
+                g.try_into().unwrap(),
+                p.try_into().unwrap(),
+                LANES,
+            );
+        }
+        let (mut g, mut p) = ([1.0f32; LANES], [1.0f32; LANES]);
+        g[..gr.len()].copy_from_slice(gr);
+        p[..pr.len()].copy_from_slice(pr);
+        aligned_chunk_f64(&mut lanes, &mut anomalies, align, &g, &p, gr.len());
+        total.add(&lanes.total());
+    }
+    (anomalies == 0).then_some(total)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn aligned_f32_avx2(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
+    aligned_f32_body(gt, pred, align)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn aligned_f64_avx2(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
+    aligned_f64_body(gt, pred, align)
+}
+
+fn dispatch_aligned_f32(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { aligned_f32_avx2(gt, pred, align) };
+    }
+    aligned_f32_body(gt, pred, align)
+}
+
+fn dispatch_aligned_f64(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { aligned_f64_avx2(gt, pred, align) };
+    }
+    aligned_f64_body(gt, pred, align)
 }
 
 /// The same code compiled for AVX2, chosen at run time: 8 float32 lanes per

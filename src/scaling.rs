@@ -32,7 +32,7 @@ impl Scaling {
     /// The affine map (scale, shift) this scaling fits on the valid pixels
     /// (for `LstsqDisparity`, the caller passes disparities). `None` is
     /// returned when the fit is undefined (e.g. a zero median).
-    pub fn fit(self, gt: &[f64], pred: &[f64]) -> Option<(f64, f64)> {
+    pub fn fit<T: Sample>(self, gt: &[T], pred: &[T]) -> Option<(f64, f64)> {
         let (scale, shift) = match self {
             Scaling::None => (1.0, 0.0),
             Scaling::Median => (median(gt)? / median(pred)?, 0.0),
@@ -43,32 +43,61 @@ impl Scaling {
     }
 }
 
+/// A pixel value the fits take: f32 as gathered (widening to f64 is exact
+/// and keeps the order, so fitting on f32 gives the f64 fit's numbers without
+/// a widened copy) or f64.
+pub trait Sample: Copy + Into<f64> {
+    fn total_cmp(&self, other: &Self) -> std::cmp::Ordering;
+
+    /// The k-th and (k+1)-th smallest (k+1 < len), by [`Sample::total_cmp`].
+    fn kth_pair(values: &[Self], k: usize) -> (f64, f64) {
+        let mut v = values.to_vec();
+        let (_, &mut lo, rest) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+        let hi = rest.iter().copied().min_by(|a, b| a.total_cmp(b)).unwrap_or(lo);
+        (lo.into(), hi.into())
+    }
+}
+
+impl Sample for f32 {
+    fn total_cmp(&self, other: &Self) -> std::cmp::Ordering {
+        f32::total_cmp(self, other)
+    }
+}
+
+impl Sample for f64 {
+    fn total_cmp(&self, other: &Self) -> std::cmp::Ordering {
+        f64::total_cmp(self, other)
+    }
+}
+
 /// numpy's median: the middle value, or the mean of the two middle values.
-pub fn median(values: &[f64]) -> Option<f64> {
-    if values.is_empty() || values.iter().any(|v| v.is_nan()) {
+pub fn median<T: Sample>(values: &[T]) -> Option<f64> {
+    if values.is_empty() || values.iter().any(|v| (*v).into().is_nan()) {
         return None;
     }
-    let mut v = values.to_vec();
-    let n = v.len();
-    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
+    let n = values.len();
+    if n == 1 {
+        return Some(values[0].into());
+    }
     if n % 2 == 1 {
-        Some(hi)
+        Some(T::kth_pair(values, n / 2).0)
     } else {
-        let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (lo, hi) = T::kth_pair(values, n / 2 - 1);
         Some((lo + hi) / 2.0)
     }
 }
 
-pub fn mean(values: &[f64]) -> Option<f64> {
-    (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
+pub fn mean<T: Sample>(values: &[T]) -> Option<f64> {
+    (!values.is_empty()).then(|| values.iter().map(|&v| v.into()).sum::<f64>() / values.len() as f64)
 }
 
 /// Scale and shift by least squares, solved on centred data (the normal
 /// equations on raw sums lose digits when depths are large).
-fn lstsq(gt: &[f64], pred: &[f64]) -> Option<(f64, f64)> {
+fn lstsq<T: Sample>(gt: &[T], pred: &[T]) -> Option<(f64, f64)> {
     let (mg, mp) = (mean(gt)?, mean(pred)?);
     let (mut spp, mut spg) = (0.0, 0.0);
     for (&g, &p) in gt.iter().zip(pred) {
+        let (g, p): (f64, f64) = (g.into(), p.into());
         spp += (p - mp) * (p - mp);
         spg += (p - mp) * (g - mg);
     }
@@ -87,8 +116,21 @@ mod tests {
     fn median_matches_numpy() {
         assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
         assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
-        assert_eq!(median(&[]), None);
+        assert_eq!(median::<f64>(&[]), None);
         assert_eq!(median(&[1.0, f64::NAN]), None);
+    }
+
+    #[test]
+    fn the_median_of_f32_values_is_that_of_their_f64_widening() {
+        for v in [
+            vec![3.0f32, 1.0, 2.0],
+            vec![4.0, -0.0, 0.0, 2.5e-3, 1e-3, 7.0],
+            vec![0.1; 5],
+        ] {
+            let widened: Vec<f64> = v.iter().map(|&f| f64::from(f)).collect();
+            assert_eq!(median(&v), median(&widened));
+        }
+        assert_eq!(median(&[4.0f32, 1.0, 3.0, 2.0]), Some(2.5));
     }
 
     #[test]
