@@ -62,7 +62,25 @@ enum Command {
     },
 }
 
+/// On SIGINT, SIGTERM or SIGHUP: delete the temporary files being written,
+/// then end by the signal's default action (so shells and make see 130, 143),
+/// leaving only whole outputs.
+fn remove_temporaries_on_signals() {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) else {
+        return; // no handler: the default action, as before
+    };
+    std::thread::spawn(move || {
+        if let Some(signal) = signals.forever().next() {
+            let _held = p3d_tools::io::remove_in_flight();
+            let _ = signal_hook::low_level::emulate_default_handler(signal);
+            std::process::exit(128 + signal);
+        }
+    });
+}
+
 fn main() -> ExitCode {
+    remove_temporaries_on_signals();
     // `--version` also names the HDF5 library `nyu extract` reads with, asked of
     // the library itself; only then, so that no other command starts HDF5 here.
     let mut command = Cli::command();

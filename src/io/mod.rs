@@ -15,7 +15,7 @@ mod npy;
 mod pfm;
 mod png;
 
-pub use atomic::{write_atomically, AtomicFile};
+pub use atomic::{remove_in_flight, write_atomically, AtomicFile};
 pub(crate) use npy::{check_header as npy_check_header, check_shape as npy_check_shape};
 pub use npy::{read_npy_f64, write_npy_f32};
 
