@@ -11,6 +11,25 @@ mod cmd;
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+extern "C" {
+    /// mimalloc's option setter (in the library libmimalloc-sys links).
+    fn mi_option_set(option: std::ffi::c_int, value: std::ffi::c_long);
+}
+
+/// `mi_option_purge_delay`'s position in mimalloc 2's `mi_option_e` (the
+/// libmimalloc-sys bindings skip it).
+const MI_OPTION_PURGE_DELAY: std::ffi::c_int = 15;
+
+/// Never hand freed memory back to the kernel: by default mimalloc purges it
+/// after 10 ms, and the next image's buffers (or the next layer's activations)
+/// fault it in again: 21 835 page faults for one `infer` image, 6 063 without
+/// purging; 4 754 and 637 for a 654-pair `eval`. Memory in use still peaks
+/// where it did; it is only not returned before exit.
+fn keep_freed_memory() {
+    // SAFETY: sets an integer option before any thread starts.
+    unsafe { mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
+}
+
 /// Data preparation, evaluation and inference for monocular depth estimation
 /// (P3Depth, CVPR 2022): numbers that match the published code bases.
 #[derive(Parser, Debug)]
@@ -80,6 +99,7 @@ fn remove_temporaries_on_signals() {
 }
 
 fn main() -> ExitCode {
+    keep_freed_memory();
     remove_temporaries_on_signals();
     // `--version` also names the HDF5 library `nyu extract` reads with, asked of
     // the library itself; only then, so that no other command starts HDF5 here.
