@@ -160,3 +160,39 @@ fn header_sizes_that_wrap_around_are_refused() {
     std::fs::write(&raw, b"").unwrap();
     assert!(p3d_tools::adapt::eth3d::read_raw_f32(&raw, 1 << 31, 1 << 33).is_err());
 }
+
+#[test]
+fn every_png_filter_decodes_to_the_stored_values() {
+    // The reader decodes row by row; the values must be the stored integers
+    // whatever filter the writer chose. (The png crate writes no interlaced
+    // files; those are decoded as a whole frame, as before.)
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (37u32, 23u32);
+    let values: Vec<u16> = (0..w * h).map(|i| ((i * 7919) % 65536) as u16).collect();
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_be_bytes()).collect();
+    let filters = [
+        png::Filter::NoFilter,
+        png::Filter::Sub,
+        png::Filter::Up,
+        png::Filter::Avg,
+        png::Filter::Paeth,
+        png::Filter::Adaptive,
+    ];
+    for (k, filter) in filters.iter().enumerate() {
+        let path = dir.path().join(format!("d{k}.png"));
+        let mut enc = png::Encoder::new(std::fs::File::create(&path).unwrap(), w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Sixteen);
+        enc.set_filter(*filter);
+        enc.write_header().unwrap().write_image_data(&bytes).unwrap();
+        let map = read_depth(&path, DepthScale::png(1.0)).unwrap();
+        assert_eq!(map.shape(), (h as usize, w as usize));
+        let got: Vec<u16> = map.data().iter().map(|&v| v as u16).collect();
+        assert_eq!(got, values, "filter {filter:?}");
+    }
+    // A file whose image data stops after a few rows is refused.
+    let whole = std::fs::read(dir.path().join("d4.png")).unwrap();
+    let cut = dir.path().join("cut.png");
+    std::fs::write(&cut, &whole[..whole.len() / 2]).unwrap();
+    assert!(read_depth(&cut, DepthScale::png(1.0)).is_err());
+}

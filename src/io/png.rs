@@ -25,14 +25,34 @@ pub fn read_u16(path: &Path, scale: f32) -> Result<DepthMap> {
             ),
         ));
     }
-    let mut buf = vec![0u8; width * height * 2];
-    reader.next_frame(&mut buf).map_err(bad)?;
+    // Row by row, each converted while it is in cache: no image-sized byte
+    // buffer to write and read back (an interlaced file needs the whole frame).
     // Division (not multiplication by 1/scale) so values are bit-identical
     // to numpy's `png.astype(np.float32) / 1000.0` in the reference scripts.
-    let data = buf
-        .chunks_exact(2)
-        .map(|b| u16::from_be_bytes([b[0], b[1]]) as f32 / scale)
-        .collect();
+    let convert = |bytes: &[u8], out: &mut Vec<f32>| {
+        out.extend(
+            bytes
+                .chunks_exact(2)
+                .map(|b| u16::from_be_bytes([b[0], b[1]]) as f32 / scale),
+        );
+    };
+    let mut data = Vec::with_capacity(width * height);
+    if reader.info().interlaced {
+        let mut buf = vec![0u8; width * height * 2];
+        reader.next_frame(&mut buf).map_err(bad)?;
+        convert(&buf, &mut data);
+    } else {
+        let mut row = vec![0u8; width * 2];
+        while reader.read_row(&mut row).map_err(bad)?.is_some() {
+            convert(&row, &mut data);
+        }
+        if data.len() != width * height {
+            return Err(Error::format(
+                path,
+                "not a readable PNG: the image data ends early",
+            ));
+        }
+    }
     DepthMap::new(width, height, data)
 }
 
