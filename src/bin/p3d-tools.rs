@@ -22,10 +22,11 @@ const MI_OPTION_PURGE_DELAY: std::ffi::c_int = 15;
 
 /// Never hand freed memory back to the kernel: by default mimalloc purges it
 /// after 10 ms, and the next image's buffers (or the next layer's activations)
-/// fault it in again: 21 835 page faults for one `infer` image, 6 063 without
-/// purging; 4 754 and 637 for a 654-pair `eval`. Memory in use still peaks
-/// where it did; it is only not returned before exit.
-fn keep_freed_memory() {
+/// fault it in again, and page faults are expensive on this project's VMs:
+/// 21 835 page faults for one `infer` image, 6 063 without purging; 4 754 and
+/// 630 for a 654-pair `eval`. Memory in use still peaks where it did; it is
+/// only not returned before exit.
+fn tune_allocator() {
     // SAFETY: sets an integer option before any thread starts.
     unsafe { mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
 }
@@ -99,7 +100,7 @@ fn remove_temporaries_on_signals() {
 }
 
 fn main() -> ExitCode {
-    keep_freed_memory();
+    tune_allocator();
     remove_temporaries_on_signals();
     // `--version` also names the HDF5 library `nyu extract` reads with, asked of
     // the library itself; only then, so that no other command starts HDF5 here.

@@ -112,6 +112,9 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
     cfg.max_depth = args.max_depth.unwrap_or(args.dataset.max_depth());
     cfg.iterative_refinement = args.refinement_steps;
     let jobs = plan(&args)?;
+    if jobs.len() == 1 {
+        no_transparent_huge_pages();
+    }
     batch::check_outputs(jobs.iter().map(|j| (Some(j.input.as_path()), j.output.as_path())))?;
     let model = load_model_auto(&args.checkpoint, &cfg, &device)
         .with_context(|| format!("loading {}", args.checkpoint.display()))?;
@@ -140,6 +143,22 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
     } else {
         Outcome::SomeFailed
     })
+}
+
+/// For a single image: the weights and activations are a few hundred MB of
+/// fresh memory, and with transparent huge pages the kernel zeroes (and, memory
+/// being fragmented, compacts) 2 MB at each fault: a one-image run spent
+/// 1.5-2.8 s of system time there, against 0.5-0.7 s with them off for this
+/// process (measured on this project's VMs). A batch keeps them: once the
+/// memory is faulted in, huge pages make each later forward faster (median
+/// 2.28 s against 2.65 s without, 9 forwards each).
+fn no_transparent_huge_pages() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: prctl with PR_SET_THP_DISABLE takes plain integers and only
+    // changes this process's paging policy.
+    unsafe {
+        libc::prctl(libc::PR_SET_THP_DISABLE, 1, 0, 0, 0);
+    }
 }
 
 #[cfg(feature = "cuda")]
