@@ -334,6 +334,31 @@ fn several_prediction_sets_give_one_row_each() {
     ));
     let ours = tex.lines().find(|l| l.starts_with("Ours")).unwrap();
     assert!(ours.contains("\\textbf"), "the better set is bold: {tex}");
+    // Several protocols too: rows named "set / protocol" (the least-squares
+    // presets cannot fit these constant predictions: those images fail, exit 1,
+    // and their rows are left out).
+    let all = stdout(&two(&["--protocol", "all", "--format", "csv"], 1));
+    let labels: Vec<&str> = all
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert!(
+        labels.contains(&"a / bts") && labels.contains(&"b / p3depth"),
+        "{all}"
+    );
+    let of = |set: &str| labels.iter().filter(|l| l.starts_with(set)).count();
+    assert!(of("a / ") >= 4 && of("a / ") == of("b / "), "{all}");
+    // The per-scene summary carries the set.
+    let summary = dir.path().join("scenes.csv");
+    two(&["--summary", p(&summary)], 0);
+    let text = std::fs::read_to_string(&summary).unwrap();
+    assert!(text.starts_with("set,protocol,scene,images"), "{text}");
+    assert_eq!(
+        text.lines().filter(|l| l.starts_with("b,bts,")).count(),
+        2,
+        "{text}"
+    );
     // Per-image rows carry the set.
     let per = stdout(&two(&["--per-image", "-"], 0));
     assert!(per.starts_with("set,id,protocol,valid_pixels,abs_rel"), "{per}");
