@@ -71,6 +71,10 @@ fn args_for(key: &str) -> Vec<String> {
 
 fn assert_close(what: &str, got: f64, want: f64) {
     let rel = (got - want).abs() / want.abs().max(1e-12);
+    // Printed with --nocapture: how far inside the tolerance each figure is.
+    if rel > 1e-7 {
+        eprintln!("{what}: relative error {rel:.2e}");
+    }
     assert!(
         rel <= REL_TOL,
         "{what}: got {got}, want {want} (relative error {rel:.2e})"
