@@ -6,7 +6,8 @@
 # copy them into BENCHMARKS.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-TARGET="${CARGO_TARGET_DIR:-/var/tmp/p3d-target}"
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/p3d-target}"
+TARGET="$CARGO_TARGET_DIR"
 BIN="$TARGET/release/p3d-tools"
 N="${N:-654}"
 OUT=bench/out/nyu$N
