@@ -300,47 +300,85 @@ impl Lanes {
     }
 }
 
-/// The gathered pixels, a lane per position modulo [`LANES`]; the last row
-/// is padded with invalid pixels.
+/// One row of [`LANES`] gathered pixels, of which the first `len` exist, into
+/// the lanes: what a pass does per row (a trait with inlined methods, not a
+/// closure, so that the AVX2 build of [`chunked`] inlines it).
+trait Chunk {
+    type T: Copy;
+    /// The value the missing pixels of a short last row take (harmless terms).
+    const PAD: Self::T;
+    fn add(&mut self, lanes: &mut Lanes, g: &[Self::T; LANES], p: &[Self::T; LANES], len: usize);
+}
+
+/// The pass over gathered pixels: a lane per position modulo [`LANES`], the
+/// last row padded; blocks of 2^31 pixels keep the u32 counters from wrapping.
 #[inline(always)]
-fn sums_f32_body(gt: &[f32], pred: &[f32]) -> Sums {
+fn chunked<C: Chunk>(gt: &[C::T], pred: &[C::T], chunk: &mut C) -> Sums {
     let mut total = Sums::default();
     for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
         let mut lanes = Lanes::new();
         let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
         let (gr, pr) = (gc.remainder(), pc.remainder());
         for (g, p) in gc.zip(pc) {
-            lanes.add_f32(g.try_into().unwrap(), p.try_into().unwrap(), &[true; LANES]);
+            chunk.add(&mut lanes, g.try_into().unwrap(), p.try_into().unwrap(), LANES);
         }
-        let (mut g, mut p, mut valid) = ([1.0f32; LANES], [1.0f32; LANES], [false; LANES]);
+        let (mut g, mut p) = ([C::PAD; LANES], [C::PAD; LANES]);
         g[..gr.len()].copy_from_slice(gr);
         p[..pr.len()].copy_from_slice(pr);
-        valid[..gr.len()].fill(true);
-        lanes.add_f32(&g, &p, &valid);
+        chunk.add(&mut lanes, &g, &p, gr.len());
         total.add(&lanes.total());
     }
     total
 }
 
-/// [`sums_f32_body`] in float64.
-#[inline(always)]
-fn sums_f64_body(gt: &[f64], pred: &[f64]) -> Sums {
-    let mut total = Sums::default();
-    for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
-        let mut lanes = Lanes::new();
-        let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
-        let (gr, pr) = (gc.remainder(), pc.remainder());
-        for (g, p) in gc.zip(pc) {
-            lanes.add_f64(g.try_into().unwrap(), p.try_into().unwrap(), &[true; LANES]);
-        }
-        let (mut g, mut p, mut valid) = ([1.0f64; LANES], [1.0f64; LANES], [false; LANES]);
-        g[..gr.len()].copy_from_slice(gr);
-        p[..pr.len()].copy_from_slice(pr);
-        valid[..gr.len()].fill(true);
-        lanes.add_f64(&g, &p, &valid);
-        total.add(&lanes.total());
+/// [`chunked`] compiled for AVX2: 8 float32 lanes per instruction instead of
+/// 4, with identical results.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn chunked_avx2<C: Chunk>(gt: &[C::T], pred: &[C::T], chunk: &mut C) -> Sums {
+    chunked(gt, pred, chunk)
+}
+
+/// [`chunked`], in its AVX2 build where the CPU has it.
+fn run_pass<C: Chunk>(gt: &[C::T], pred: &[C::T], chunk: &mut C) -> Sums {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { chunked_avx2(gt, pred, chunk) };
     }
-    total
+    chunked(gt, pred, chunk)
+}
+
+/// Float32 pixels as they are.
+struct Plain32;
+
+impl Chunk for Plain32 {
+    type T = f32;
+    const PAD: f32 = 1.0;
+    #[inline(always)]
+    fn add(&mut self, lanes: &mut Lanes, g: &[f32; LANES], p: &[f32; LANES], len: usize) {
+        let mut valid = [false; LANES];
+        for (i, v) in valid.iter_mut().enumerate() {
+            *v = i < len;
+        }
+        lanes.add_f32(g, p, &valid);
+    }
+}
+
+/// Float64 pixels as they are.
+struct Plain64;
+
+impl Chunk for Plain64 {
+    type T = f64;
+    const PAD: f64 = 1.0;
+    #[inline(always)]
+    fn add(&mut self, lanes: &mut Lanes, g: &[f64; LANES], p: &[f64; LANES], len: usize) {
+        let mut valid = [false; LANES];
+        for (i, v) in valid.iter_mut().enumerate() {
+            *v = i < len;
+        }
+        lanes.add_f64(g, p, &valid);
+    }
 }
 
 /// What one pixel of a float32 protocol without scaling goes through before
@@ -561,8 +599,22 @@ pub fn aligned(gt: &[f32], pred: &[f32], align: &Aligned, precision: Precision) 
     assert_eq!(gt.len(), pred.len());
     assert!(!gt.is_empty(), "metrics need at least one valid pixel");
     let sums = match precision {
-        Precision::F32 => dispatch_aligned_f32(gt, pred, align),
-        Precision::F64 => dispatch_aligned_f64(gt, pred, align),
+        Precision::F32 => {
+            let mut pass = Aligned32 {
+                align: *align,
+                anomalies: 0,
+            };
+            let sums = run_pass(gt, pred, &mut pass);
+            (pass.anomalies == 0).then_some(sums)
+        }
+        Precision::F64 => {
+            let mut pass = Aligned64 {
+                align: *align,
+                anomalies: 0,
+            };
+            let sums = run_pass(gt, pred, &mut pass);
+            (pass.anomalies == 0).then_some(sums)
+        }
     };
     if let Some(sums) = sums {
         let m = sums.finish(gt.len());
@@ -597,145 +649,50 @@ pub fn aligned(gt: &[f32], pred: &[f32], align: &Aligned, precision: Precision) 
     }
 }
 
-/// `None` when some aligned prediction is not a positive normal number.
-#[inline(always)]
-fn aligned_f32_body(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
-    let mut total = Sums::default();
-    let mut anomalies = 0u32;
-    for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
-        let mut lanes = Lanes::new();
-        let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
-        let (gr, pr) = (gc.remainder(), pc.remainder());
-        for (g, p) in gc.zip(pc) {
-            aligned_chunk_f32(
-                &mut lanes,
-                &mut anomalies,
-                align,
-                g.try_into().unwrap(),
-                p.try_into().unwrap(),
-                LANES,
-            );
+/// Gathered float32 pixels whose prediction goes through `align` in float32;
+/// counts the aligned predictions that are not positive normal numbers.
+struct Aligned32 {
+    align: Aligned,
+    anomalies: u32,
+}
+
+impl Chunk for Aligned32 {
+    type T = f32;
+    const PAD: f32 = 1.0;
+    #[inline(always)]
+    fn add(&mut self, lanes: &mut Lanes, g: &[f32; LANES], p: &[f32; LANES], len: usize) {
+        let mut q = [0.0f32; LANES];
+        let mut valid = [false; LANES];
+        for i in 0..LANES {
+            q[i] = self.align.f32(p[i]);
+            valid[i] = i < len;
+            self.anomalies += (valid[i] & !(positive_normal(q[i]) & positive_normal(g[i]))) as u32;
         }
-        let (mut g, mut p) = ([1.0f32; LANES], [1.0f32; LANES]);
-        g[..gr.len()].copy_from_slice(gr);
-        p[..pr.len()].copy_from_slice(pr);
-        aligned_chunk_f32(&mut lanes, &mut anomalies, align, &g, &p, gr.len());
-        total.add(&lanes.total());
+        lanes.add_f32(g, &q, &valid);
     }
-    (anomalies == 0).then_some(total)
 }
 
-/// One row of [`LANES`] gathered pixels of which the first `len` exist.
-/// (A function, not a closure: closures do not inherit the caller's AVX2.)
-#[inline(always)]
-fn aligned_chunk_f32(
-    lanes: &mut Lanes,
-    anomalies: &mut u32,
-    align: &Aligned,
-    g: &[f32; LANES],
-    p: &[f32; LANES],
-    len: usize,
-) {
-    let mut q = [0.0f32; LANES];
-    let mut valid = [false; LANES];
-    for i in 0..LANES {
-        q[i] = align.f32(p[i]);
-        valid[i] = i < len;
-        *anomalies += (valid[i] & !(positive_normal(q[i]) & positive_normal(g[i]))) as u32;
-    }
-    lanes.add_f32(g, &q, &valid);
+/// [`Aligned32`] with the alignment and the terms in float64.
+struct Aligned64 {
+    align: Aligned,
+    anomalies: u32,
 }
 
-/// [`aligned_chunk_f32`] in float64.
-#[inline(always)]
-fn aligned_chunk_f64(
-    lanes: &mut Lanes,
-    anomalies: &mut u32,
-    align: &Aligned,
-    g: &[f32; LANES],
-    p: &[f32; LANES],
-    len: usize,
-) {
-    let (mut g64, mut q) = ([0.0f64; LANES], [0.0f64; LANES]);
-    let mut valid = [false; LANES];
-    for i in 0..LANES {
-        g64[i] = f64::from(g[i]);
-        q[i] = align.f64(p[i]);
-        valid[i] = i < len;
-        *anomalies += (valid[i] & !(q[i].is_finite() & (q[i] >= f64::MIN_POSITIVE))) as u32;
-    }
-    lanes.add_f64(&g64, &q, &valid);
-}
-
-#[inline(always)]
-fn aligned_f64_body(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
-    let mut total = Sums::default();
-    let mut anomalies = 0u32;
-    for (gb, pb) in gt.chunks(1 << 31).zip(pred.chunks(1 << 31)) {
-        let mut lanes = Lanes::new();
-        let (gc, pc) = (gb.chunks_exact(LANES), pb.chunks_exact(LANES));
-        let (gr, pr) = (gc.remainder(), pc.remainder());
-        for (g, p) in gc.zip(pc) {
-            aligned_chunk_f64(
-                &mut lanes,
-                &mut anomalies,
-                align,
-                g.try_into().unwrap(),
-                p.try_into().unwrap(),
-                LANES,
-            );
+impl Chunk for Aligned64 {
+    type T = f32;
+    const PAD: f32 = 1.0;
+    #[inline(always)]
+    fn add(&mut self, lanes: &mut Lanes, g: &[f32; LANES], p: &[f32; LANES], len: usize) {
+        let (mut g64, mut q) = ([0.0f64; LANES], [0.0f64; LANES]);
+        let mut valid = [false; LANES];
+        for i in 0..LANES {
+            g64[i] = f64::from(g[i]);
+            q[i] = self.align.f64(p[i]);
+            valid[i] = i < len;
+            self.anomalies += (valid[i] & !(q[i].is_finite() & (q[i] >= f64::MIN_POSITIVE))) as u32;
         }
-        let (mut g, mut p) = ([1.0f32; LANES], [1.0f32; LANES]);
-        g[..gr.len()].copy_from_slice(gr);
-        p[..pr.len()].copy_from_slice(pr);
-        aligned_chunk_f64(&mut lanes, &mut anomalies, align, &g, &p, gr.len());
-        total.add(&lanes.total());
+        lanes.add_f64(&g64, &q, &valid);
     }
-    (anomalies == 0).then_some(total)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn aligned_f32_avx2(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
-    aligned_f32_body(gt, pred, align)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn aligned_f64_avx2(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
-    aligned_f64_body(gt, pred, align)
-}
-
-fn dispatch_aligned_f32(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        return unsafe { aligned_f32_avx2(gt, pred, align) };
-    }
-    aligned_f32_body(gt, pred, align)
-}
-
-fn dispatch_aligned_f64(gt: &[f32], pred: &[f32], align: &Aligned) -> Option<Sums> {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        return unsafe { aligned_f64_avx2(gt, pred, align) };
-    }
-    aligned_f64_body(gt, pred, align)
-}
-
-/// The same code compiled for AVX2, chosen at run time: 8 float32 lanes per
-/// instruction instead of 4, with identical results.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn sums_f32_avx2(gt: &[f32], pred: &[f32]) -> Sums {
-    sums_f32_body(gt, pred)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn sums_f64_avx2(gt: &[f64], pred: &[f64]) -> Sums {
-    sums_f64_body(gt, pred)
 }
 
 fn has_avx2() -> bool {
@@ -757,21 +714,11 @@ fn accumulate_f32(gt: &[f32], pred: &[f32]) -> Metrics {
         let widen = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
         return accumulate_f64(&widen(gt), &widen(pred));
     }
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        return unsafe { sums_f32_avx2(gt, pred) }.finish(gt.len());
-    }
-    sums_f32_body(gt, pred).finish(gt.len())
+    run_pass(gt, pred, &mut Plain32).finish(gt.len())
 }
 
 fn accumulate_f64(gt: &[f64], pred: &[f64]) -> Metrics {
-    #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: the CPU has AVX2 and FMA (checked just above).
-        return unsafe { sums_f64_avx2(gt, pred) }.finish(gt.len());
-    }
-    sums_f64_body(gt, pred).finish(gt.len())
+    run_pass(gt, pred, &mut Plain64).finish(gt.len())
 }
 
 /// Natural logarithm of a positive, normal, finite f32, in f32, branch-free so
@@ -912,7 +859,7 @@ mod tests {
         // The baseline build of the same pass gives the same bits as the one
         // chosen at run time.
         assert_eq!(
-            sums_f32_body(&g, &p).finish(g.len()).rmse_log,
+            chunked(&g, &p, &mut Plain32).finish(g.len()).rmse_log,
             accumulate_f32(&g, &p).rmse_log
         );
     }
