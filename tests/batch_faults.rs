@@ -366,33 +366,27 @@ fn eval_and_pointcloud_check_their_output_files_before_any_work() {
     std::fs::copy(&gt, &depth).unwrap();
     let rgb = fixtures().join("inpaint/nyu/rgb_00000.png");
     let d_before = snapshot(&depth);
-    let out = run(&[
-        "pointcloud",
-        "--rgb",
-        p(&rgb),
-        "--depth",
-        p(&depth),
-        "--intrinsics",
-        "518.86,519.47,325.58,253.74",
-        "--out",
-        p(&depth),
-    ]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(stderr(&out).contains("is the input"), "{}", stderr(&out));
+    let cloud = |out: &Path| {
+        let k = "518.86,519.47,325.58,253.74";
+        let o = run(&[
+            "pointcloud",
+            "--rgb",
+            p(&rgb),
+            "--depth",
+            p(&depth),
+            "--intrinsics",
+            k,
+            "--out",
+            p(out),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        stderr(&o)
+    };
+    let err = cloud(&depth);
+    assert!(err.contains("is the input"), "{err}");
     assert_eq!(snapshot(&depth), d_before);
-    let out = run(&[
-        "pointcloud",
-        "--rgb",
-        p(&rgb),
-        "--depth",
-        p(&depth),
-        "--intrinsics",
-        "518.86,519.47,325.58,253.74",
-        "--out",
-        p(&a_dir),
-    ]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(stderr(&out).contains("is a directory"), "{}", stderr(&out));
+    let err = cloud(&a_dir);
+    assert!(err.contains("is a directory"), "{err}");
 }
 
 #[test]
