@@ -82,7 +82,8 @@ pub struct EvalArgs {
     /// stderr, unless --quiet), e.g. --json - | jq .metrics.
     #[arg(long, value_name = "FILE|-")]
     json: Option<String>,
-    /// Write per-scene means (scene = first path component of the id), .csv or .parquet.
+    /// Write per-scene means (scene = first path component of the id), .csv or
+    /// .parquet, e.g. --summary scenes.parquet.
     #[arg(long, value_name = "FILE")]
     summary: Option<PathBuf>,
     /// Percentile bootstrap over images: N resamples of the image list, each
@@ -96,8 +97,8 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = p3d_tools::stats::DEFAULT_SEED, value_name = "S")]
     seed: u64,
     /// The summary as papers print it (A.Rel, S.Rel, RMSE, RMSElog, Log10,
-    /// δ<1.25, δ<1.25², δ<1.25³), one row per protocol, instead of the detailed
-    /// table, e.g. --format latex (booktabs, best per column in bold).
+    /// δ<1.25, δ<1.25², δ<1.25³), one row per protocol and --pred set, instead
+    /// of the detailed table, e.g. --format latex (booktabs, best per column in bold).
     #[arg(long, value_enum, value_name = "FORMAT")]
     format: Option<Format>,
     /// Decimals of --format, e.g. --decimals 4.
