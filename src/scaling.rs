@@ -48,14 +48,6 @@ impl Scaling {
 /// a widened copy) or f64.
 pub trait Sample: Copy + Into<f64> {
     fn total_cmp(&self, other: &Self) -> std::cmp::Ordering;
-
-    /// The k-th and (k+1)-th smallest (k+1 < len), by [`Sample::total_cmp`].
-    fn kth_pair(values: &[Self], k: usize) -> (f64, f64) {
-        let mut v = values.to_vec();
-        let (_, &mut lo, rest) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
-        let hi = rest.iter().copied().min_by(|a, b| a.total_cmp(b)).unwrap_or(lo);
-        (lo.into(), hi.into())
-    }
 }
 
 impl Sample for f32 {
@@ -75,14 +67,17 @@ pub fn median<T: Sample>(values: &[T]) -> Option<f64> {
     if values.is_empty() || values.iter().any(|v| (*v).into().is_nan()) {
         return None;
     }
-    let n = values.len();
-    if n == 1 {
-        return Some(values[0].into());
-    }
+    let mut v = values.to_vec();
+    let n = v.len();
+    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
+    let hi: f64 = hi.into();
     if n % 2 == 1 {
-        Some(T::kth_pair(values, n / 2).0)
+        Some(hi)
     } else {
-        let (lo, hi) = T::kth_pair(values, n / 2 - 1);
+        let lo = v[..n / 2]
+            .iter()
+            .map(|&x| x.into())
+            .fold(f64::NEG_INFINITY, f64::max);
         Some((lo + hi) / 2.0)
     }
 }

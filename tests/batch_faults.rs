@@ -251,17 +251,18 @@ fn a_batch_killed_midway_leaves_only_whole_outputs_and_a_rerun_completes() {
     }
     for signal in ["KILL", "TERM", "INT"] {
         let output = tmp.path().join(format!("out-{signal}"));
+        let resize = [
+            "resize",
+            "--quiet",
+            "-j",
+            "2",
+            "--to",
+            "1024x1024",
+            p(&input),
+            p(&output),
+        ];
         let mut child = Command::new(env!("CARGO_BIN_EXE_p3d-tools"))
-            .args([
-                "resize",
-                "--quiet",
-                "-j",
-                "2",
-                "--to",
-                "1024x1024",
-                p(&input),
-                p(&output),
-            ])
+            .args(resize)
             .spawn()
             .unwrap();
         let t0 = std::time::Instant::now();
@@ -291,21 +292,15 @@ fn a_batch_killed_midway_leaves_only_whole_outputs_and_a_rerun_completes() {
             whole += 1;
         }
         assert!(whole < n as usize, "{signal}");
+        // kill -9 can leave one hidden temporary file per worker; on TERM and
+        // INT the handler deletes them before the process ends.
+        let allowed = if signal == "KILL" { 2 } else { 0 };
         assert!(
-            leftovers(&output).len() <= 2,
+            leftovers(&output).len() <= allowed,
             "{signal}: {:?}",
             leftovers(&output)
         );
-        let out = run(&[
-            "resize",
-            "--quiet",
-            "-j",
-            "2",
-            "--to",
-            "1024x1024",
-            p(&input),
-            p(&output),
-        ]);
+        let out = run(&resize);
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(0), "{signal}: {err}");
         assert!(

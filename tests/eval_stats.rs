@@ -63,22 +63,21 @@ fn eval(root: &Path, set: &str, extra: &[&str]) -> serde_json::Value {
     run_json(&args, 0)
 }
 
+/// `COMMAND --gt root/gt --pred root/a --pred root/b` with the generic flags.
+fn two_sets(command: &str, root: &Path) -> Vec<String> {
+    let mut args: Vec<String> = vec![command.into(), "--quiet".into(), "--gt".into()];
+    args.push(p(&root.join("gt")).into());
+    for set in ["a", "b"] {
+        args.extend(["--pred".into(), p(&root.join(set)).into()]);
+    }
+    args.extend(FLAGS.iter().map(|f| f.to_string()));
+    args
+}
+
 fn compare(root: &Path, extra: &[&str], code: i32) -> serde_json::Value {
-    let (gt, a, b) = (root.join("gt"), root.join("a"), root.join("b"));
-    let mut args = vec![
-        "compare",
-        "--quiet",
-        "--json",
-        "-",
-        "--gt",
-        p(&gt),
-        "--pred",
-        p(&a),
-        "--pred",
-        p(&b),
-    ];
-    args.extend(FLAGS);
-    args.extend(extra);
+    let mut args = two_sets("compare", root);
+    args.extend(["--json", "-"].iter().chain(extra).map(|a| a.to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     run_json(&args, code)
 }
 
@@ -289,20 +288,10 @@ fn several_prediction_sets_give_one_row_each() {
     let e = errors(6);
     let doubled: Vec<f32> = e.iter().map(|x| 2.0 * x).collect();
     dataset(dir.path(), &[("a", e), ("b", doubled)]);
-    let (gt, a, b) = (dir.path().join("gt"), dir.path().join("a"), dir.path().join("b"));
     let two = |extra: &[&str], code: i32| -> std::process::Output {
-        let mut args = vec![
-            "eval",
-            "--quiet",
-            "--gt",
-            p(&gt),
-            "--pred",
-            p(&a),
-            "--pred",
-            p(&b),
-        ];
-        args.extend(FLAGS);
-        args.extend(extra);
+        let mut args = two_sets("eval", dir.path());
+        args.extend(extra.iter().map(|a| a.to_string()));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let o = run(&args);
         assert_eq!(o.status.code(), Some(code), "{}", stderr(&o));
         o
