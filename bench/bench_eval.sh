@@ -51,3 +51,6 @@ fi
 # scoring cost per pair, best of 3.
 cargo build --release --example eval_floor 2> /dev/null
 for _ in 1 2 3; do "$TARGET/release/examples/eval_floor" "$OUT/gt" "$OUT/pred"; done
+# One file of each kind decoded on one thread: our reader against the png crate's.
+cargo build --release --example png_decode 2> /dev/null
+"$TARGET/release/examples/png_decode" fixtures/eval/nyu/gt/sync_depth_00000.png fixtures/eval/nyu/pred/rgb_00000.png

@@ -36,7 +36,7 @@ THREADS="${THREADS:-2}"
 SIZES="${SIZES:-426x560 352x1216}"
 ROUNDS="${ROUNDS:-2}"
 TORCH_VERSION="${TORCH_VERSION:-2.15.0}"
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}"
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/p3d-target}"
 OUT=bench/out
 mkdir -p "$OUT"
 

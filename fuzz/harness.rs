@@ -491,7 +491,48 @@ fn rgb_file(dir: &Path, ext: &str, w: u32, h: u32) -> Vec<u8> {
 }
 
 fn seeds_png16(dir: &Path) -> Vec<Vec<u8>> {
-    vec![depth_file(dir, "png", 5, 4), depth_file(dir, "png", 1, 1)]
+    // Two larger files whose rows go through the 8-row wavefront of the fast
+    // reader (Paeth rows) and its row-by-row path (a mix of filters).
+    let banded = |filter: png::Filter| {
+        let (w, h) = (24, 17);
+        let mut out = Vec::new();
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Sixteen);
+        enc.set_filter(filter);
+        let samples: Vec<u8> = (0..w * h)
+            .flat_map(|i| ((i % w) * 97 + (i / w) * 1301 + (i * i) % 13).to_be_bytes()[2..].to_vec())
+            .collect();
+        enc.write_header().unwrap().write_image_data(&samples).unwrap();
+        out
+    };
+    vec![
+        depth_file(dir, "png", 5, 4),
+        depth_file(dir, "png", 1, 1),
+        banded(png::Filter::Paeth),
+        banded(png::Filter::Adaptive),
+    ]
+}
+
+/// `data` with every chunk's CRC recomputed (as far as the chunk lengths make
+/// sense), so that mutations reach the inflater and the unfiltering.
+fn with_png_checksums_fixed(data: &[u8]) -> Vec<u8> {
+    let mut file = data.to_vec();
+    let mut pos = 8;
+    while let Some(header) = file.get(pos..pos + 8) {
+        let len = u32::from_be_bytes(header[..4].try_into().unwrap()) as usize;
+        let Some(end) = pos
+            .checked_add(12)
+            .and_then(|e| e.checked_add(len))
+            .filter(|&e| e <= file.len())
+        else {
+            break;
+        };
+        let crc = libdeflater::crc32(&file[pos + 4..end - 4]);
+        file[end - 4..end].copy_from_slice(&crc.to_be_bytes());
+        pos = end;
+    }
+    file
 }
 
 fn seeds_png_rgb(dir: &Path) -> Vec<Vec<u8>> {
@@ -695,6 +736,13 @@ fn exec_file(dir: &Path, name: &str, data: &[u8]) -> PathBuf {
 }
 
 fn exec_png16(dir: &Path, data: &[u8]) -> bool {
+    // Where the fast reader decodes a file, the png crate must decode it to
+    // the same bits; with the checksums mended too, to get past them.
+    for bytes in [data.to_vec(), with_png_checksums_fixed(data)] {
+        if let Err(why) = p3d_tools::io::check_png16_fast_path(&bytes) {
+            panic!("png16 fast path: {why}");
+        }
+    }
     let p = exec_file(dir, "input.png", data);
     p3d_tools::io::read_depth(&p, p3d_tools::io::DepthScale::png(1000.0)).is_ok()
 }

@@ -4,31 +4,38 @@ use crate::error::{Error, Result};
 use std::io::Write;
 use std::path::Path;
 
+mod fast;
+mod wavefront;
+
 /// The stored integers, each divided by `scale` (1 keeps them as they are):
 /// one pass from the decoded bytes to metres.
 pub fn read_u16(path: &Path, scale: f32) -> Result<DepthMap> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let bad = |e: png::DecodingError| Error::format(path, format!("not a readable PNG: {e}"));
-    // The png crate directly, without conversions: the decode is the main
-    // cost of an evaluation, and the image crate's generic path copies twice.
-    let mut decoder = png::Decoder::new(std::io::Cursor::new(&bytes[..]));
+    let (width, height, data) = match fast::decode(&bytes, scale) {
+        Some(decoded) => decoded,
+        None => decode_with_png_crate(&bytes, scale).map_err(|why| Error::format(path, why))?,
+    };
+    DepthMap::new(width, height, data)
+}
+
+/// Every PNG the fast path leaves: other formats get their error here.
+fn decode_with_png_crate(bytes: &[u8], scale: f32) -> std::result::Result<(usize, usize, Vec<f32>), String> {
+    let bad = |e: png::DecodingError| format!("not a readable PNG: {e}");
+    // The png crate directly, without conversions: the image crate's generic
+    // path copies twice.
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::IDENTITY);
     let mut reader = decoder.read_info().map_err(bad)?;
     let info = reader.info();
     let (width, height) = (info.width as usize, info.height as usize);
     if (info.color_type, info.bit_depth) != (png::ColorType::Grayscale, png::BitDepth::Sixteen) {
-        return Err(Error::format(
-            path,
-            format!(
-                "expected a 16-bit single-channel depth PNG, found {}-bit {:?}; 8-bit or colour PNGs are not depth maps",
-                info.bit_depth as u8, info.color_type
-            ),
+        return Err(format!(
+            "expected a 16-bit single-channel depth PNG, found {}-bit {:?}; 8-bit or colour PNGs are not depth maps",
+            info.bit_depth as u8, info.color_type
         ));
     }
-    // Row by row, each converted while it is in cache: no image-sized byte
-    // buffer to write and read back (an interlaced file needs the whole frame).
-    // Division (not multiplication by 1/scale) so values are bit-identical
-    // to numpy's `png.astype(np.float32) / 1000.0` in the reference scripts.
+    // Row by row, each converted while it is in cache (an interlaced file
+    // needs the whole frame). Division, as in the fast path.
     let convert = |bytes: &[u8], out: &mut Vec<f32>| {
         out.extend(
             bytes
@@ -47,13 +54,36 @@ pub fn read_u16(path: &Path, scale: f32) -> Result<DepthMap> {
             convert(&row, &mut data);
         }
         if data.len() != width * height {
-            return Err(Error::format(
-                path,
-                "not a readable PNG: the image data ends early",
-            ));
+            return Err("not a readable PNG: the image data ends early".into());
         }
     }
-    DepthMap::new(width, height, data)
+    Ok((width, height, data))
+}
+
+/// For the `png16` fuzz target: where the fast path decodes a file, the `png`
+/// crate must decode it to the same bits. `Ok(true)`: the fast path decoded
+/// it and agrees; `Ok(false)`: it left the file to the png crate.
+#[doc(hidden)]
+pub fn check_fast_path(bytes: &[u8]) -> std::result::Result<bool, String> {
+    let Some((w, h, fast)) = fast::decode(bytes, 1.0) else {
+        return Ok(false);
+    };
+    let (pw, ph, reference) = decode_with_png_crate(bytes, 1.0)
+        .map_err(|why| format!("the fast path decoded a {w}x{h} file the png crate refuses: {why}"))?;
+    if (pw, ph) != (w, h) {
+        return Err(format!("size {w}x{h}, the png crate {pw}x{ph}"));
+    }
+    match fast
+        .iter()
+        .zip(&reference)
+        .position(|(a, b)| a.to_bits() != b.to_bits())
+    {
+        Some(i) => Err(format!(
+            "value {i} differs: {} vs the png crate's {}",
+            fast[i], reference[i]
+        )),
+        None => Ok(true),
+    }
 }
 
 pub fn write_u16<W: Write>(out: W, map: &DepthMap, scale: f32) -> std::io::Result<()> {
