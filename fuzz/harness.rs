@@ -491,7 +491,7 @@ fn rgb_file(dir: &Path, ext: &str, w: u32, h: u32) -> Vec<u8> {
 }
 
 fn seeds_png16(dir: &Path) -> Vec<Vec<u8>> {
-    // Two larger files whose rows go through the 8-row wavefront of the fast
+    // Two larger files whose rows go through the wavefront of the fast
     // reader (Paeth rows) and its row-by-row path (a mix of filters).
     let banded = |filter: png::Filter| {
         let (w, h) = (24, 17);

@@ -1,7 +1,7 @@
 //! The fast path for the files an evaluation reads by the thousand: plain
 //! (non-interlaced) 16-bit grayscale PNGs. The whole zlib stream is inflated
 //! at once by libdeflate, and the rows are unfiltered by a wavefront that works
-//! on eight rows at a time (`wavefront.rs`), since PNG's Paeth and Average
+//! on up to fifteen rows at a time (`wavefront.rs`), since PNG's Paeth and Average
 //! filters chain every byte to the one before it and a row-by-row decoder
 //! waits on that chain. Together they decode an NYU ground-truth frame in
 //! about a third of the `png` crate's time (BENCHMARKS.md).
@@ -228,7 +228,7 @@ mod tests {
             eprintln!("no AVX2 on this CPU: only the row-by-row unfilter is used here");
             return;
         }
-        // Widths around the 8-pixel blocks and heights around the 7-row bands,
+        // Widths around the 8-pixel blocks and heights around the 7- and 15-row bands,
         // and the NYU and KITTI sizes.
         for (k, &(width, height)) in [
             (1, 1),
@@ -242,14 +242,20 @@ mod tests {
             (16, 2),
             (17, 29),
             (64, 7),
+            (5, 16),
+            (23, 31),
             (640, 48),
             (1242, 22),
         ]
         .iter()
         .enumerate()
         {
-            for seed in 0..4 {
-                let raw = random_raw(k as u64 * 100 + seed, width, height);
+            for seed in 0..5 {
+                let mut raw = random_raw(k as u64 * 100 + seed, width, height);
+                if seed == 4 {
+                    // All Paeth: every band is a full one of two registers.
+                    (0..height).for_each(|r| raw[r * (2 * width + 1)] = 4);
+                }
                 let mut expected = raw.clone();
                 unfilter_in_place(&mut expected, width, height);
                 let expected: Vec<u8> = expected

@@ -1,5 +1,5 @@
-//! PNG unfiltering for 16-bit grayscale (2 bytes per pixel), eight rows at a
-//! time. Row by row, a Paeth or Average row is one long dependency chain: each
+//! PNG unfiltering for 16-bit grayscale (2 bytes per pixel), up to fifteen
+//! rows at a time. Row by row, a Paeth or Average row is one long dependency chain: each
 //! byte needs the byte two places to its left, finished first, so the CPU
 //! waits ~10 cycles per pixel however wide its vectors are. But a pixel also
 //! needs only the row above at its own and the previous column, so the rows
@@ -9,11 +9,12 @@
 //!
 //! Lane group 0 is the finished row above the band (zeros above the image),
 //! so that the "row above" of every computed row is the previous lane group,
-//! one step earlier: a shift of the last step's result. Each band therefore
-//! adds 7 rows. Every row is copied into a scratch band padded with 8 zero
-//! pixels on the left, where the lanes that are still left of the image
-//! compute exactly the zeros PNG defines there, and 16 on the right, where the
-//! lanes past the image compute values nobody reads.
+//! one step earlier: a shift of the last step's result. A band of one
+//! register therefore adds 7 rows; one of two registers, whose chains run
+//! side by side, 15. Every row is copied into a scratch band padded with 16
+//! zero pixels on the left, where the lanes that are still left of the image
+//! compute exactly the zeros PNG defines there, and 24 on the right, where
+//! the lanes past the image compute values nobody reads.
 
 /// Whether this CPU runs the wavefront (otherwise rows go one by one).
 pub(super) fn available() -> bool {
@@ -45,18 +46,24 @@ pub(super) fn unfilter(raw: &[u8], width: usize, height: usize, emit: &mut dyn F
 mod avx2 {
     use std::arch::x86_64::*;
 
-    /// Rows computed per band; the 8th lane group is the row above.
-    const ROWS: usize = 7;
-    /// Zero pixels left of each scratch row: a lane starts up to 7 columns
+    /// Lane groups per register: 8 rows x 2 bytes in 16-bit lanes.
+    const GROUPS: usize = 8;
+    /// Registers per band at most: their chains are independent within a
+    /// step (register j's "row above" comes from register j - 1's previous
+    /// step), so two of them run in about the time of one.
+    const MAX_REGISTERS: usize = 2;
+    /// Rows a band computes at most; the first lane group is the row above.
+    const MAX_ROWS: usize = GROUPS * MAX_REGISTERS - 1;
+    /// Zero pixels left of each scratch row: a lane starts up to 15 columns
     /// left of the image.
-    const LEFT: usize = 8;
+    const LEFT: usize = 16;
     /// Pixels right of each scratch row that the last block may touch.
-    const RIGHT: usize = 16;
+    const RIGHT: usize = 24;
 
-    /// A band costs about as much as two Paeth rows done one by one, and the
-    /// same whatever its rows' filters: it is worth it from two Paeth or
-    /// Average rows on. Other rows (None, Sub, Up: no long chain, or none
-    /// at all) go one by one.
+    /// A band costs about as much as two Paeth rows done one by one, and
+    /// nearly the same whatever its rows' filters: it is worth it from two
+    /// Paeth or Average rows on. Other rows (None, Sub, Up: no long chain, or
+    /// none at all) go one by one.
     const SLOW_ROWS_PER_BAND: usize = 2;
 
     #[target_feature(enable = "avx2")]
@@ -67,26 +74,28 @@ mod avx2 {
         let slow = |r: usize| matches!(filter(r), 3 | 4);
         let row = |r: usize| &raw[r * line + 1..(r + 1) * line];
         let pitch = 2 * (LEFT + width + RIGHT);
-        let mut scratch = vec![0u8; pitch * (ROWS + 1)];
-        // Lane group k of step t works on column t - k; a band is done when
-        // its last row has passed the last column.
-        let blocks = (width + ROWS).div_ceil(8);
-        let data = |g: usize| 2 * LEFT + g * pitch..2 * LEFT + g * pitch + 2 * width;
+        let mut scratch = vec![0u8; pitch * (MAX_ROWS + 1)];
+        let data = |q: usize| 2 * LEFT + q * pitch..2 * LEFT + q * pitch + 2 * width;
         let mut r = 0;
         while r < height {
-            // The band from r to the last slow row among the next 7.
-            let window = r..height.min(r + ROWS);
+            // The band from r to the last slow row among the next 15.
+            let window = r..height.min(r + MAX_ROWS);
             let rows = window.clone().rfind(|&i| slow(i)).map_or(0, |last| last + 1 - r);
             if slow(r) && (r..r + rows).filter(|&i| slow(i)).count() >= SLOW_ROWS_PER_BAND {
-                let mut filters = [0i16; 16];
-                for g in 1..=rows {
-                    filters[2 * g] = filter(r + g - 1) as i16;
-                    filters[2 * g + 1] = filter(r + g - 1) as i16;
-                    scratch[data(g)].copy_from_slice(row(r + g - 1));
+                // Scratch row q (1..=rows) is image row r + q - 1; row 0 is done.
+                let mut filters = [0i16; 2 * GROUPS * MAX_REGISTERS];
+                for q in 1..=rows {
+                    filters[2 * q] = filter(r + q - 1) as i16;
+                    filters[2 * q + 1] = filter(r + q - 1) as i16;
+                    scratch[data(q)].copy_from_slice(row(r + q - 1));
                 }
-                band(&mut scratch, pitch, blocks, &filters);
-                for g in 1..=rows {
-                    emit(&scratch[data(g)]);
+                if rows < GROUPS {
+                    band::<1>(&mut scratch, pitch, width, &filters);
+                } else {
+                    band::<2>(&mut scratch, pitch, width, &filters);
+                }
+                for q in 1..=rows {
+                    emit(&scratch[data(q)]);
                 }
                 // The band's last row is the next row's row above.
                 scratch.copy_within(data(rows), data(0).start);
@@ -103,50 +112,70 @@ mod avx2 {
         }
     }
 
-    /// One band: lane group 0 holds finished values, groups 1..=7 are
-    /// unfiltered in place.
+    /// One band of `K` registers: scratch row 0 holds finished values, rows
+    /// 1..8K are unfiltered in place. Row q is lane group q % 8 of register
+    /// q / 8 and at step t works on column t - q.
     #[target_feature(enable = "avx2")]
-    unsafe fn band(scratch: &mut [u8], pitch: usize, blocks: usize, filters: &[i16; 16]) {
-        let types = _mm256_loadu_si256(filters.as_ptr() as *const __m256i);
-        let is = |t: i16| _mm256_cmpeq_epi16(types, _mm256_set1_epi16(t));
-        // Group 0 (finished values) has type 0, None: it computes itself.
-        let masks = Masks {
-            sub: is(1),
-            up: is(2),
-            avg: is(3),
-            paeth: is(4),
-        };
+    unsafe fn band<const K: usize>(scratch: &mut [u8], pitch: usize, width: usize, filters: &[i16]) {
+        let rows = GROUPS * K;
+        assert!(scratch.len() >= rows * pitch && filters.len() >= 2 * rows);
+        let masks: [Masks; K] = std::array::from_fn(|j| {
+            let types = _mm256_loadu_si256(filters[2 * GROUPS * j..].as_ptr() as *const __m256i);
+            let is = |t: i16| _mm256_cmpeq_epi16(types, _mm256_set1_epi16(t));
+            // Row 0 (finished values) has type 0, None: it computes itself.
+            Masks {
+                sub: is(1),
+                up: is(2),
+                avg: is(3),
+                paeth: is(4),
+            }
+        });
         let low_byte = _mm256_set1_epi16(0xff);
         // The previous step's result (`a`, and shifted, `b`) and the step
         // before's shifted (`c`): zeros, as left of the image.
-        let mut last = _mm256_setzero_si256();
-        let mut last_above = _mm256_setzero_si256();
+        let mut last = [_mm256_setzero_si256(); K];
+        let mut last_above = [_mm256_setzero_si256(); K];
         let base = scratch.as_mut_ptr();
-        for block in 0..blocks {
+        // The band is done when its last row has passed the last column.
+        for block in 0..(width + rows - 1).div_ceil(8) {
             let t0 = block * 8;
-            // Group g's next 8 columns start at t0 - g: load them, and turn
-            // 8 rows x 8 pixels into 8 steps x (8 rows x 2 bytes).
-            let at = |g: usize| base.add(g * pitch + 2 * (LEFT + t0 - g)) as *mut __m128i;
-            let mut v = [_mm_setzero_si128(); 8];
-            for (g, v) in v.iter_mut().enumerate() {
-                *v = _mm_loadu_si128(at(g));
+            // Row q's next 8 columns start at t0 - q: load them, and turn
+            // each register's 8 rows x 8 pixels into 8 steps x (8 rows x 2 bytes).
+            let at = |q: usize| base.add(q * pitch + 2 * (LEFT + t0 - q)) as *mut __m128i;
+            let steps: [[__m128i; 8]; K] = std::array::from_fn(|j| {
+                transpose(std::array::from_fn(|g| _mm_loadu_si128(at(GROUPS * j + g))))
+            });
+            let mut done = [[_mm_setzero_si128(); 8]; K];
+            for s in 0..8 {
+                let previous = last;
+                for j in 0..K {
+                    let f = _mm256_cvtepu8_epi16(steps[j][s]);
+                    let a = previous[j];
+                    // Lane l <- lane l - 2: each row's "above" is the row
+                    // before, one step earlier; the first group's comes from
+                    // the register before (zeros for the first register,
+                    // whose first group is finished anyway).
+                    let carry = if j == 0 {
+                        _mm256_permute2x128_si256::<0x08>(a, a)
+                    } else {
+                        _mm256_permute2x128_si256::<0x21>(previous[j - 1], a)
+                    };
+                    let b = _mm256_alignr_epi8::<12>(a, carry);
+                    let pred = predict(a, b, last_above[j], &masks[j]);
+                    last[j] = _mm256_and_si256(_mm256_add_epi16(f, pred), low_byte);
+                    last_above[j] = b;
+                    done[j][s] = _mm_packus_epi16(
+                        _mm256_castsi256_si128(last[j]),
+                        _mm256_extracti128_si256::<1>(last[j]),
+                    );
+                }
             }
-            let steps = transpose(v);
-            let mut done = [_mm_setzero_si128(); 8];
-            for (s, done) in steps.iter().zip(done.iter_mut()) {
-                let f = _mm256_cvtepu8_epi16(*s);
-                let a = last;
-                // Lane l <- lane l - 2: each row's "above" is the previous group.
-                let b = _mm256_alignr_epi8::<12>(a, _mm256_permute2x128_si256::<0x08>(a, a));
-                let c = last_above;
-                let pred = predict(a, b, c, &masks);
-                last = _mm256_and_si256(_mm256_add_epi16(f, pred), low_byte);
-                last_above = b;
-                *done = _mm_packus_epi16(_mm256_castsi256_si128(last), _mm256_extracti128_si256::<1>(last));
-            }
-            let rows = transpose(done);
-            for (g, row) in rows.iter().enumerate().skip(1) {
-                _mm_storeu_si128(at(g), *row);
+            for (j, done) in done.iter().enumerate() {
+                for (g, row) in transpose(*done).iter().enumerate() {
+                    if GROUPS * j + g > 0 {
+                        _mm_storeu_si128(at(GROUPS * j + g), *row);
+                    }
+                }
             }
         }
     }
