@@ -508,32 +508,57 @@ impl Decoder {
         })
     }
 
-    fn forward(&self, f: &[Tensor]) -> Result<DecoderOut> {
-        let b = self.conv.forward(&f[3])?;
+    /// Takes the encoder features by value so that each intermediate is dropped after
+    /// its last use: at 352x1216, the full-resolution features of both branches alive
+    /// together set the forward's peak memory. Same arithmetic in any order.
+    fn forward(&self, f: Vec<Tensor>) -> Result<DecoderOut> {
+        let [f0, f1, f2, f3]: [Tensor; 4] = f.try_into().map_err(|f: Vec<Tensor>| {
+            P3dError::Input(format!("expected 4 encoder features, got {}", f.len()))
+        })?;
+        let b = self.conv.forward(&f3)?;
+        drop(f3);
         let b = upsample_bilinear2x(&self.conv1.forward(&b)?)?;
 
-        let d4 = self.ffm2_depth.forward(&f[2], &b)?;
-        let d3 = self.ffm1_depth.forward(&f[1], &d4)?;
-        let d2 = self.ffm0_depth.forward(&f[0], &d3)?;
+        // The offset branch first: only its head's output outlives it.
+        let offset_feat = {
+            let o4 = self.ffm2_offset.forward(&f2, &b)?;
+            let o3 = self.ffm1_offset.forward(&f1, &o4)?;
+            drop(o4);
+            let o2 = self.ffm0_offset.forward(&f0, &o3)?;
+            drop(o3);
+            self.outconv_offset.forward(&o2)?
+        };
 
-        let o4 = self.ffm2_offset.forward(&f[2], &b)?;
-        let o3 = self.ffm1_offset.forward(&f[1], &o4)?;
-        let o2 = self.ffm0_offset.forward(&f[0], &o3)?;
-        let offset_feat = self.outconv_offset.forward(&o2)?;
-
-        let depth_in = match &self.lpg {
-            Some([l5, l4, l3, l2]) => {
+        let d4 = self.ffm2_depth.forward(&f2, &b)?;
+        drop(f2);
+        // Each guidance map as soon as its input exists (they are 1-channel).
+        let guide = |i: usize, x: &Tensor| -> Result<Option<Tensor>> {
+            Ok(match &self.lpg {
+                Some(l) => Some(l[i].forward(x)?),
+                None => None,
+            })
+        };
+        let g5 = guide(0, &b)?;
+        drop(b);
+        let g4 = guide(1, &d4)?;
+        let d3 = self.ffm1_depth.forward(&f1, &d4)?;
+        drop((f1, d4));
+        let g3 = guide(2, &d3)?;
+        let d2 = self.ffm0_depth.forward(&f0, &d3)?;
+        drop((f0, d3));
+        let depth_in = match (guide(3, &d2)?, g3, g4, g5) {
+            (Some(g2), Some(g3), Some(g4), Some(g5)) => {
                 let (_, _, h, w) = d2.dims4()?;
-                let g5 = resize_nearest(&l5.forward(&b)?, h, w)?;
-                let g4 = resize_nearest(&l4.forward(&d4)?, h, w)?;
-                let g3 = resize_nearest(&l3.forward(&d3)?, h, w)?;
-                let g2 = resize_nearest(&l2.forward(&d2)?, h, w)?;
+                let g2 = resize_nearest(&g2, h, w)?;
+                let g3 = resize_nearest(&g3, h, w)?;
+                let g4 = resize_nearest(&g4, h, w)?;
+                let g5 = resize_nearest(&g5, h, w)?;
                 crate::profile::time(
                     || "decoder concatenation".into(),
                     || Tensor::cat(&[&d2, &g2, &g3, &g4, &g5], 1),
                 )?
             }
-            None => d2,
+            _ => d2,
         };
         let depth_feat = self.outconv_depth.forward(&depth_in)?;
         Ok(DecoderOut {
@@ -733,11 +758,12 @@ impl P3Depth {
         set_stage(Stage::Encoder);
         let feats = time(|| "encoder (total)".into(), || self.encoder.forward(&x))?;
         set_stage(Stage::Decoder);
-        let dec = time(|| "decoder (total)".into(), || self.decoder.forward(&feats))?;
+        let layer4 = feats[3].clone();
+        let dec = time(|| "decoder (total)".into(), || self.decoder.forward(feats))?;
         set_stage(Stage::Head);
         time(
             || "head: planes, offsets, refinement, fusion (total)".into(),
-            || P3DepthOutput::from_features(&self.cfg, feats[3].clone(), dec.depth_feat, dec.offset_feat),
+            || P3DepthOutput::from_features(&self.cfg, layer4, dec.depth_feat, dec.offset_feat),
         )
     }
 }
