@@ -221,9 +221,9 @@ impl Bottleneck {
             false,
             false,
         )?;
-        // torchvision "v1.5": the stride sits on the 3x3 convolution. The encoder's 3x3
-        // convolutions stay direct: they are 7% of the multiplications (at 1/4 to 1/32
-        // resolution), and their Winograd filters would add ~65 MB to the resident weights.
+        // torchvision "v1.5": the stride sits on the 3x3 convolution. The stride-1 ones go
+        // through Winograd too (7% of the multiplications, at 1/4 to 1/32 resolution; their
+        // filters add ~65 MB to the resident weights, which the decoder's early drops pay for).
         let conv2 = conv_bn(
             fold,
             vb.pp("conv2"),
@@ -234,7 +234,7 @@ impl Bottleneck {
             stride,
             1,
             false,
-            false,
+            true,
         )?;
         let conv3 = conv_bn(
             fold,

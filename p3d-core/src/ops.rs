@@ -504,26 +504,44 @@ pub fn winograd_filter(w: &Tensor) -> Result<Tensor> {
     let oc = o * c;
     let mut u = vec![0f32; 16 * oc];
     let dst = SharedMut(u.as_mut_ptr());
-    g.par_chunks(9 * c).enumerate().for_each(|(oi, row)| {
-        for (ci, k) in row.chunks_exact(9).enumerate() {
-            let k: [f64; 9] = std::array::from_fn(|i| k[i] as f64);
-            let mut t = [[0f64; 3]; 4];
-            for (i, gi) in G.iter().enumerate() {
-                for j in 0..3 {
-                    t[i][j] = gi[0] * k[j] + gi[1] * k[3 + j] + gi[2] * k[6 + j];
+    // One output channel per task, the input channels as the inner loop of every step
+    // (contiguous, vectorised): the 9 taps split into 9 rows first, then `t = G g` and
+    // `U = t G^T` row by row. Same f64 expressions as per-pair code, so the same bits.
+    g.par_chunks(9 * c).enumerate().for_each_init(
+        || (vec![0f64; 9 * c], vec![0f64; 12 * c]),
+        |(k, t), (oi, row)| {
+            for (tap, ks) in k.chunks_exact_mut(c).enumerate() {
+                for (ci, v) in ks.iter_mut().enumerate() {
+                    *v = row[ci * 9 + tap] as f64;
                 }
             }
-            for (i, ti) in t.iter().enumerate() {
-                for (j, gj) in G.iter().enumerate() {
-                    // SAFETY: index < 16*oc; each (oi, ci) pair is written by one task only.
-                    unsafe {
-                        *dst.ptr().add((i * 4 + j) * oc + oi * c + ci) =
-                            (ti[0] * gj[0] + ti[1] * gj[1] + ti[2] * gj[2]) as f32;
+            for (i, gi) in G.iter().enumerate() {
+                for j in 0..3 {
+                    let (k0, k1, k2) = (&k[j * c..][..c], &k[(3 + j) * c..][..c], &k[(6 + j) * c..][..c]);
+                    for (ci, v) in t[(i * 3 + j) * c..][..c].iter_mut().enumerate() {
+                        *v = gi[0] * k0[ci] + gi[1] * k1[ci] + gi[2] * k2[ci];
                     }
                 }
             }
-        }
-    });
+            for i in 0..4 {
+                let (t0, t1, t2) = (
+                    &t[i * 3 * c..][..c],
+                    &t[(i * 3 + 1) * c..][..c],
+                    &t[(i * 3 + 2) * c..][..c],
+                );
+                for (j, gj) in G.iter().enumerate() {
+                    // SAFETY: u[(i*4+j)*oc + oi*c ..][..c] lies in the buffer (oi < o) and
+                    // only this output channel's task writes it.
+                    let out = unsafe {
+                        std::slice::from_raw_parts_mut(dst.ptr().add((i * 4 + j) * oc + oi * c), c)
+                    };
+                    for (ci, v) in out.iter_mut().enumerate() {
+                        *v = (t0[ci] * gj[0] + t1[ci] * gj[1] + t2[ci] * gj[2]) as f32;
+                    }
+                }
+            }
+        },
+    );
     Tensor::from_vec(u, (16, o, c), w.device())
 }
 
