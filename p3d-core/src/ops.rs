@@ -101,11 +101,16 @@ impl CustomOp2 for GridSample {
         let mut out = vec![0f32; n * c * oh * ow];
         let plane = h * w;
         let (hi, wi) = (h as isize, w as isize);
-        for b in 0..n {
+        let dst = SharedMut(out.as_mut_ptr());
+        // Output rows in parallel; each writes its pixels of every channel.
+        (0..n * oh).into_par_iter().for_each(|row| {
+            let b = row / oh;
             let inp = &input[b * c * plane..(b + 1) * c * plane];
             let g = &grid[b * oh * ow * 2..(b + 1) * oh * ow * 2];
-            let o = &mut out[b * c * oh * ow..(b + 1) * c * oh * ow];
-            for p in 0..oh * ow {
+            // SAFETY: pixel p of channel ch of image b is written only by the task of
+            // its row; every index is below n * c * oh * ow.
+            let o = |i: usize, v: f32| unsafe { *dst.ptr().add(b * c * oh * ow + i) = v };
+            for p in (row % oh) * ow..(row % oh + 1) * ow {
                 let mut ix = unnormalize(g[2 * p], w);
                 let mut iy = unnormalize(g[2 * p + 1], h);
                 if self.padding == Padding::Border {
@@ -130,10 +135,10 @@ impl CustomOp2 for GridSample {
                             acc += src[yy as usize * w + xx as usize] * wt;
                         }
                     }
-                    o[ch * oh * ow + p] = acc;
+                    o(ch * oh * ow + p, acc);
                 }
             }
-        }
+        });
         Ok((CpuStorage::F32(out), Shape::from((n, c, oh, ow))))
     }
 }
@@ -258,17 +263,20 @@ impl CustomOp1 for UpsampleBilinear {
         let (oh, ow) = (self.out_h, self.out_w);
         let ty = bilinear_taps(h, oh);
         let tx = bilinear_taps(w, ow);
-        let mut out = Vec::with_capacity(n * c * oh * ow);
-        for nc in 0..n * c {
-            let src = &input[nc * h * w..(nc + 1) * h * w];
-            for &(y0, y1, wy0, wy1) in &ty {
-                let r0 = &src[y0 * w..(y0 + 1) * w];
-                let r1 = &src[y1 * w..(y1 + 1) * w];
-                out.extend(tx.iter().map(|&(x0, x1, wx0, wx1)| {
-                    wy0 * (wx0 * r0[x0] + wx1 * r0[x1]) + wy1 * (wx0 * r1[x0] + wx1 * r1[x1])
-                }));
-            }
-        }
+        // Planes in parallel (at 352x1216 the decoder's upsamplings were 0.26 s on one
+        // thread), rows within a plane in order.
+        let mut out = vec![0f32; n * c * oh * ow];
+        out.par_chunks_mut(oh * ow)
+            .zip(input.par_chunks(h * w))
+            .for_each(|(plane, src)| {
+                for (row, &(y0, y1, wy0, wy1)) in plane.chunks_exact_mut(ow).zip(&ty) {
+                    let r0 = &src[y0 * w..(y0 + 1) * w];
+                    let r1 = &src[y1 * w..(y1 + 1) * w];
+                    for (o, &(x0, x1, wx0, wx1)) in row.iter_mut().zip(&tx) {
+                        *o = wy0 * (wx0 * r0[x0] + wx1 * r0[x1]) + wy1 * (wx0 * r1[x0] + wx1 * r1[x1]);
+                    }
+                }
+            });
         Ok((CpuStorage::F32(out), Shape::from((n, c, oh, ow))))
     }
 }
