@@ -20,13 +20,13 @@
 #
 # Results: one JSON object per run in bench/out/infer.jsonl, and a summary table.
 #
-# Recorded (2026-12-15, this project's 2-core x86_64 AVX-512 machine, heavily shared: load
-# average 5-9; candle = p3d-core with Winograd F(2x2,3x3) in the decoder, unfolded BatchNorm;
-# torch = 2.15.0 from PyPI on the CPU): see BENCHMARKS.md, section "P3Depth forward", for the
-# table and why the loaded wall ratios overstate the speed-up.
-#   426x560   candle 3.77 s (CPU 3.73 s, 837 MiB)   torch 11.66 s (CPU 9.36 s, 1293 MiB)
-#   352x1216  candle 9.44 s (CPU 6.92 s, 1061 MiB)  torch 15.23 s (CPU 13.13 s, 1608 MiB)
-#   one thread each, 426x560: CPU per forward candle 3.09 s, torch 4.19 s
+# Recorded (2026-12-15, evening, this project's 2-core x86_64 AVX-512 machine, quiet: load
+# average 1.1-1.7; candle = p3d-core with Winograd F(2x2,3x3) for every stride-1 3x3
+# convolution, unfolded BatchNorm; torch = 2.15.0 from PyPI on the CPU; min / median wall):
+#   426x560   candle 1.92 / 2.06 s (CPU 3.46 s, 734 MiB)   torch 2.05 / 2.30 s (CPU 4.25 s, 1296 MiB)
+#   352x1216  candle 3.14 / 3.16 s (CPU 5.75 s, 973 MiB)   torch 3.58 / 3.85 s (CPU 7.34 s, 1574 MiB)
+#   cold start, median of 3: infer 2.14 s (.safetensors), 2.40 s (.ckpt); torch script 4.96 / 5.31 s
+# BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
