@@ -223,7 +223,7 @@ impl Bottleneck {
         )?;
         // torchvision "v1.5": the stride sits on the 3x3 convolution. The stride-1 ones go
         // through Winograd too (7% of the multiplications, at 1/4 to 1/32 resolution; their
-        // filters add ~65 MB to the resident weights, which the decoder's early drops pay for).
+        // filters add ~55 MB to the resident weights, which the decoder's early drops pay for).
         let conv2 = conv_bn(
             fold,
             vb.pp("conv2"),
