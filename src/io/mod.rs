@@ -20,6 +20,8 @@ pub(crate) use npy::{check_header as npy_check_header, check_shape as npy_check_
 pub use npy::{read_npy_f64, write_npy_f32};
 #[doc(hidden)]
 pub use png::check_fast_path as check_png16_fast_path;
+#[doc(hidden)]
+pub use png::{decode_u16 as decode_png16, decode_with_png_crate as decode_png16_with_png_crate};
 
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};

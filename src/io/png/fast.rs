@@ -4,8 +4,8 @@
 //! on up to fifteen rows at a time (`wavefront.rs`), since PNG's Paeth and Average
 //! filters chain every byte to the one before it and a row-by-row decoder
 //! waits on that chain. Together they decode an NYU ground-truth frame in
-//! 52-58% of the `png` crate's time (BENCHMARKS.md; a prediction, which is
-//! inflate-bound, in about the same time).
+//! half the `png` crate's time (BENCHMARKS.md; a prediction, which is
+//! inflate-bound, in 85-95% of it).
 //!
 //! The fast path is strict: anything it does not handle in exactly the way
 //! the `png` crate does (interlacing, other pixel formats, an APNG or text

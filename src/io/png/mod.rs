@@ -11,15 +11,27 @@ mod wavefront;
 /// one pass from the decoded bytes to metres.
 pub fn read_u16(path: &Path, scale: f32) -> Result<DepthMap> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let (width, height, data) = match fast::decode(&bytes, scale) {
-        Some(decoded) => decoded,
-        None => decode_with_png_crate(&bytes, scale).map_err(|why| Error::format(path, why))?,
-    };
+    let (width, height, data) = decode_u16(&bytes, scale).map_err(|why| Error::format(path, why))?;
     DepthMap::new(width, height, data)
 }
 
-/// Every PNG the fast path leaves: other formats get their error here.
-fn decode_with_png_crate(bytes: &[u8], scale: f32) -> std::result::Result<(usize, usize, Vec<f32>), String> {
+/// A 16-bit PNG in memory to `(width, height, value / scale)`: the fast path where it
+/// applies, else the png crate (which names the error).
+#[doc(hidden)]
+pub fn decode_u16(bytes: &[u8], scale: f32) -> std::result::Result<(usize, usize, Vec<f32>), String> {
+    match fast::decode(bytes, scale) {
+        Some(decoded) => Ok(decoded),
+        None => decode_with_png_crate(bytes, scale),
+    }
+}
+
+/// Every PNG the fast path leaves: other formats get their error here. (Public,
+/// hidden, for `examples/png_decode`, which times it against the fast path.)
+#[doc(hidden)]
+pub fn decode_with_png_crate(
+    bytes: &[u8],
+    scale: f32,
+) -> std::result::Result<(usize, usize, Vec<f32>), String> {
     let bad = |e: png::DecodingError| format!("not a readable PNG: {e}");
     // The png crate directly, without conversions: the image crate's generic
     // path copies twice.

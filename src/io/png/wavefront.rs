@@ -44,6 +44,7 @@ pub(super) fn unfilter(raw: &[u8], width: usize, height: usize, emit: &mut dyn F
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
+    use crate::io::png::fast::unfilter_row;
     use std::arch::x86_64::*;
 
     /// Lane groups per register: 8 rows x 2 bytes in 16-bit lanes.
@@ -104,7 +105,7 @@ mod avx2 {
                 let (above, below) = scratch.split_at_mut(pitch);
                 let out = &mut below[data(0)];
                 out.copy_from_slice(row(r));
-                super::super::fast::unfilter_row(filter(r), out, &above[data(0)]);
+                unfilter_row(filter(r), out, &above[data(0)]);
                 emit(out);
                 scratch.copy_within(data(1), data(0).start);
                 r += 1;
