@@ -27,6 +27,7 @@
 //! block, legacy nearest resizes, the `get_coords` pixel coordinates); see the comments at
 //! each quirk.
 
+pub mod amx;
 pub mod config;
 pub mod error;
 pub mod model;

@@ -16,6 +16,10 @@ enum ConvWeights {
     /// Stride-1 3x3 on CPU/f32: the Winograd-transformed filter (16, O, C) of
     /// [`crate::ops::winograd_filter`]; the original weights are not kept.
     Winograd(Tensor),
+    /// The same, split and packed for AMX products ([`crate::amx`]).
+    WinogradAmx(crate::ops::WinogradAmxFilter),
+    /// 1x1 stride 1 on CPU/f32 with AMX: the (O x C) weights, split and packed.
+    Amx1x1(crate::amx::PackedA),
 }
 
 /// A 2-D convolution with an optional per-channel bias (added after the convolution).
@@ -28,17 +32,31 @@ struct Conv2d {
 impl Conv2d {
     /// `winograd`: use Winograd if the convolution qualifies (stride-1 3x3, CPU/f32).
     fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig, winograd: bool) -> Self {
-        let dims = w.dims();
-        let winograd = winograd
-            && cfg.stride == 1
-            && dims.len() == 4
-            && dims[2..] == [3, 3]
-            && w.device().is_cpu()
-            && w.dtype() == DType::F32
-            && crate::ops::winograd_enabled();
-        let w = match winograd.then(|| crate::ops::winograd_filter(&w)) {
-            Some(Ok(u)) => ConvWeights::Winograd(u),
-            _ => ConvWeights::Direct(w),
+        let dims = w.dims().to_vec();
+        let cpu_f32 = dims.len() == 4 && w.device().is_cpu() && w.dtype() == DType::F32;
+        // AMX products pay off from 32 output channels (its blocks are 32 rows).
+        let amx = cpu_f32 && dims[0] >= 32 && crate::amx::available();
+        let winograd =
+            winograd && cpu_f32 && cfg.stride == 1 && dims[2..] == [3, 3] && crate::ops::winograd_enabled();
+        let w = if winograd {
+            match crate::ops::winograd_filter(&w) {
+                Ok(u) if amx => match crate::ops::WinogradAmxFilter::new(&u) {
+                    Ok(f) => ConvWeights::WinogradAmx(f),
+                    Err(_) => ConvWeights::Winograd(u),
+                },
+                Ok(u) => ConvWeights::Winograd(u),
+                Err(_) => ConvWeights::Direct(w),
+            }
+        } else if amx && dims[2..] == [1, 1] && cfg.stride == 1 && cfg.padding == 0 {
+            match w.flatten_from(1).and_then(|m| m.to_vec2::<f32>()) {
+                Ok(rows) => {
+                    let flat: Vec<f32> = rows.concat();
+                    ConvWeights::Amx1x1(crate::amx::PackedA::new(&flat, dims[0], dims[1], dims[1]))
+                }
+                Err(_) => ConvWeights::Direct(w),
+            }
+        } else {
+            ConvWeights::Direct(w)
         };
         Self { w, b, cfg }
     }
@@ -50,6 +68,8 @@ impl Conv2d {
             let st = crate::profile::stage_name();
             match &self.w {
                 ConvWeights::Winograd(_) => format!("{st} conv 3x3 stride 1 (Winograd)"),
+                ConvWeights::WinogradAmx(_) => format!("{st} conv 3x3 stride 1 (Winograd, AMX)"),
+                ConvWeights::Amx1x1(_) => format!("{st} conv 1x1 stride 1 (AMX)"),
                 ConvWeights::Direct(w) => {
                     let k = w.dims().get(3).copied().unwrap_or(0);
                     format!("{st} conv {k}x{k} stride {}", self.cfg.stride)
@@ -58,6 +78,8 @@ impl Conv2d {
         };
         crate::profile::time(kind, || match &self.w {
             ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding),
+            ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding),
+            ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w),
             ConvWeights::Direct(w) => crate::ops::conv2d(x, w, self.cfg.stride, self.cfg.padding),
         })
     }
@@ -68,7 +90,7 @@ impl Conv2d {
         if self.b.is_none() && act == Act::None {
             return Ok(y);
         }
-        crate::ops::channel_affine(&y, self.b.as_ref(), None, None, act)
+        crate::ops::channel_affine_owned(y, self.b.as_ref(), None, None, act)
     }
 }
 
@@ -81,7 +103,7 @@ impl Module for Conv2d {
 use crate::config::{Confidence, P3DepthConfig};
 use crate::error::{P3dError, Result};
 use crate::ops::{
-    add_act, grid_sample, repeat_interleave2d, resize_nearest, upsample_bilinear2x, Act, Padding,
+    add_act_owned, grid_sample, repeat_interleave2d, resize_nearest, upsample_bilinear2x, Act, Padding,
 };
 
 /// `EPSILON` of the official `plane_param_layers.py`.
@@ -115,7 +137,7 @@ impl ConvBn {
             Some((a, t)) => {
                 let c = &self.conv;
                 let y = c.conv(x)?;
-                crate::ops::channel_affine(&y, c.b.as_ref(), Some(a), Some(t), act)
+                crate::ops::channel_affine_owned(y, c.b.as_ref(), Some(a), Some(t), act)
             }
         }
     }
@@ -281,7 +303,8 @@ impl Bottleneck {
             Some(d) => d.forward(x)?,
             None => x.clone(),
         };
-        Ok(add_act(&y, &skip, Act::Relu)?)
+        // y is conv3's fresh output.
+        Ok(add_act_owned(y, &skip, Act::Relu)?)
     }
 }
 
@@ -357,7 +380,8 @@ impl Ftb {
         // y = ELU(conv1 x), and ELU is applied to y once.
         let y = self.conv1.forward_act(x, Act::Elu)?;
         let br = self.conv_b.forward(&self.conv_a.forward_act(&y, Act::Elu)?)?;
-        Ok(add_act(&y, &br, Act::Elu)?)
+        // br is conv_b's fresh output; y + br = br + y.
+        Ok(add_act_owned(br, &y, Act::Elu)?)
     }
 }
 
@@ -380,7 +404,8 @@ impl Ffm {
         let (_, _, h, w) = x.dims4()?;
         // Legacy nearest resize of the coarser input when the sizes differ (odd inputs).
         let high = resize_nearest(high, h, w)?;
-        let x = self.ftb2.forward(&add_act(&x, &high, Act::None)?)?;
+        // x is ftb1's fresh output.
+        let x = self.ftb2.forward(&add_act_owned(x, &high, Act::None)?)?;
         Ok(upsample_bilinear2x(&x)?)
     }
 }

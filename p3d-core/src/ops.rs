@@ -7,7 +7,9 @@
 //! device the wrappers copy the operands to the CPU, run the kernel and copy the result
 //! back (the network's heavy lifting, the convolutions, stays on the device).
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Device, Layout, Result, Shape, Tensor};
+use candle_core::{
+    CpuStorage, CustomOp1, CustomOp2, DType, Device, InplaceOp1, InplaceOp2, Layout, Result, Shape, Tensor,
+};
 use rayon::prelude::*;
 
 /// What `grid_sample` returns for sample points outside the input.
@@ -17,6 +19,17 @@ pub enum Padding {
     Zeros,
     /// Sample coordinates are clamped into the image first (`padding_mode="border"`).
     Border,
+}
+
+fn f32_slice_mut<'a>(s: &'a mut CpuStorage, l: &Layout, what: &str) -> Result<&'a mut [f32]> {
+    let data = match s {
+        CpuStorage::F32(d) => d.as_mut_slice(),
+        _ => candle_core::bail!("{what}: expected an f32 tensor"),
+    };
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&mut data[a..b]),
+        None => candle_core::bail!("{what}: input must be contiguous"),
+    }
 }
 
 fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
@@ -570,10 +583,61 @@ impl SharedMut {
 /// Stride-1 3x3 convolution of one (C, H, W) image by Winograd F(2x2,3x3): the output is
 /// cut into 2x2 tiles; blocks of tile rows run in parallel, each cache-sized: transform the
 /// 4x4 input patches (`B^T d B`), multiply per transformed position (16 matrix products,
-/// (O x C) x (C x tiles), `gemm`), transform back (`A^T M A`). 4 multiplications per output
+/// (O x C) x (C x tiles)), transform back (`A^T M A`). 4 multiplications per output
 /// instead of 9. Second operand: [`winograd_filter`]'s (16, O, C).
 struct WinogradConv {
     pad: usize,
+}
+
+/// The same with the 16 products on AMX ([`crate::amx`]), the filter packed at load time.
+struct WinogradConvAmx<'a> {
+    pad: usize,
+    filter: &'a WinogradAmxFilter,
+}
+
+/// [`winograd_filter`]'s 16 O x C matrices, each split and packed for [`crate::amx::gemm`].
+pub struct WinogradAmxFilter {
+    packed: Vec<crate::amx::PackedA>,
+}
+
+impl WinogradAmxFilter {
+    /// From [`winograd_filter`]'s (16, O, C) tensor. Requires [`crate::amx::available`].
+    pub fn new(u: &Tensor) -> Result<Self> {
+        let (sixteen, o, c) = u.dims3()?;
+        if sixteen != 16 {
+            candle_core::bail!("WinogradAmxFilter: expected (16, O, C), got {:?}", u.dims());
+        }
+        let u = u.contiguous()?;
+        let (storage, layout) = u.storage_and_layout();
+        let u = match &*storage {
+            candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "winograd filter")?,
+            _ => candle_core::bail!("WinogradAmxFilter: CPU filter expected"),
+        };
+        let packed = u
+            .par_chunks(o * c)
+            .map(|m| crate::amx::PackedA::new(m, o, c, c))
+            .collect();
+        Ok(Self { packed })
+    }
+
+    /// Output channels.
+    pub fn out_channels(&self) -> usize {
+        self.packed[0].rows()
+    }
+
+    /// Heap bytes held.
+    pub fn bytes(&self) -> usize {
+        self.packed.iter().map(|p| p.bytes()).sum()
+    }
+}
+
+/// Where a Winograd convolution's 16 matrix products run.
+#[derive(Clone, Copy)]
+enum Products<'a> {
+    /// `gemm` on the (16, O, C) float32 filter.
+    F32(&'a [f32]),
+    /// AMX, bf16x3.
+    Amx(&'a WinogradAmxFilter),
 }
 
 impl CustomOp2 for WinogradConv {
@@ -598,162 +662,368 @@ impl CustomOp2 for WinogradConv {
             &[16, o, c2] if c2 == c => o,
             d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
         };
-        let p = self.pad;
-        if h + 2 * p < 3 || w + 2 * p < 3 {
-            candle_core::bail!("winograd conv: input {h}x{w} too small");
-        }
-        let (oh, ow) = (h + 2 * p - 2, w + 2 * p - 2);
-        let (th, tw) = (oh.div_ceil(2), ow.div_ceil(2));
-        // Tile rows per block: transformed input and products of a block within ~8 MiB,
-        // and at least two blocks per thread when the image allows it.
-        let threads = rayon::current_num_threads().max(1);
-        let budget = (2usize << 20) / (16 * (c + o) * tw).max(1);
-        let rows_b = budget.clamp(1, th).min(th.div_ceil(2 * threads)).max(1);
-        let nblocks = th.div_ceil(rows_b);
-        // Every element is written below (the tiles cover the output), so the buffer is
-        // not zeroed first.
-        let mut out: Vec<f32> = Vec::with_capacity(o * oh * ow);
-        let dst = SharedMut(out.as_mut_ptr());
-        (0..nblocks).into_par_iter().for_each_init(
-            || (Vec::<f32>::new(), Vec::<f32>::new(), Vec::<f32>::new()),
-            |(v, m, rows), b| {
-                let ty0 = b * rows_b;
-                let ty1 = (ty0 + rows_b).min(th);
-                let nt = (ty1 - ty0) * tw;
-                v.resize(16 * c * nt, 0.0);
-                m.resize(16 * o * nt, 0.0);
-                // Input transform, V[xi][ci][t] = (B^T d B)[xi], a tile row at a time: the
-                // column transform B^T over 4 zero-padded input rows, then the row transform
-                // over the tiles, each a loop over contiguous memory.
-                let wp = 2 * tw + 2;
-                rows.resize(8 * wp, 0.0);
-                let (d, q) = rows.split_at_mut(4 * wp);
-                let cn = c * nt;
-                for ci in 0..c {
-                    let src = &x[ci * h * w..(ci + 1) * h * w];
-                    for ty in ty0..ty1 {
-                        for r in 0..4 {
-                            let dr = &mut d[r * wp..(r + 1) * wp];
-                            let iy = (2 * ty + r) as isize - p as isize;
-                            if iy < 0 || iy >= h as isize {
-                                dr.fill(0.0);
-                                continue;
-                            }
-                            let sr = &src[iy as usize * w..(iy as usize + 1) * w];
-                            // dr[j] = input column j - p.
-                            let n = w.min(wp - p);
-                            dr[..p].fill(0.0);
-                            dr[p..p + n].copy_from_slice(&sr[..n]);
-                            dr[p + n..].fill(0.0);
-                        }
-                        let (d0, d1, d2, d3) = (&d[..wp], &d[wp..2 * wp], &d[2 * wp..3 * wp], &d[3 * wp..]);
-                        for j in 0..wp {
-                            q[j] = d0[j] - d2[j];
-                            q[wp + j] = d1[j] + d2[j];
-                            q[2 * wp + j] = d2[j] - d1[j];
-                            q[3 * wp + j] = d1[j] - d3[j];
-                        }
-                        let t0 = ci * nt + (ty - ty0) * tw;
-                        for r in 0..4 {
-                            let qr = &q[r * wp..(r + 1) * wp];
-                            let (v0, rest) = v[(r * 4) * cn..].split_at_mut(cn);
-                            let (v1, rest) = rest.split_at_mut(cn);
-                            let (v2, v3) = rest.split_at_mut(cn);
-                            let (v0, v1, v2, v3) = (
-                                &mut v0[t0..t0 + tw],
-                                &mut v1[t0..t0 + tw],
-                                &mut v2[t0..t0 + tw],
-                                &mut v3[t0..t0 + tw],
-                            );
-                            for tx in 0..tw {
-                                let (a, b, cc, dd) =
-                                    (qr[2 * tx], qr[2 * tx + 1], qr[2 * tx + 2], qr[2 * tx + 3]);
-                                v0[tx] = a - cc;
-                                v1[tx] = b + cc;
-                                v2[tx] = cc - b;
-                                v3[tx] = b - dd;
-                            }
-                        }
-                    }
-                }
-                // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
-                for xi in 0..16 {
-                    // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
-                    // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t].
-                    unsafe {
-                        gemm::gemm(
-                            o,
-                            nt,
-                            c,
-                            m.as_mut_ptr().add(xi * o * nt),
-                            1,
-                            nt as isize,
-                            false,
-                            u.as_ptr().add(xi * o * c),
-                            1,
-                            c as isize,
-                            v.as_ptr().add(xi * c * nt),
-                            1,
-                            nt as isize,
-                            0.0,
-                            1.0,
-                            false,
-                            false,
-                            false,
-                            gemm::Parallelism::None,
-                        );
-                    }
-                }
-                // Output transform, Y = A^T M A, into this block's output rows: the column
-                // transform A^T over the 16 product streams, then the row transform.
-                let on = o * nt;
-                rows.resize(16 * tw, 0.0);
-                let mut line = vec![0f32; 2 * tw];
-                for oi in 0..o {
-                    for ty in ty0..ty1 {
-                        let t0 = oi * nt + (ty - ty0) * tw;
-                        let (a0, a1) = rows[..8 * tw].split_at_mut(4 * tw);
-                        for s in 0..4 {
-                            let m0 = &m[s * on + t0..s * on + t0 + tw];
-                            let m1 = &m[(4 + s) * on + t0..(4 + s) * on + t0 + tw];
-                            let m2 = &m[(8 + s) * on + t0..(8 + s) * on + t0 + tw];
-                            let m3 = &m[(12 + s) * on + t0..(12 + s) * on + t0 + tw];
-                            let (r0, r1) = (&mut a0[s * tw..(s + 1) * tw], &mut a1[s * tw..(s + 1) * tw]);
-                            for tx in 0..tw {
-                                r0[tx] = m0[tx] + m1[tx] + m2[tx];
-                                r1[tx] = m1[tx] - m2[tx] - m3[tx];
-                            }
-                        }
-                        for (r, ar) in [&*a0, &*a1].into_iter().enumerate() {
-                            let y = 2 * ty + r;
-                            if y >= oh {
-                                continue;
-                            }
-                            let (s0, s1, s2, s3) =
-                                (&ar[..tw], &ar[tw..2 * tw], &ar[2 * tw..3 * tw], &ar[3 * tw..]);
-                            for tx in 0..tw {
-                                line[2 * tx] = s0[tx] + s1[tx] + s2[tx];
-                                line[2 * tx + 1] = s1[tx] - s2[tx] - s3[tx];
-                            }
-                            // SAFETY: row y of channel oi lies in this block's output rows
-                            // (2*ty0..2*ty1), which no other block writes; ow <= 2*tw.
-                            unsafe {
-                                std::ptr::copy_nonoverlapping(
-                                    line.as_ptr(),
-                                    dst.ptr().add(oi * oh * ow + y * ow),
-                                    ow,
-                                );
-                            }
-                        }
-                    }
-                }
-            },
-        );
-        // SAFETY: all o*oh*ow elements were written (each block writes every column of
-        // its output rows, the blocks cover all rows).
-        unsafe { out.set_len(o * oh * ow) };
-        Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
+        winograd_forward(x, c, h, w, self.pad, o, Products::F32(u))
     }
+}
+
+impl CustomOp1 for WinogradConvAmx<'_> {
+    fn name(&self) -> &'static str {
+        "p3d-winograd-f2x2-3x3-amx"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s1, l1, "conv input")?;
+        let (c, h, w) = match l1.dims() {
+            &[c, h, w] => (c, h, w),
+            d => candle_core::bail!("winograd conv: expected (C, H, W), got {d:?}"),
+        };
+        if self.filter.packed.len() != 16 || self.filter.packed[0].cols() != c {
+            candle_core::bail!(
+                "winograd conv: AMX filter for {} channels, input has {c}",
+                self.filter.packed[0].cols()
+            );
+        }
+        let o = self.filter.out_channels();
+        winograd_forward(x, c, h, w, self.pad, o, Products::Amx(self.filter))
+    }
+}
+
+/// Per-thread buffers of a Winograd convolution, reused from block to block.
+#[derive(Default)]
+struct WinogradScratch {
+    /// Transformed input V, (16, C, tiles) (float32 products).
+    v: Vec<f32>,
+    /// Products M, (16, O, tiles).
+    m: Vec<f32>,
+    /// Input rows and their column transform; output rows.
+    rows: Vec<f32>,
+    /// AMX: one transformed row of B^T d, even and odd columns, (C, tile rows, tw + 1) each.
+    q_even: Vec<f32>,
+    q_odd: Vec<f32>,
+    /// AMX: V for two channels, one position at a time.
+    pair: Vec<f32>,
+    /// AMX: the packed right operand of one product.
+    packed: crate::amx::PackedB,
+}
+
+/// The geometry of one Winograd convolution and one block of its tile rows.
+#[derive(Clone, Copy)]
+struct WinogradBlock {
+    c: usize,
+    h: usize,
+    w: usize,
+    pad: usize,
+    o: usize,
+    oh: usize,
+    ow: usize,
+    tw: usize,
+    ty0: usize,
+    ty1: usize,
+}
+
+impl WinogradBlock {
+    fn tiles(&self) -> usize {
+        (self.ty1 - self.ty0) * self.tw
+    }
+
+    /// Input rows `2*ty + r - pad`, r = 0..4, of channel `ci`, zero-padded to `wp = 2*tw + 2`
+    /// columns (`d[r][j]` = input column `j - pad`), into `d` (4 x wp).
+    fn load_rows(&self, x: &[f32], ci: usize, ty: usize, d: &mut [f32]) {
+        let (h, w, p) = (self.h, self.w, self.pad);
+        let wp = 2 * self.tw + 2;
+        let src = &x[ci * h * w..(ci + 1) * h * w];
+        for r in 0..4 {
+            let dr = &mut d[r * wp..(r + 1) * wp];
+            let iy = (2 * ty + r) as isize - p as isize;
+            if iy < 0 || iy >= h as isize {
+                dr.fill(0.0);
+                continue;
+            }
+            let sr = &src[iy as usize * w..(iy as usize + 1) * w];
+            let n = w.min(wp - p);
+            dr[..p].fill(0.0);
+            dr[p..p + n].copy_from_slice(&sr[..n]);
+            dr[p + n..].fill(0.0);
+        }
+    }
+}
+
+/// Row `r` of the column transform `B^T d` over the 4 loaded rows:
+/// `d0 - d2`, `d1 + d2`, `d2 - d1`, `d1 - d3`.
+#[inline(always)]
+fn column_transform(r: usize, d: &[f32], wp: usize, j: usize) -> f32 {
+    let (d0, d1, d2, d3) = (d[j], d[wp + j], d[2 * wp + j], d[3 * wp + j]);
+    match r {
+        0 => d0 - d2,
+        1 => d1 + d2,
+        2 => d2 - d1,
+        _ => d1 - d3,
+    }
+}
+
+/// The float32 path's input transform, V[xi][ci][t] = (B^T d B)[xi], a tile row at a time:
+/// the column transform over 4 zero-padded input rows, then the row transform over the
+/// tiles, each a loop over contiguous memory.
+fn input_transform(x: &[f32], g: &WinogradBlock, v: &mut [f32], rows: &mut Vec<f32>) {
+    let (c, tw) = (g.c, g.tw);
+    let nt = g.tiles();
+    let wp = 2 * tw + 2;
+    rows.resize(8 * wp, 0.0);
+    let (d, q) = rows.split_at_mut(4 * wp);
+    let cn = c * nt;
+    for ci in 0..c {
+        for ty in g.ty0..g.ty1 {
+            g.load_rows(x, ci, ty, d);
+            for r in 0..4 {
+                for j in 0..wp {
+                    q[r * wp + j] = column_transform(r, d, wp, j);
+                }
+            }
+            let t0 = ci * nt + (ty - g.ty0) * tw;
+            for r in 0..4 {
+                let qr = &q[r * wp..(r + 1) * wp];
+                let (v0, rest) = v[(r * 4) * cn..].split_at_mut(cn);
+                let (v1, rest) = rest.split_at_mut(cn);
+                let (v2, v3) = rest.split_at_mut(cn);
+                let (v0, v1, v2, v3) = (
+                    &mut v0[t0..t0 + tw],
+                    &mut v1[t0..t0 + tw],
+                    &mut v2[t0..t0 + tw],
+                    &mut v3[t0..t0 + tw],
+                );
+                for tx in 0..tw {
+                    let (a, b, cc, dd) = (qr[2 * tx], qr[2 * tx + 1], qr[2 * tx + 2], qr[2 * tx + 3]);
+                    v0[tx] = a - cc;
+                    v1[tx] = b + cc;
+                    v2[tx] = cc - b;
+                    v3[tx] = b - dd;
+                }
+            }
+        }
+    }
+}
+
+/// The AMX path's input transform and products, fused so that V never leaves the cache:
+/// first the column transform `B^T d` of every channel (its 4 rows, even and odd columns
+/// apart), then per transformed position (r, col) V[r][col], formed two channels at a time
+/// straight into the packed operand of product 4r + col, which then runs. Same
+/// arithmetic as [`input_transform`], so the same V.
+fn amx_products(x: &[f32], g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut WinogradScratch) {
+    let (c, o, tw) = (g.c, g.o, g.tw);
+    let nt = g.tiles();
+    let rows_n = g.ty1 - g.ty0;
+    let (wp, half) = (2 * tw + 2, tw + 1);
+    // q_even/q_odd: (4 rows r, C, tile rows, tw + 1).
+    let plane = c * rows_n * half;
+    s.rows.resize(4 * wp, 0.0);
+    s.q_even.resize(4 * plane, 0.0);
+    s.q_odd.resize(4 * plane, 0.0);
+    s.pair.resize(2 * nt, 0.0);
+    s.packed.reshape(c, nt);
+    for ci in 0..c {
+        for ty in g.ty0..g.ty1 {
+            g.load_rows(x, ci, ty, &mut s.rows);
+            let d = &s.rows;
+            let (d0, d1, d2, d3) = (&d[..wp], &d[wp..2 * wp], &d[2 * wp..3 * wp], &d[3 * wp..4 * wp]);
+            let at = (ci * rows_n + ty - g.ty0) * half;
+            for (r, qs) in [&mut s.q_even, &mut s.q_odd].into_iter().enumerate() {
+                // r = 0: even columns, 1: odd columns.
+                let (a, b) = qs.split_at_mut(2 * plane);
+                let (q0, q1) = a.split_at_mut(plane);
+                let (q2, q3) = b.split_at_mut(plane);
+                let (q0, q1, q2, q3) = (
+                    &mut q0[at..at + half],
+                    &mut q1[at..at + half],
+                    &mut q2[at..at + half],
+                    &mut q3[at..at + half],
+                );
+                for j in 0..half {
+                    let k = 2 * j + r;
+                    q0[j] = d0[k] - d2[k];
+                    q1[j] = d1[k] + d2[k];
+                    q2[j] = d2[k] - d1[k];
+                    q3[j] = d1[k] - d3[k];
+                }
+            }
+        }
+    }
+    for xi in 0..16 {
+        let (r, col) = (xi / 4, xi % 4);
+        for pair in 0..s.packed.pairs() {
+            for k in 0..2 {
+                let ci = 2 * pair + k;
+                if ci >= c {
+                    continue;
+                }
+                let dst = &mut s.pair[k * nt..(k + 1) * nt];
+                for row in 0..rows_n {
+                    let at = r * plane + (ci * rows_n + row) * half;
+                    let (e, od) = (&s.q_even[at..at + half], &s.q_odd[at..at + half]);
+                    let d = &mut dst[row * tw..(row + 1) * tw];
+                    // Row transform, column `col`: q[2t] - q[2t+2], q[2t+1] + q[2t+2],
+                    // q[2t+2] - q[2t+1], q[2t+1] - q[2t+3].
+                    let (e0, e1, o0, o1) = (&e[..tw], &e[1..], &od[..tw], &od[1..]);
+                    match col {
+                        0 => d
+                            .iter_mut()
+                            .zip(e0.iter().zip(e1))
+                            .for_each(|(d, (a, b))| *d = a - b),
+                        1 => d
+                            .iter_mut()
+                            .zip(o0.iter().zip(e1))
+                            .for_each(|(d, (a, b))| *d = a + b),
+                        2 => d
+                            .iter_mut()
+                            .zip(e1.iter().zip(o0))
+                            .for_each(|(d, (a, b))| *d = a - b),
+                        _ => d
+                            .iter_mut()
+                            .zip(o0.iter().zip(o1))
+                            .for_each(|(d, (a, b))| *d = a - b),
+                    }
+                }
+            }
+            let row = |k: usize| (2 * pair + k < c).then(|| s.pair[k * nt..].as_ptr());
+            // SAFETY: each row holds nt floats; AMX is available (the packed filter exists
+            // only then).
+            unsafe { s.packed.set_pair(pair, row(0), row(1)) };
+        }
+        // SAFETY: writes m[xi*o*nt ..][.. o*nt] (o rows, stride nt), inside the buffer.
+        unsafe { crate::amx::gemm(&f.packed[xi], &s.packed, s.m[xi * o * nt..].as_mut_ptr(), nt) };
+    }
+}
+
+/// The output transform, Y = A^T M A, into this block's output rows: the column transform
+/// A^T over the 16 product streams, then the row transform.
+fn output_transform(g: &WinogradBlock, m: &[f32], rows: &mut Vec<f32>, dst: SharedMut) {
+    let (o, tw, oh, ow) = (g.o, g.tw, g.oh, g.ow);
+    let nt = g.tiles();
+    let on = o * nt;
+    rows.resize(18 * tw, 0.0);
+    let (rows, line) = rows.split_at_mut(16 * tw);
+    for oi in 0..o {
+        for ty in g.ty0..g.ty1 {
+            let t0 = oi * nt + (ty - g.ty0) * tw;
+            let (a0, a1) = rows[..8 * tw].split_at_mut(4 * tw);
+            for s in 0..4 {
+                let m0 = &m[s * on + t0..s * on + t0 + tw];
+                let m1 = &m[(4 + s) * on + t0..(4 + s) * on + t0 + tw];
+                let m2 = &m[(8 + s) * on + t0..(8 + s) * on + t0 + tw];
+                let m3 = &m[(12 + s) * on + t0..(12 + s) * on + t0 + tw];
+                let (r0, r1) = (&mut a0[s * tw..(s + 1) * tw], &mut a1[s * tw..(s + 1) * tw]);
+                for tx in 0..tw {
+                    r0[tx] = m0[tx] + m1[tx] + m2[tx];
+                    r1[tx] = m1[tx] - m2[tx] - m3[tx];
+                }
+            }
+            for (r, ar) in [&*a0, &*a1].into_iter().enumerate() {
+                let y = 2 * ty + r;
+                if y >= oh {
+                    continue;
+                }
+                let (s0, s1, s2, s3) = (&ar[..tw], &ar[tw..2 * tw], &ar[2 * tw..3 * tw], &ar[3 * tw..]);
+                for tx in 0..tw {
+                    line[2 * tx] = s0[tx] + s1[tx] + s2[tx];
+                    line[2 * tx + 1] = s1[tx] - s2[tx] - s3[tx];
+                }
+                // SAFETY: row y of channel oi lies in this block's output rows
+                // (2*ty0..2*ty1), which no other block writes; ow <= 2*tw.
+                unsafe {
+                    std::ptr::copy_nonoverlapping(line.as_ptr(), dst.ptr().add(oi * oh * ow + y * ow), ow);
+                }
+            }
+        }
+    }
+}
+
+/// The body of both Winograd ops: (C, H, W) input, O output channels.
+fn winograd_forward(
+    x: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    pad: usize,
+    o: usize,
+    products: Products,
+) -> Result<(CpuStorage, Shape)> {
+    if h + 2 * pad < 3 || w + 2 * pad < 3 {
+        candle_core::bail!("winograd conv: input {h}x{w} too small");
+    }
+    let (oh, ow) = (h + 2 * pad - 2, w + 2 * pad - 2);
+    let (th, tw) = (oh.div_ceil(2), ow.div_ceil(2));
+    // Tile rows per block: transformed input and products of a block within ~8 MiB,
+    // and at least two blocks per thread when the image allows it.
+    let threads = rayon::current_num_threads().max(1);
+    let budget = (2usize << 20) / (16 * (c + o) * tw).max(1);
+    let rows_b = budget.clamp(1, th).min(th.div_ceil(2 * threads)).max(1);
+    let nblocks = th.div_ceil(rows_b);
+    // Every element is written below (the tiles cover the output), so the buffer is
+    // not zeroed first.
+    let mut out: Vec<f32> = Vec::with_capacity(o * oh * ow);
+    let dst = SharedMut(out.as_mut_ptr());
+    thread_local! {
+        // Kept from call to call: no fresh, zeroed pages per convolution.
+        static SCRATCH: std::cell::RefCell<WinogradScratch> = std::cell::RefCell::default();
+    }
+    (0..nblocks).into_par_iter().for_each(|b| {
+        SCRATCH.with_borrow_mut(|s| {
+            let ty0 = b * rows_b;
+            let g = WinogradBlock {
+                c,
+                h,
+                w,
+                pad,
+                o,
+                oh,
+                ow,
+                tw,
+                ty0,
+                ty1: (ty0 + rows_b).min(th),
+            };
+            let nt = g.tiles();
+            s.m.resize(16 * o * nt, 0.0);
+            match products {
+                Products::F32(u) => {
+                    s.v.resize(16 * c * nt, 0.0);
+                    input_transform(x, &g, &mut s.v, &mut s.rows);
+                    // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
+                    for xi in 0..16 {
+                        // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
+                        // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t].
+                        unsafe {
+                            gemm::gemm(
+                                o,
+                                nt,
+                                c,
+                                s.m.as_mut_ptr().add(xi * o * nt),
+                                1,
+                                nt as isize,
+                                false,
+                                u.as_ptr().add(xi * o * c),
+                                1,
+                                c as isize,
+                                s.v.as_ptr().add(xi * c * nt),
+                                1,
+                                nt as isize,
+                                0.0,
+                                1.0,
+                                false,
+                                false,
+                                false,
+                                gemm::Parallelism::None,
+                            );
+                        }
+                    }
+                }
+                Products::Amx(f) => amx_products(x, &g, f, s),
+            }
+            output_transform(&g, &s.m, &mut s.rows, dst);
+        })
+    });
+    // SAFETY: all o*oh*ow elements were written (each block writes every column of
+    // its output rows, the blocks cover all rows).
+    unsafe { out.set_len(o * oh * ow) };
+    Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
 }
 
 /// Per-image results as one batch; a single image is only reshaped (no copy).
@@ -762,6 +1032,78 @@ fn stack_batch(mut outs: Vec<Tensor>) -> Result<Tensor> {
         return outs.pop().unwrap().unsqueeze(0);
     }
     Tensor::stack(&outs, 0)
+}
+
+/// A 1x1 stride-1 convolution of one (C, H, W) image as one AMX product, (O x C) x
+/// (C x HW), in column blocks that run in parallel.
+struct Conv1x1Amx<'a> {
+    w: &'a crate::amx::PackedA,
+}
+
+impl CustomOp1 for Conv1x1Amx<'_> {
+    fn name(&self) -> &'static str {
+        "p3d-conv1x1-amx"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s1, l1, "conv input")?;
+        let (c, h, w) = match l1.dims() {
+            &[c, h, w] => (c, h, w),
+            d => candle_core::bail!("1x1 conv: expected (C, H, W), got {d:?}"),
+        };
+        if self.w.cols() != c {
+            candle_core::bail!("1x1 conv: weights for {} channels, input has {c}", self.w.cols());
+        }
+        let (o, n) = (self.w.rows(), h * w);
+        // Column blocks whose packed operand (6 bytes per element) stays near 1 MiB, in L2.
+        let nb = ((1usize << 20) / (6 * c)).max(32) / 32 * 32;
+        let nblocks = n.div_ceil(nb);
+        let mut out: Vec<f32> = Vec::with_capacity(o * n);
+        let dst = SharedMut(out.as_mut_ptr());
+        thread_local! {
+            static PACKED: std::cell::RefCell<crate::amx::PackedB> = std::cell::RefCell::default();
+        }
+        (0..nblocks).into_par_iter().for_each(|bi| {
+            PACKED.with_borrow_mut(|packed| {
+                let j0 = bi * nb;
+                let cols = nb.min(n - j0);
+                // SAFETY: reads x rows 0..c, columns j0..j0+cols (stride n); writes out rows
+                // 0..o, the same columns, which no other block writes; AMX is available (the
+                // packed weights exist only then).
+                unsafe {
+                    packed.reshape(c, cols);
+                    packed.pack(x.as_ptr().add(j0), n);
+                    crate::amx::gemm(self.w, packed, dst.ptr().add(j0), n);
+                }
+            })
+        });
+        // SAFETY: the blocks cover all n columns of all o rows.
+        unsafe { out.set_len(o * n) };
+        Ok((CpuStorage::F32(out), Shape::from((o, h, w))))
+    }
+}
+
+/// 1x1 stride-1 convolution `(N, C, H, W) * (O, C, 1, 1)` (no bias) on AMX, `w` the packed
+/// (O x C) weights.
+pub fn conv1x1_amx(x: &Tensor, w: &crate::amx::PackedA) -> Result<Tensor> {
+    let n = x.dim(0)?;
+    let outs = (0..n)
+        .map(|b| x.get(b)?.contiguous()?.apply_op1_no_bwd(&Conv1x1Amx { w }))
+        .collect::<Result<Vec<_>>>()?;
+    stack_batch(outs)
+}
+
+/// [`conv3x3_winograd`] with the products on AMX.
+pub fn conv3x3_winograd_amx(x: &Tensor, filter: &WinogradAmxFilter, padding: usize) -> Result<Tensor> {
+    let n = x.dim(0)?;
+    let outs = (0..n)
+        .map(|b| {
+            x.get(b)?
+                .contiguous()?
+                .apply_op1_no_bwd(&WinogradConvAmx { pad: padding, filter })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    stack_batch(outs)
 }
 
 /// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` (no bias) by Winograd F(2x2,3x3),
@@ -940,6 +1282,34 @@ struct ChannelAffine {
     act: Act,
 }
 
+impl ChannelAffine {
+    /// One channel plane `ch`: `x` in, `o` out (the same slice when in place).
+    fn plane(&self, ch: usize, o: &mut [f32], x: Option<&[f32]>) {
+        let b = self.bias.as_ref().map(|v| v[ch]);
+        let a = self.scale.as_ref().map(|v| v[ch]);
+        let t = self.shift.as_ref().map(|v| v[ch]);
+        // Separate roundings, in PyTorch's order: conv bias, then BN's x*alpha + beta.
+        let f = |x: f32| {
+            let mut y = x;
+            if let Some(b) = b {
+                y += b;
+            }
+            if let Some(a) = a {
+                y *= a;
+            }
+            if let Some(t) = t {
+                y += t;
+            }
+            y
+        };
+        match x {
+            Some(x) => o.iter_mut().zip(x).for_each(|(o, &x)| *o = f(x)),
+            None => o.iter_mut().for_each(|o| *o = f(*o)),
+        }
+        self.act.apply_slice(o);
+    }
+}
+
 impl CustomOp1 for ChannelAffine {
     fn name(&self) -> &'static str {
         "p3d-channel-affine"
@@ -953,34 +1323,65 @@ impl CustomOp1 for ChannelAffine {
         out.par_chunks_mut(plane)
             .zip(input.par_chunks(plane))
             .enumerate()
-            .for_each(|(i, (o, x))| {
-                let ch = i % c;
-                let b = self.bias.as_ref().map(|v| v[ch]);
-                let a = self.scale.as_ref().map(|v| v[ch]);
-                let t = self.shift.as_ref().map(|v| v[ch]);
-                // Separate roundings, in PyTorch's order: conv bias, then BN's x*alpha + beta.
-                for (o, &x) in o.iter_mut().zip(x) {
-                    let mut y = x;
-                    if let Some(b) = b {
-                        y += b;
-                    }
-                    if let Some(a) = a {
-                        y *= a;
-                    }
-                    if let Some(t) = t {
-                        y += t;
-                    }
-                    *o = y;
-                }
-                self.act.apply_slice(o);
-            });
+            .for_each(|(i, (o, x))| self.plane(i % c, o, Some(x)));
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
 }
 
-/// `act(((x + bias[c]) * scale[c]) + shift[c])` on (N, C, H, W), each term optional: a
-/// conv bias followed by an eval-mode BatchNorm and an activation, with PyTorch's
-/// roundings, in one pass on CPU.
+impl InplaceOp1 for ChannelAffine {
+    fn name(&self) -> &'static str {
+        "p3d-channel-affine-inplace"
+    }
+
+    fn cpu_fwd(&self, s: &mut CpuStorage, l: &Layout) -> Result<()> {
+        let (_, c, h, w) = dims4(l, "channel_affine")?;
+        let data = f32_slice_mut(s, l, "channel_affine")?;
+        data.par_chunks_mut(h * w)
+            .enumerate()
+            .for_each(|(i, o)| self.plane(i % c, o, None));
+        Ok(())
+    }
+}
+
+/// [`channel_affine`] on a tensor that nothing else refers to (a convolution's fresh
+/// output), in place: no second buffer, no pass to zero it.
+pub fn channel_affine_owned(
+    x: Tensor,
+    bias: Option<&Tensor>,
+    scale: Option<&Tensor>,
+    shift: Option<&Tensor>,
+    act: Act,
+) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} bias/BatchNorm/activation", crate::profile::stage_name()),
+        || {
+            if !(x.device().is_cpu() && x.dtype() == DType::F32 && x.is_contiguous()) {
+                return channel_affine_untimed(&x, bias, scale, shift, act);
+            }
+            x.inplace_op1(&channel_affine_op(bias, scale, shift, act)?)?;
+            Ok(x)
+        },
+    )
+}
+
+fn channel_affine_op(
+    bias: Option<&Tensor>,
+    scale: Option<&Tensor>,
+    shift: Option<&Tensor>,
+    act: Act,
+) -> Result<ChannelAffine> {
+    let v = |t: Option<&Tensor>| -> Result<Option<Vec<f32>>> {
+        t.map(|t| t.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>())
+            .transpose()
+    };
+    Ok(ChannelAffine {
+        bias: v(bias)?,
+        scale: v(scale)?,
+        shift: v(shift)?,
+        act,
+    })
+}
+
 pub fn channel_affine(
     x: &Tensor,
     bias: Option<&Tensor>,
@@ -1003,16 +1404,9 @@ fn channel_affine_untimed(
 ) -> Result<Tensor> {
     let (_, c, _, _) = x.dims4()?;
     if x.device().is_cpu() && x.dtype() == DType::F32 {
-        let v = |t: Option<&Tensor>| -> Result<Option<Vec<f32>>> {
-            t.map(|t| t.flatten_all()?.to_vec1::<f32>()).transpose()
-        };
-        let op = ChannelAffine {
-            bias: v(bias)?,
-            scale: v(scale)?,
-            shift: v(shift)?,
-            act,
-        };
-        return x.contiguous()?.apply_op1_no_bwd(&op);
+        return x
+            .contiguous()?
+            .apply_op1_no_bwd(&channel_affine_op(bias, scale, shift, act)?);
     }
     let r = |t: &Tensor| t.reshape((1, c, 1, 1));
     let mut y = x.clone();
@@ -1061,11 +1455,51 @@ impl CustomOp2 for AddAct {
     }
 }
 
+impl InplaceOp2 for AddAct {
+    fn name(&self) -> &'static str {
+        "p3d-add-act-inplace"
+    }
+
+    fn cpu_fwd(&self, s1: &mut CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<()> {
+        if l1.dims() != l2.dims() {
+            candle_core::bail!("add_act: shapes {:?} and {:?} differ", l1.dims(), l2.dims())
+        }
+        let b = f32_slice(s2, l2, "add_act")?;
+        let a = f32_slice_mut(s1, l1, "add_act")?;
+        const CHUNK: usize = 1 << 14;
+        a.par_chunks_mut(CHUNK)
+            .zip(b.par_chunks(CHUNK))
+            .for_each(|(a, b)| {
+                for (x, &y) in a.iter_mut().zip(b) {
+                    *x += y;
+                }
+                self.0.apply_slice(a);
+            });
+        Ok(())
+    }
+}
+
 /// `act(a + b)` for two tensors of the same shape (a residual add and its activation).
 pub fn add_act(a: &Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
     crate::profile::time(
         || format!("{} residual add + activation", crate::profile::stage_name()),
         || add_act_untimed(a, b, act),
+    )
+}
+
+/// [`add_act`] into `a`, a tensor that nothing else refers to (a fresh result), in place.
+/// (`a + b` and `b + a` round alike.)
+pub fn add_act_owned(a: Tensor, b: &Tensor, act: Act) -> Result<Tensor> {
+    crate::profile::time(
+        || format!("{} residual add + activation", crate::profile::stage_name()),
+        || {
+            let cpu = a.device().is_cpu() && a.dtype() == DType::F32 && b.dtype() == DType::F32;
+            if !(cpu && a.is_contiguous()) {
+                return add_act_untimed(&a, b, act);
+            }
+            a.inplace_op2(&b.contiguous()?, &AddAct(act))?;
+            Ok(a)
+        },
     )
 }
 
@@ -1267,6 +1701,71 @@ mod tests {
                 .to_scalar()
                 .unwrap();
             assert!(d < 1e-4, "{c} {h} {w} {o} {pad}: {d}");
+        }
+    }
+
+    /// The AMX paths against float64 direct convolutions, as close as the float32 ones:
+    /// Winograd (edge tiles, channel counts off the 16/32 blocks, one and several blocks)
+    /// and 1x1 (column blocks with a tail).
+    #[test]
+    fn amx_convolutions_match_float64() {
+        if !crate::amx::available() {
+            eprintln!("AMX convolutions not exercised: {}", crate::amx::describe());
+            return;
+        }
+        fn rel_err(a: &Tensor, b: &Tensor) -> f64 {
+            let a: Vec<f32> = a.flatten_all().unwrap().to_vec1().unwrap();
+            let b: Vec<f64> = b.flatten_all().unwrap().to_vec1().unwrap();
+            let scale = b.iter().fold(0f64, |m, v| m.max(v.abs()));
+            a.iter()
+                .zip(&b)
+                .fold(0f64, |m, (&x, &y)| m.max((x as f64 - y).abs()))
+                / scale
+        }
+        for (c, h, w, o, pad) in [
+            (37, 9, 8, 40, 1),
+            (64, 41, 23, 130, 1),
+            (33, 6, 7, 32, 0),
+            (260, 30, 34, 130, 1),
+        ] {
+            let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu)
+                .unwrap()
+                .relu()
+                .unwrap();
+            let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / (9.0 * c as f64).sqrt())
+                .unwrap();
+            let reference = x
+                .to_dtype(DType::F64)
+                .unwrap()
+                .conv2d(&wt.to_dtype(DType::F64).unwrap(), pad, 1, 1, 1)
+                .unwrap();
+            let u = winograd_filter(&wt).unwrap();
+            let f32_err = rel_err(&conv3x3_winograd(&x, &u, pad).unwrap(), &reference);
+            let amx = conv3x3_winograd_amx(&x, &WinogradAmxFilter::new(&u).unwrap(), pad).unwrap();
+            assert_eq!(amx.dims(), reference.dims());
+            let amx_err = rel_err(&amx, &reference);
+            eprintln!("winograd {c}->{o} {h}x{w} pad {pad}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
+            assert!(
+                amx_err <= 2.0 * f32_err.max(1e-7),
+                "{c} {h} {w} {o} {pad}: AMX {amx_err:e}, f32 {f32_err:e}"
+            );
+
+            let w1 =
+                (Tensor::randn(0f32, 1., (o, c, 1, 1), &Device::Cpu).unwrap() / (c as f64).sqrt()).unwrap();
+            let reference = x
+                .to_dtype(DType::F64)
+                .unwrap()
+                .conv2d(&w1.to_dtype(DType::F64).unwrap(), 0, 1, 1, 1)
+                .unwrap();
+            let flat: Vec<f32> = w1.flatten_all().unwrap().to_vec1().unwrap();
+            let packed = crate::amx::PackedA::new(&flat, o, c, c);
+            let amx_err = rel_err(&conv1x1_amx(&x, &packed).unwrap(), &reference);
+            let f32_err = rel_err(&conv2d(&x, &w1, 1, 0).unwrap(), &reference);
+            eprintln!("1x1 {c}->{o} {h}x{w}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
+            assert!(
+                amx_err <= 2.0 * f32_err.max(1e-7),
+                "1x1 {c} {h} {w} {o}: AMX {amx_err:e}, f32 {f32_err:e}"
+            );
         }
     }
 

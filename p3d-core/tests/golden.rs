@@ -184,6 +184,7 @@ fn compare(label: &str, case: &str, out: &P3DepthOutput, skip: usize) -> Vec<&'s
 }
 
 fn check_case(case: &str, fold: bool) {
+    eprintln!("matrix products: AMX {}", p3d_core::amx::describe());
     let input = &golden()[&format!("{case}.input")];
     let out = model(fold).forward(input).expect("forward");
     let label = if fold { "folded" } else { "unfolded" };
@@ -235,6 +236,41 @@ fn golden_clean_folded_batchnorm() {
 #[test]
 fn golden_odd_folded_batchnorm() {
     check_case("odd", true);
+}
+
+/// Where the CPU has AMX, the tests above run the AMX products; this runs them again in a
+/// child process with `P3D_AMX=off` (the choice is made once per process), so that the
+/// float32 `gemm` path meets the same bounds too. (Without AMX, the tests above are that
+/// path.)
+#[test]
+fn golden_float32_path_too() {
+    if std::env::var_os("P3D_AMX").is_some() {
+        // The child itself, or a run with the path chosen by hand.
+        return;
+    }
+    if !p3d_core::amx::available() {
+        eprintln!("no AMX here: the golden tests above ran the float32 path");
+        return;
+    }
+    let out = std::process::Command::new(std::env::current_exe().expect("test binary"))
+        .args(["golden_", "--nocapture"])
+        .env("P3D_AMX", "off")
+        .output()
+        .expect("run the golden tests with P3D_AMX=off");
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    eprintln!("--- P3D_AMX=off ---\n{stderr}{stdout}--- end P3D_AMX=off ---");
+    assert!(out.status.success(), "the golden tests failed with P3D_AMX=off");
+    assert!(
+        stderr.contains("AMX off (P3D_AMX=off)"),
+        "the child did not run the float32 path"
+    );
+    assert!(
+        stdout.contains("test golden_odd_folded_batchnorm ... ok"),
+        "the child did not run the golden cases"
+    );
 }
 
 #[test]

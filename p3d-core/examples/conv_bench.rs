@@ -1,0 +1,100 @@
+//! One convolution layer, timed: the float32 and the AMX paths of the stride-1 3x3
+//! Winograd convolution and of the 1x1 convolution, best of N, same run.
+//!
+//! ```text
+//! conv_bench [C O H W] [--reps N]     # default: 256 256 107 140 (a decoder layer at 426x560)
+//! ```
+use std::time::Instant;
+
+use p3d_core::ops::{
+    conv1x1_amx, conv2d, conv3x3_winograd, conv3x3_winograd_amx, winograd_filter, WinogradAmxFilter,
+};
+use p3d_core::{Device, Tensor};
+
+fn best<F: FnMut() -> Tensor>(reps: usize, mut f: F) -> (f64, Tensor) {
+    let mut t_best = f64::INFINITY;
+    let mut out = f();
+    for _ in 0..reps {
+        let t = Instant::now();
+        out = f();
+        t_best = t_best.min(t.elapsed().as_secs_f64());
+    }
+    (t_best, out)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let reps = args
+        .iter()
+        .position(|a| a == "--reps")
+        .and_then(|i| args.get(i + 1))
+        .map_or(Ok(10), |v| v.parse())?;
+    let dims: Vec<usize> = args
+        .iter()
+        .take_while(|a| !a.starts_with("--"))
+        .map(|a| a.parse())
+        .collect::<Result<_, _>>()?;
+    let [c, o, h, w] = match dims[..] {
+        [] => [256, 256, 107, 140],
+        [c, o, h, w] => [c, o, h, w],
+        _ => return Err("expected C O H W".into()),
+    };
+    let dev = Device::Cpu;
+    let x = Tensor::randn(0f32, 1.0, (1, c, h, w), &dev)?.relu()?;
+    let w3 = (Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev)? * (1.0 / (9.0 * c as f64).sqrt()))?;
+    let w1 = (Tensor::randn(0f32, 1.0, (o, c, 1, 1), &dev)? * (1.0 / (c as f64).sqrt()))?;
+    let u = winograd_filter(&w3)?;
+    let (t32, y32) = best(reps, || conv3x3_winograd(&x, &u, 1).unwrap());
+    let (t1_32, z32) = best(reps, || conv2d(&x, &w1, 1, 0).unwrap());
+    let macs3 = (o * c * 9 * h * w) as f64;
+    let macs1 = (o * c * h * w) as f64;
+    println!(
+        "{c}->{o} at {h}x{w}, {} threads, best of {reps}",
+        rayon::current_num_threads()
+    );
+    println!(
+        "  3x3 Winograd f32 : {:8.2} ms ({:.0} direct-equivalent GFLOP/s)",
+        t32 * 1e3,
+        2.0 * macs3 / t32 / 1e9
+    );
+    println!(
+        "  1x1 f32 (gemm)   : {:8.2} ms ({:.0} GFLOP/s)",
+        t1_32 * 1e3,
+        2.0 * macs1 / t1_32 / 1e9
+    );
+    if !p3d_core::amx::available() {
+        println!("  AMX: {}", p3d_core::amx::describe());
+        return Ok(());
+    }
+    let fa = WinogradAmxFilter::new(&u)?;
+    let flat: Vec<f32> = w1.flatten_all()?.to_vec1()?;
+    let pa = p3d_core::amx::PackedA::new(&flat, o, c, c);
+    let (tamx, yamx) = best(reps, || conv3x3_winograd_amx(&x, &fa, 1).unwrap());
+    let (t1_amx, zamx) = best(reps, || conv1x1_amx(&x, &pa).unwrap());
+    let rel = |a: &Tensor, b: &Tensor| -> f32 {
+        let d = (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        d / b.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
+    };
+    println!(
+        "  3x3 Winograd AMX : {:8.2} ms ({:.0} GFLOP/s), {:.2}x, max diff {:.1e} rel",
+        tamx * 1e3,
+        2.0 * macs3 / tamx / 1e9,
+        t32 / tamx,
+        rel(&yamx, &y32)
+    );
+    println!(
+        "  1x1 AMX          : {:8.2} ms ({:.0} GFLOP/s), {:.2}x, max diff {:.1e} rel",
+        t1_amx * 1e3,
+        2.0 * macs1 / t1_amx / 1e9,
+        t1_32 / t1_amx,
+        rel(&zamx, &z32)
+    );
+    Ok(())
+}

@@ -1,0 +1,496 @@
+//! Float32 matrix products on Intel AMX, by the bf16x3 split.
+//!
+//! AMX multiplies bfloat16 matrices (8 significant bits) into float32 accumulators, about
+//! 16x the float32 FMA rate of a core's AVX-512 units. A float32 `x` is split exactly into
+//! three bfloat16 parts, `x = x1 + x2 + x3` (`x1` rounds `x` to 8 bits, `x2` rounds the
+//! remainder, `x3` is what is left; 24 bits in all). A product `a * b` is then the sum of
+//! the six part products whose size is at least 2^-16 of it,
+//!
+//! ```text
+//! a1 b1 + a1 b2 + a2 b1 + a1 b3 + a2 b2 + a3 b1      (dropped: a2 b3, a3 b2, a3 b3 ~ 2^-24)
+//! ```
+//!
+//! each part product exact in float32, so a row-times-column sum lands as close to the exact
+//! one as a float32 dot product does (measured on 256-term products: 1-3e-7 of the largest
+//! result, against 5e-7 for the `gemm` crate's float32 kernel). Six AMX products still run
+//! at about 2x the float32 rate (`BENCHMARKS.md`). Henry, Tang and Heinecke, "Leveraging the
+//! bfloat16 artificial intelligence datatype for higher-precision computations" (ARITH 2019)
+//! call this bf16x6.
+//!
+//! Used where the network's matrix products are (see [`available`]): the Winograd
+//! convolutions' 16 products per block and the 1x1 convolutions. Only x86_64 Linux, with
+//! AMX-BF16 in the CPU and the kernel's permission for the tile state; everything else, or
+//! `P3D_AMX=off`, takes the float32 `gemm` path.
+//!
+//! Layouts (bfloat16 parts as `u16`, tile rows of 64 bytes, [`Line`]):
+//! - the left operand ([`PackedA`], m x k, the weights: packed once, at load time):
+//!   `[part][m/16][k/32]` tiles of 16 rows x 32 k;
+//! - the right operand ([`pack_b`], k x n, the activations: packed per call):
+//!   `[part][n/16][k/32]` tiles of 16 k-pairs x 16 columns x 2 (AMX's "VNNI" pairs).
+//!
+//! m and n are padded to multiples of 32 and k to a multiple of 32, with zeros.
+
+/// One 64-byte tile row: 32 bfloat16 values.
+#[repr(C, align(64))]
+#[derive(Clone, Copy)]
+pub struct Line(pub [u16; 32]);
+
+/// Lines per 16 x 64-byte tile.
+const TILE: usize = 16;
+
+fn pad32(x: usize) -> usize {
+    x.div_ceil(32) * 32
+}
+
+/// Round-to-nearest-even of float32 bits to bfloat16, as float32 bits (low half zero).
+/// Finite inputs only (this network's activations and weights).
+#[inline(always)]
+fn bf16_bits(b: u32) -> u32 {
+    b.wrapping_add(0x7fff + ((b >> 16) & 1)) & 0xffff_0000
+}
+
+/// The three bfloat16 parts of `x` (as the high halves of float32 bits): `x = x1 + x2 + x3`
+/// exactly for normal `x` (each remainder is exact in float32).
+#[inline(always)]
+fn split3(x: f32) -> [u32; 3] {
+    let h1 = bf16_bits(x.to_bits());
+    let r1 = x - f32::from_bits(h1);
+    let h2 = bf16_bits(r1.to_bits());
+    let r2 = r1 - f32::from_bits(h2);
+    [h1 >> 16, h2 >> 16, bf16_bits(r2.to_bits()) >> 16]
+}
+
+/// Whether AMX products are used: the CPU has AMX-TILE and AMX-BF16 (and AVX-512 for the
+/// packing), the kernel granted this process the tile state (`arch_prctl`
+/// `ARCH_REQ_XCOMP_PERM`), and `P3D_AMX` is not `off`. Checked once.
+pub fn available() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("P3D_AMX").map_or(true, |v| v != "off") && imp::detect())
+}
+
+/// Why [`available`] is false, or "on" (for benchmark and test output).
+pub fn describe() -> &'static str {
+    if available() {
+        "on (bf16x3 on AMX)"
+    } else if std::env::var("P3D_AMX").is_ok_and(|v| v == "off") {
+        "off (P3D_AMX=off)"
+    } else {
+        "off (no AMX-BF16 on this CPU, or no tile permission)"
+    }
+}
+
+/// A left operand (m x k, row-major float32) split and packed for [`gemm`].
+pub struct PackedA {
+    m: usize,
+    k: usize,
+    mp: usize,
+    kp: usize,
+    lines: Vec<Line>,
+}
+
+impl PackedA {
+    /// Packs `a` (m rows of k values, row stride `lda`).
+    pub fn new(a: &[f32], m: usize, k: usize, lda: usize) -> Self {
+        assert!(
+            m == 0 || a.len() >= (m - 1) * lda + k,
+            "PackedA: operand too short"
+        );
+        let (mp, kp) = (pad32(m), pad32(k));
+        let (mt, kt) = (mp / 16, kp / 32);
+        let part = mt * kt * TILE;
+        let mut lines = vec![Line([0; 32]); 3 * part];
+        for r in 0..m {
+            for c in 0..k {
+                let s = split3(a[r * lda + c]);
+                let line = ((r / 16) * kt + c / 32) * TILE + r % 16;
+                for (p, v) in s.into_iter().enumerate() {
+                    lines[p * part + line].0[c % 32] = v as u16;
+                }
+            }
+        }
+        Self { m, k, mp, kp, lines }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.m
+    }
+
+    pub fn cols(&self) -> usize {
+        self.k
+    }
+
+    /// Heap bytes held.
+    pub fn bytes(&self) -> usize {
+        self.lines.len() * 64
+    }
+}
+
+/// A right operand (k x n) split and packed for [`gemm`]; the buffer is reused from call
+/// to call.
+#[derive(Default)]
+pub struct PackedB {
+    k: usize,
+    n: usize,
+    lines: Vec<Line>,
+}
+
+impl PackedB {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sizes the buffer for a k x n operand. Its contents are then unspecified until every
+    /// row pair `0..k.div_ceil(32) * 16` is set ([`Self::set_pair`]) or [`Self::pack`] runs.
+    pub fn reshape(&mut self, k: usize, n: usize) {
+        let len = 3 * (pad32(n) / 16) * (pad32(k) / 32) * TILE;
+        self.lines.resize(len, Line([0; 32]));
+        (self.k, self.n) = (k, n);
+    }
+
+    /// Row pairs to set: k rounded up to 32, halved.
+    pub fn pairs(&self) -> usize {
+        pad32(self.k) / 2
+    }
+
+    /// Sets rows `2 * pair` and `2 * pair + 1` from `r0` and `r1` (n values each; `None`:
+    /// zeros, for the padding beyond k).
+    ///
+    /// # Safety
+    /// `r0`/`r1` must be valid for reads of n floats; [`available`] must be true.
+    pub unsafe fn set_pair(&mut self, pair: usize, r0: Option<*const f32>, r1: Option<*const f32>) {
+        assert!(
+            pair < self.pairs(),
+            "PackedB::set_pair: pair {pair} of {}",
+            self.pairs()
+        );
+        let (nt, kt) = (pad32(self.n) / 16, pad32(self.k) / 32);
+        // SAFETY: forwarded from the caller; the lines written lie in the buffer.
+        unsafe { imp::set_pair(&mut self.lines, self.n, nt, kt, pair, r0, r1) }
+    }
+
+    /// Packs all of `b` (k rows of n values, row stride `ldb`) after [`Self::reshape`].
+    ///
+    /// # Safety
+    /// `b` must be valid for reads of `(k-1)*ldb + n` floats; [`available`] must be true.
+    pub unsafe fn pack(&mut self, b: *const f32, ldb: usize) {
+        let k = self.k;
+        let row = |i: usize| (i < k).then(|| b.wrapping_add(i * ldb));
+        for pair in 0..self.pairs() {
+            // SAFETY: forwarded from the caller.
+            unsafe { self.set_pair(pair, row(2 * pair), row(2 * pair + 1)) };
+        }
+    }
+}
+
+/// `c = a * b` for the valid m x n block (`c` row stride `ldc`). Nothing outside the m x n
+/// block is written.
+///
+/// # Safety
+/// `c` must be valid for writes of rows `0..m`, columns `0..n` at stride `ldc`; every row
+/// pair of `b` must have been set; [`available`] must be true.
+pub unsafe fn gemm(a: &PackedA, b: &PackedB, c: *mut f32, ldc: usize) {
+    assert_eq!(a.k, b.k, "amx::gemm: inner dimensions");
+    // SAFETY: forwarded from the caller.
+    unsafe { imp::gemm(a, &b.lines, b.n, pad32(b.n), c, ldc) }
+}
+
+#[cfg(all(target_arch = "x86_64", target_os = "linux", target_env = "gnu"))]
+mod imp {
+    use super::{Line, PackedA, TILE};
+    use std::arch::asm;
+    use std::arch::x86_64::*;
+
+    pub(super) fn detect() -> bool {
+        // CPUID.(7,0):EDX bit 22 AMX-BF16, bit 24 AMX-TILE.
+        let edx = std::arch::x86_64::__cpuid_count(7, 0).edx;
+        let amx = edx & (1 << 22) != 0 && edx & (1 << 24) != 0;
+        if !(amx && is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512bw")) {
+            return false;
+        }
+        // Linux keeps the 8 KiB tile state off until a process asks for it (5.16+).
+        const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
+        const XFEATURE_XTILEDATA: libc::c_long = 18;
+        // SAFETY: a plain syscall with integer arguments.
+        let r = unsafe { libc::syscall(libc::SYS_arch_prctl, ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA) };
+        r == 0
+    }
+
+    /// The tile configuration: palette 1, 8 tiles of 16 rows x 64 bytes.
+    #[repr(C, align(64))]
+    struct TileConfig([u8; 64]);
+
+    const CONFIG: TileConfig = {
+        let mut c = [0u8; 64];
+        c[0] = 1;
+        let mut t = 0;
+        while t < 8 {
+            c[16 + 2 * t] = 64; // bytes per row
+            c[48 + t] = 16; // rows
+            t += 1;
+        }
+        TileConfig(c)
+    };
+
+    /// [`super::split3`] on 16 lanes, each part as float32 bits with the low half zero.
+    #[target_feature(enable = "avx512f")]
+    fn split3x16(x: __m512) -> [__m512i; 3] {
+        let hi = _mm512_set1_epi32(0xffff_0000u32 as i32);
+        let bias = _mm512_set1_epi32(0x7fff);
+        let one = _mm512_set1_epi32(1);
+        let round = |b: __m512i| {
+            let lsb = _mm512_and_si512(_mm512_srli_epi32::<16>(b), one);
+            _mm512_and_si512(_mm512_add_epi32(_mm512_add_epi32(b, bias), lsb), hi)
+        };
+        let h1 = round(_mm512_castps_si512(x));
+        let r1 = _mm512_sub_ps(x, _mm512_castsi512_ps(h1));
+        let h2 = round(_mm512_castps_si512(r1));
+        let r2 = _mm512_sub_ps(r1, _mm512_castsi512_ps(h2));
+        [h1, h2, round(_mm512_castps_si512(r2))]
+    }
+
+    #[target_feature(enable = "avx512f,avx512bw")]
+    pub(super) unsafe fn set_pair(
+        dst: &mut [Line],
+        n: usize,
+        nt: usize,
+        kt: usize,
+        pair: usize,
+        r0: Option<*const f32>,
+        r1: Option<*const f32>,
+    ) {
+        let part = nt * kt * TILE;
+        assert!(dst.len() >= 3 * part);
+        let out = dst.as_mut_ptr();
+        for ct in 0..nt {
+            let j0 = ct * 16;
+            let cols = n.saturating_sub(j0).min(16);
+            let mask: __mmask16 = if cols == 16 { 0xffff } else { (1u16 << cols) - 1 };
+            // SAFETY: the masked loads read only columns < n of the given rows.
+            let load = |r: Option<*const f32>| match r {
+                Some(r) => unsafe { _mm512_maskz_loadu_ps(mask, r.wrapping_add(j0)) },
+                None => _mm512_setzero_ps(),
+            };
+            let (s0, s1) = (split3x16(load(r0)), split3x16(load(r1)));
+            let line = (ct * kt + pair / 16) * TILE + pair % 16;
+            for p in 0..3 {
+                // The pair (row 2*pair, row 2*pair+1) of column j as one 32-bit lane, the
+                // first row's part in the low half.
+                let v = _mm512_or_si512(_mm512_srli_epi32::<16>(s0[p]), s1[p]);
+                // SAFETY: the line lies in `dst` (asserted) and is 64-byte aligned.
+                unsafe { _mm512_store_si512(out.add(p * part + line) as *mut __m512i, v) };
+            }
+        }
+    }
+
+    /// 32 x 32 blocks of `c`, four accumulator tiles each; per 32-wide step of k the six
+    /// part products, the large ones last.
+    pub(super) unsafe fn gemm(a: &PackedA, b: &[Line], n: usize, np: usize, c: *mut f32, ldc: usize) {
+        let (mt, kt, nt) = (a.mp / 16, a.kp / 32, np / 16);
+        let (apart, bpart) = (mt * kt * TILE, nt * kt * TILE);
+        let ap = a.lines.as_ptr();
+        let bp = b.as_ptr();
+        let at = |p: usize, rt: usize, ks: usize| unsafe { ap.add(p * apart + (rt * kt + ks) * TILE) };
+        let bt = |p: usize, ct: usize, ks: usize| unsafe { bp.add(p * bpart + (ct * kt + ks) * TILE) };
+        let mut edge = Edge([[0f32; 32]; 32]);
+        let s64 = 64usize;
+        // SAFETY: every tile address lies in the packed operands (sizes checked by the
+        // caller); stores go to `c` within rows < m, columns < n, or to `edge`.
+        unsafe {
+            asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack));
+            for rt in (0..mt).step_by(2) {
+                for ct in (0..nt).step_by(2) {
+                    // The next block's 32 rows of `c`, fetched for writing while this one
+                    // computes: its stores would otherwise wait on each line (~15% of
+                    // the time, measured).
+                    let (nr, nc) = if ct + 2 < nt {
+                        (rt * 16, ct * 16 + 32)
+                    } else {
+                        (rt * 16 + 32, 0)
+                    };
+                    if nr + 32 <= a.m && nc + 32 <= n {
+                        for r in 0..32 {
+                            let line = c.add((nr + r) * ldc + nc);
+                            asm!("prefetchw [{}]", "prefetchw [{} + 64]", in(reg) line, in(reg) line, options(nostack, readonly));
+                        }
+                    }
+                    asm!(
+                        "tilezero tmm0",
+                        "tilezero tmm1",
+                        "tilezero tmm2",
+                        "tilezero tmm3",
+                        options(nostack)
+                    );
+                    for ks in 0..kt {
+                        for (pa, pbs) in [(2usize, 1usize), (1, 2), (0, 3)] {
+                            asm!(
+                                "tileloadd tmm4, [{a0} + {s}*1]",
+                                "tileloadd tmm5, [{a1} + {s}*1]",
+                                a0 = in(reg) at(pa, rt, ks),
+                                a1 = in(reg) at(pa, rt + 1, ks),
+                                s = in(reg) s64,
+                                options(nostack, readonly),
+                            );
+                            for pb in (0..pbs).rev() {
+                                asm!(
+                                    "tileloadd tmm6, [{b0} + {s}*1]",
+                                    "tileloadd tmm7, [{b1} + {s}*1]",
+                                    "tdpbf16ps tmm0, tmm4, tmm6",
+                                    "tdpbf16ps tmm1, tmm4, tmm7",
+                                    "tdpbf16ps tmm2, tmm5, tmm6",
+                                    "tdpbf16ps tmm3, tmm5, tmm7",
+                                    b0 = in(reg) bt(pb, ct, ks),
+                                    b1 = in(reg) bt(pb, ct + 1, ks),
+                                    s = in(reg) s64,
+                                    options(nostack, readonly),
+                                );
+                            }
+                        }
+                    }
+                    let (r0, c0) = (rt * 16, ct * 16);
+                    if r0 + 32 <= a.m && c0 + 32 <= n {
+                        store4(c.add(r0 * ldc + c0), ldc);
+                    } else {
+                        store4(edge.0.as_mut_ptr() as *mut f32, 32);
+                        for r in 0..(a.m.saturating_sub(r0)).min(32) {
+                            let cols = n.saturating_sub(c0).min(32);
+                            std::ptr::copy_nonoverlapping(
+                                edge.0[r].as_ptr(),
+                                c.add((r0 + r) * ldc + c0),
+                                cols,
+                            );
+                        }
+                    }
+                }
+            }
+            asm!("tilerelease", options(nostack, nomem));
+        }
+    }
+
+    #[repr(C, align(64))]
+    struct Edge([[f32; 32]; 32]);
+
+    /// The four accumulators as a 32 x 32 block at `c` (row stride `ldc` floats).
+    #[inline(always)]
+    unsafe fn store4(c: *mut f32, ldc: usize) {
+        let s = ldc * 4;
+        // SAFETY: the caller's block is 32 x 32 at stride ldc.
+        unsafe {
+            asm!(
+                "tilestored [{c0} + {s}*1], tmm0",
+                "tilestored [{c1} + {s}*1], tmm1",
+                "tilestored [{c2} + {s}*1], tmm2",
+                "tilestored [{c3} + {s}*1], tmm3",
+                c0 = in(reg) c,
+                c1 = in(reg) c.add(16),
+                c2 = in(reg) c.add(16 * ldc),
+                c3 = in(reg) c.add(16 * ldc + 16),
+                s = in(reg) s,
+                options(nostack),
+            );
+        }
+    }
+}
+
+#[cfg(not(all(target_arch = "x86_64", target_os = "linux", target_env = "gnu")))]
+mod imp {
+    use super::{Line, PackedA};
+
+    pub(super) fn detect() -> bool {
+        false
+    }
+
+    pub(super) unsafe fn set_pair(
+        _: &mut [Line],
+        _: usize,
+        _: usize,
+        _: usize,
+        _: usize,
+        _: Option<*const f32>,
+        _: Option<*const f32>,
+    ) {
+        unreachable!("amx::PackedB::set_pair without AMX")
+    }
+
+    pub(super) unsafe fn gemm(_: &PackedA, _: &[Line], _: usize, _: usize, _: *mut f32, _: usize) {
+        unreachable!("amx::gemm without AMX")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f32 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+
+    #[test]
+    fn split_is_exact() {
+        let mut s = 7;
+        for _ in 0..100_000 {
+            let x = lcg(&mut s) * 10f32.powi((lcg(&mut s) * 20.0) as i32);
+            let p = split3(x).map(|h| f32::from_bits(h << 16));
+            assert_eq!((p[0] as f64) + (p[1] as f64) + (p[2] as f64), x as f64, "{x}");
+        }
+    }
+
+    /// Against a float64 product, at sizes with every kind of edge (m, n, k not multiples of
+    /// 16 or 32), and as accurate as a float32 dot product.
+    #[test]
+    fn gemm_matches_f64() {
+        if !available() {
+            eprintln!("amx::gemm not exercised: {}", describe());
+            return;
+        }
+        let mut s = 11;
+        for &(m, n, k, ldc_extra) in &[
+            (32, 32, 32, 0),
+            (130, 77, 260, 3),
+            (256, 210, 256, 0),
+            (40, 500, 64, 5),
+            (33, 1, 17, 0),
+        ] {
+            let a: Vec<f32> = (0..m * k).map(|_| lcg(&mut s)).collect();
+            let b: Vec<f32> = (0..k * n).map(|_| lcg(&mut s).max(0.0)).collect();
+            let pa = PackedA::new(&a, m, k, k);
+            let mut pb = PackedB::new();
+            // A buffer left over from a larger operand must not leak into this one.
+            pb.reshape(300, 600);
+            unsafe { pb.pack(vec![1e3f32; 300 * 600].as_ptr(), 600) };
+            pb.reshape(k, n);
+            let ldc = n + ldc_extra;
+            let mut c = vec![f32::NAN; m * ldc];
+            unsafe {
+                pb.pack(b.as_ptr(), n);
+                gemm(&pa, &pb, c.as_mut_ptr(), ldc);
+            }
+            let mut worst = 0f64;
+            let mut scale = 0f64;
+            for i in 0..m {
+                for j in 0..n {
+                    let r: f64 = (0..k).map(|t| a[i * k + t] as f64 * b[t * n + j] as f64).sum();
+                    let abs: f64 = (0..k)
+                        .map(|t| (a[i * k + t] as f64 * b[t * n + j] as f64).abs())
+                        .sum();
+                    worst = worst.max((c[i * ldc + j] as f64 - r).abs() / abs.max(1e-30));
+                    scale = scale.max(abs);
+                }
+                // Columns beyond n are not touched.
+                for j in n..ldc {
+                    assert!(c[i * ldc + j].is_nan(), "wrote outside the block at ({i}, {j})");
+                }
+            }
+            // Relative to the sum of |terms|: measured 0.6-1.3e-7 at these sizes (a float32
+            // dot product's rounding); one of the six part products left out gives 1e-6.
+            let bound = 4.0 * 2f64.powi(-24);
+            eprintln!("amx::gemm {m}x{n}x{k}: worst error {worst:.2e} of sum |terms| (bound {bound:.1e})");
+            assert!(
+                worst <= bound,
+                "{m}x{n}x{k}: relative error {worst:e} > {bound:e}"
+            );
+        }
+    }
+}
