@@ -99,12 +99,29 @@ impl PackedA {
         let (mt, kt) = (mp / 16, kp / 32);
         let part = mt * kt * TILE;
         let mut lines = vec![Line([0; 32]); 3 * part];
-        for r in 0..m {
-            for c in 0..k {
-                let s = split3(a[r * lda + c]);
-                let line = ((r / 16) * kt + c / 32) * TILE + r % 16;
-                for (p, v) in s.into_iter().enumerate() {
-                    lines[p * part + line].0[c % 32] = v as u16;
+        if available() {
+            // One strip of 16 rows per task (its lines are contiguous in each part).
+            use rayon::prelude::*;
+            let (p0, rest) = lines.split_at_mut(part);
+            let (p1, p2) = rest.split_at_mut(part);
+            let strip = kt * TILE;
+            p0.par_chunks_mut(strip)
+                .zip(p1.par_chunks_mut(strip))
+                .zip(p2.par_chunks_mut(strip))
+                .enumerate()
+                .for_each(|(rt, ((l0, l1), l2))| {
+                    // SAFETY: reads rows rt*16.. < m, columns < k of `a` (length asserted);
+                    // AVX-512 is part of `available`.
+                    unsafe { imp::pack_a_strip(a, m, k, lda, rt, kt, [l0, l1, l2]) }
+                });
+        } else {
+            for r in 0..m {
+                for c in 0..k {
+                    let s = split3(a[r * lda + c]);
+                    let line = ((r / 16) * kt + c / 32) * TILE + r % 16;
+                    for (p, v) in s.into_iter().enumerate() {
+                        lines[p * part + line].0[c % 32] = v as u16;
+                    }
                 }
             }
         }
@@ -248,6 +265,38 @@ mod imp {
         [h1, h2, round(_mm512_castps_si512(r2))]
     }
 
+    /// Rows `16*rt ..` of `a` into their lines, `parts[p]` holding the strip's `kt * 16`
+    /// lines of part p (rows beyond m and columns beyond k as zeros).
+    #[target_feature(enable = "avx512f,avx512bw")]
+    pub(super) unsafe fn pack_a_strip(
+        a: &[f32],
+        m: usize,
+        k: usize,
+        lda: usize,
+        rt: usize,
+        kt: usize,
+        parts: [&mut [Line]; 3],
+    ) {
+        for rr in 0..TILE {
+            let r = rt * TILE + rr;
+            for kc in 0..kt {
+                for half in 0..2 {
+                    let j0 = kc * 32 + half * 16;
+                    let cols = if r < m { k.saturating_sub(j0).min(16) } else { 0 };
+                    let mask: __mmask16 = if cols == 16 { 0xffff } else { (1u16 << cols) - 1 };
+                    // SAFETY: the masked load reads row r < m, columns j0.. < k only.
+                    let x = unsafe { _mm512_maskz_loadu_ps(mask, a.as_ptr().wrapping_add(r * lda + j0)) };
+                    for (p, v) in split3x16(x).into_iter().enumerate() {
+                        let h = _mm512_cvtepi32_epi16(_mm512_srli_epi32::<16>(v));
+                        let dst = parts[p][kc * TILE + rr].0[half * 16..].as_mut_ptr();
+                        // SAFETY: 16 u16 inside the line.
+                        unsafe { _mm256_storeu_si256(dst as *mut __m256i, h) };
+                    }
+                }
+            }
+        }
+    }
+
     #[target_feature(enable = "avx512f,avx512bw")]
     pub(super) unsafe fn set_pair(
         dst: &mut [Line],
@@ -321,16 +370,23 @@ mod imp {
                         options(nostack)
                     );
                     for ks in 0..kt {
-                        for (pa, pbs) in [(2usize, 1usize), (1, 2), (0, 3)] {
-                            asm!(
-                                "tileloadd tmm4, [{a0} + {s}*1]",
-                                "tileloadd tmm5, [{a1} + {s}*1]",
-                                a0 = in(reg) at(pa, rt, ks),
-                                a1 = in(reg) at(pa, rt + 1, ks),
-                                s = in(reg) s64,
-                                options(nostack, readonly),
-                            );
-                            for pb in (0..pbs).rev() {
+                        // The six part products in an order where each step reloads one
+                        // operand pair only (14 tile loads per 24 products, not 18), the
+                        // small products first: a1b3, a1b2, a2b2, a2b1, a3b1, a1b1.
+                        macro_rules! load_a {
+                            ($p:expr) => {
+                                asm!(
+                                    "tileloadd tmm4, [{a0} + {s}*1]",
+                                    "tileloadd tmm5, [{a1} + {s}*1]",
+                                    a0 = in(reg) at($p, rt, ks),
+                                    a1 = in(reg) at($p, rt + 1, ks),
+                                    s = in(reg) s64,
+                                    options(nostack, readonly),
+                                )
+                            };
+                        }
+                        macro_rules! load_b_and_multiply {
+                            ($p:expr) => {
                                 asm!(
                                     "tileloadd tmm6, [{b0} + {s}*1]",
                                     "tileloadd tmm7, [{b1} + {s}*1]",
@@ -338,13 +394,34 @@ mod imp {
                                     "tdpbf16ps tmm1, tmm4, tmm7",
                                     "tdpbf16ps tmm2, tmm5, tmm6",
                                     "tdpbf16ps tmm3, tmm5, tmm7",
-                                    b0 = in(reg) bt(pb, ct, ks),
-                                    b1 = in(reg) bt(pb, ct + 1, ks),
+                                    b0 = in(reg) bt($p, ct, ks),
+                                    b1 = in(reg) bt($p, ct + 1, ks),
                                     s = in(reg) s64,
                                     options(nostack, readonly),
-                                );
-                            }
+                                )
+                            };
                         }
+                        macro_rules! multiply {
+                            () => {
+                                asm!(
+                                    "tdpbf16ps tmm0, tmm4, tmm6",
+                                    "tdpbf16ps tmm1, tmm4, tmm7",
+                                    "tdpbf16ps tmm2, tmm5, tmm6",
+                                    "tdpbf16ps tmm3, tmm5, tmm7",
+                                    options(nostack, nomem),
+                                )
+                            };
+                        }
+                        load_a!(0);
+                        load_b_and_multiply!(2); // a1 b3
+                        load_b_and_multiply!(1); // a1 b2
+                        load_a!(1);
+                        multiply!(); // a2 b2
+                        load_b_and_multiply!(0); // a2 b1
+                        load_a!(2);
+                        multiply!(); // a3 b1
+                        load_a!(0);
+                        multiply!(); // a1 b1
                     }
                     let (r0, c0) = (rt * 16, ct * 16);
                     if r0 + 32 <= a.m && c0 + 32 <= n {
@@ -399,6 +476,18 @@ mod imp {
         false
     }
 
+    pub(super) unsafe fn pack_a_strip(
+        _: &[f32],
+        _: usize,
+        _: usize,
+        _: usize,
+        _: usize,
+        _: usize,
+        _: [&mut [Line]; 3],
+    ) {
+        unreachable!("amx::PackedA without AMX")
+    }
+
     pub(super) unsafe fn set_pair(
         _: &mut [Line],
         _: usize,
@@ -434,6 +523,33 @@ mod tests {
             let x = lcg(&mut s) * 10f32.powi((lcg(&mut s) * 20.0) as i32);
             let p = split3(x).map(|h| f32::from_bits(h << 16));
             assert_eq!((p[0] as f64) + (p[1] as f64) + (p[2] as f64), x as f64, "{x}");
+        }
+    }
+
+    /// The packed weights hold each element's three parts at its place, zeros in the padding.
+    #[test]
+    fn packed_a_layout() {
+        let (m, k) = (37, 70);
+        let mut s = 3;
+        let a: Vec<f32> = (0..m * k).map(|_| lcg(&mut s)).collect();
+        let pa = PackedA::new(&a, m, k, k);
+        let (kt, part) = (pa.kp / 32, pa.mp / 16 * (pa.kp / 32) * TILE);
+        for r in 0..pa.mp {
+            for c in 0..pa.kp {
+                let want = if r < m && c < k {
+                    split3(a[r * k + c])
+                } else {
+                    [0; 3]
+                };
+                let line = ((r / 16) * kt + c / 32) * TILE + r % 16;
+                for (p, &w) in want.iter().enumerate() {
+                    assert_eq!(
+                        pa.lines[p * part + line].0[c % 32] as u32,
+                        w,
+                        "({r}, {c}) part {p}"
+                    );
+                }
+            }
         }
     }
 

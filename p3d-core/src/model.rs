@@ -22,6 +22,22 @@ enum ConvWeights {
     Amx1x1(crate::amx::PackedA),
 }
 
+/// How a convolution is computed. Every choice keeps float32 accuracy; 1x1 stride-1
+/// convolutions run on AMX wherever the CPU has it, whatever the choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kernel {
+    /// Shifted or im2col matrix products (the decoder's bottleneck at 1/32: its 68 MB of
+    /// weights would grow by ~50 MB as Winograd filters, for <1% of the multiplications).
+    Direct,
+    /// Stride-1 3x3 by Winograd F(2x2,3x3), its products on float32 `gemm`: layers at 1/16
+    /// and 1/32 resolution, where a filter meets few tiles, so that AMX's 1.5x larger
+    /// packed weights would gain little (measured 0.9-1.1x there) and cost ~110 MB.
+    Winograd,
+    /// The same with the products on AMX where the CPU has it: layers at 1/2 to 1/8
+    /// resolution (measured 1.3-1.7x per layer).
+    WinogradAmx,
+}
+
 /// A 2-D convolution with an optional per-channel bias (added after the convolution).
 struct Conv2d {
     w: ConvWeights,
@@ -30,17 +46,22 @@ struct Conv2d {
 }
 
 impl Conv2d {
-    /// `winograd`: use Winograd if the convolution qualifies (stride-1 3x3, CPU/f32).
-    fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig, winograd: bool) -> Self {
+    /// `kernel`: the algorithm asked for; each falls back to the direct convolution where
+    /// it does not apply (not stride-1 3x3, not CPU/f32, `P3D_CONV3X3=direct`).
+    fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig, kernel: Kernel) -> Self {
         let dims = w.dims().to_vec();
         let cpu_f32 = dims.len() == 4 && w.device().is_cpu() && w.dtype() == DType::F32;
         // AMX products pay off from 32 output channels (its blocks are 32 rows).
         let amx = cpu_f32 && dims[0] >= 32 && crate::amx::available();
-        let winograd =
-            winograd && cpu_f32 && cfg.stride == 1 && dims[2..] == [3, 3] && crate::ops::winograd_enabled();
+        let winograd = kernel != Kernel::Direct
+            && cpu_f32
+            && cfg.stride == 1
+            && dims[2..] == [3, 3]
+            && crate::ops::winograd_enabled();
         let w = if winograd {
             match crate::ops::winograd_filter(&w) {
-                Ok(u) if amx => match crate::ops::WinogradAmxFilter::new(&u) {
+                Ok(u) if amx && kernel == Kernel::WinogradAmx => match crate::ops::WinogradAmxFilter::new(&u)
+                {
                     Ok(f) => ConvWeights::WinogradAmx(f),
                     Err(_) => ConvWeights::Winograd(u),
                 },
@@ -160,7 +181,7 @@ fn conv_bn(
     stride: usize,
     padding: usize,
     bias: bool,
-    winograd: bool,
+    kernel: Kernel,
 ) -> Result<ConvBn> {
     let w = conv.get((cout, cin, k, k), "weight")?;
     let b = if bias { Some(conv.get(cout, "bias")?) } else { None };
@@ -177,7 +198,7 @@ fn conv_bn(
         let shift = (f(&beta)? - f(&mean)?.mul(&alpha)?)?;
         let (alpha, shift) = (alpha.to_dtype(w.dtype())?, shift.to_dtype(w.dtype())?);
         return Ok(ConvBn {
-            conv: Conv2d::new(w, b, conv_cfg(stride, padding), winograd),
+            conv: Conv2d::new(w, b, conv_cfg(stride, padding), kernel),
             post: Some((alpha.reshape((1, cout, 1, 1))?, shift.reshape((1, cout, 1, 1))?)),
         });
     }
@@ -192,7 +213,7 @@ fn conv_bn(
     };
     let bf = ((b0 - f64v(&mean)?)?.mul(&scale)? + f64v(&beta)?)?.to_dtype(w.dtype())?;
     Ok(ConvBn {
-        conv: Conv2d::new(wf, Some(bf), conv_cfg(stride, padding), winograd),
+        conv: Conv2d::new(wf, Some(bf), conv_cfg(stride, padding), kernel),
         post: None,
     })
 }
@@ -204,11 +225,11 @@ fn conv(
     k: usize,
     padding: usize,
     bias: bool,
-    winograd: bool,
+    kernel: Kernel,
 ) -> Result<Conv2d> {
     let w = vb.get((cout, cin, k, k), "weight")?;
     let b = if bias { Some(vb.get(cout, "bias")?) } else { None };
-    Ok(Conv2d::new(w, b, conv_cfg(1, padding), winograd))
+    Ok(Conv2d::new(w, b, conv_cfg(1, padding), kernel))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -229,6 +250,7 @@ impl Bottleneck {
         planes: usize,
         stride: usize,
         down: bool,
+        kernel_3x3: Kernel,
     ) -> Result<Self> {
         let out = planes * 4;
         let conv1 = conv_bn(
@@ -241,7 +263,7 @@ impl Bottleneck {
             1,
             0,
             false,
-            false,
+            Kernel::Direct,
         )?;
         // torchvision "v1.5": the stride sits on the 3x3 convolution. The stride-1 ones go
         // through Winograd too (7% of the multiplications, at 1/4 to 1/32 resolution; their
@@ -256,7 +278,7 @@ impl Bottleneck {
             stride,
             1,
             false,
-            true,
+            kernel_3x3,
         )?;
         let conv3 = conv_bn(
             fold,
@@ -268,7 +290,7 @@ impl Bottleneck {
             1,
             0,
             false,
-            false,
+            Kernel::Direct,
         )?;
         let downsample = if down {
             let d = vb.pp("downsample");
@@ -282,7 +304,7 @@ impl Bottleneck {
                 stride,
                 0,
                 false,
-                false,
+                Kernel::Direct,
             )?)
         } else {
             None
@@ -318,16 +340,42 @@ pub struct ResNetEncoder {
 impl ResNetEncoder {
     /// `fold`: fold the BatchNorms into the convolutions (see [`ModelOptions`]).
     pub fn new(vb: VarBuilder, blocks: [usize; 4], fold: bool) -> Result<Self> {
-        let conv1 = conv_bn(fold, vb.pp("conv1"), vb.pp("bn1"), 3, 64, 7, 2, 3, false, false)?;
+        let conv1 = conv_bn(
+            fold,
+            vb.pp("conv1"),
+            vb.pp("bn1"),
+            3,
+            64,
+            7,
+            2,
+            3,
+            false,
+            Kernel::Direct,
+        )?;
         let mut inplanes = 64;
         let mut layers = Vec::with_capacity(4);
         for (li, (&n, planes)) in blocks.iter().zip([64, 128, 256, 512]).enumerate() {
             let stride = if li == 0 { 1 } else { 2 };
             let lvb = vb.pp(format!("layer{}", li + 1));
+            // layer1-2 at 1/4-1/8 resolution; layer3-4 at 1/16-1/32, where a filter meets
+            // too few tiles for AMX to pay for its larger weights (see [`Kernel`]).
+            let kernel_3x3 = if li < 2 {
+                Kernel::WinogradAmx
+            } else {
+                Kernel::Winograd
+            };
             let mut layer = Vec::with_capacity(n);
             for i in 0..n {
                 let (s, down) = if i == 0 { (stride, true) } else { (1, false) };
-                layer.push(Bottleneck::new(fold, lvb.pp(i), inplanes, planes, s, down)?);
+                layer.push(Bottleneck::new(
+                    fold,
+                    lvb.pp(i),
+                    inplanes,
+                    planes,
+                    s,
+                    down,
+                    kernel_3x3,
+                )?);
                 inplanes = planes * 4;
             }
             layers.push(layer);
@@ -364,13 +412,13 @@ struct Ftb {
 }
 
 impl Ftb {
-    /// `winograd`: whether its 3x3 convolutions may use Winograd (see [`Conv2d::new`]).
-    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, winograd: bool) -> Result<Self> {
+    /// `kernel`: how its 3x3 convolutions are computed (see [`Kernel`]).
+    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, kernel: Kernel) -> Result<Self> {
         let br = vb.pp("conv_branch");
         Ok(Self {
-            conv1: conv(vb.pp("conv1"), cin, mid, 3, 1, true, winograd)?,
-            conv_a: conv_bn(fold, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true, winograd)?,
-            conv_b: conv(br.pp("4"), mid, mid, 3, 1, true, winograd)?,
+            conv1: conv(vb.pp("conv1"), cin, mid, 3, 1, true, kernel)?,
+            conv_a: conv_bn(fold, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true, kernel)?,
+            conv_b: conv(br.pp("4"), mid, mid, 3, 1, true, kernel)?,
         })
     }
 
@@ -392,10 +440,10 @@ struct Ffm {
 }
 
 impl Ffm {
-    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, out: usize) -> Result<Self> {
+    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, out: usize, kernel: Kernel) -> Result<Self> {
         Ok(Self {
-            ftb1: Ftb::new(fold, vb.pp("ftb1"), cin, mid, true)?,
-            ftb2: Ftb::new(fold, vb.pp("ftb2"), mid, out, true)?,
+            ftb1: Ftb::new(fold, vb.pp("ftb1"), cin, mid, kernel)?,
+            ftb2: Ftb::new(fold, vb.pp("ftb2"), mid, out, kernel)?,
         })
     }
 
@@ -420,8 +468,19 @@ impl Ao {
     fn new(fold: bool, vb: VarBuilder, cin: usize, out: usize) -> Result<Self> {
         let ac = vb.pp("adapt_conv");
         Ok(Self {
-            conv0: conv_bn(fold, ac.pp("0"), ac.pp("1"), cin, cin / 2, 3, 1, 1, true, true)?,
-            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true, true)?,
+            conv0: conv_bn(
+                fold,
+                ac.pp("0"),
+                ac.pp("1"),
+                cin,
+                cin / 2,
+                3,
+                1,
+                1,
+                true,
+                Kernel::WinogradAmx,
+            )?,
+            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true, Kernel::WinogradAmx)?,
         })
     }
 
@@ -441,7 +500,7 @@ struct Lpg {
 impl Lpg {
     fn new(vb: VarBuilder, cin: usize, ratio: usize, max_depth: f64) -> Result<Self> {
         Ok(Self {
-            reduce: conv(vb.pp("reduce_feat"), cin, 4, 1, 0, false, false)?,
+            reduce: conv(vb.pp("reduce_feat"), cin, 4, 1, 0, false, Kernel::Direct)?,
             ratio,
             max_depth,
         })
@@ -519,16 +578,58 @@ impl Decoder {
         Ok(Self {
             // The bottleneck's convolutions (at 1/32 resolution, <1% of the multiplications,
             // 68 MB of weights) stay direct: Winograd would add ~50 MB for no gain.
-            conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3], false)?,
-            conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true, false)?,
-            ffm2_depth: Ffm::new(fold, vb.pp("ffm2_depth"), inch[2], mid[2], mid[2])?,
-            ffm1_depth: Ffm::new(fold, vb.pp("ffm1_depth"), inch[1], mid[1], mid[1])?,
-            ffm0_depth: Ffm::new(fold, vb.pp("ffm0_depth"), inch[0], mid[0], mid[0])?,
+            conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3], Kernel::Direct)?,
+            conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true, Kernel::Direct)?,
+            ffm2_depth: Ffm::new(
+                fold,
+                vb.pp("ffm2_depth"),
+                inch[2],
+                mid[2],
+                mid[2],
+                Kernel::Winograd,
+            )?,
+            ffm1_depth: Ffm::new(
+                fold,
+                vb.pp("ffm1_depth"),
+                inch[1],
+                mid[1],
+                mid[1],
+                Kernel::WinogradAmx,
+            )?,
+            ffm0_depth: Ffm::new(
+                fold,
+                vb.pp("ffm0_depth"),
+                inch[0],
+                mid[0],
+                mid[0],
+                Kernel::WinogradAmx,
+            )?,
             outconv_depth: Ao::new(fold, vb.pp("outconv_depth"), ao_in, 4)?,
             lpg,
-            ffm2_offset: Ffm::new(fold, vb.pp("ffm2_offset"), inch[2], mid[2], mid[2])?,
-            ffm1_offset: Ffm::new(fold, vb.pp("ffm1_offset"), inch[1], mid[1], mid[1])?,
-            ffm0_offset: Ffm::new(fold, vb.pp("ffm0_offset"), inch[0], mid[0], mid[0])?,
+            ffm2_offset: Ffm::new(
+                fold,
+                vb.pp("ffm2_offset"),
+                inch[2],
+                mid[2],
+                mid[2],
+                Kernel::Winograd,
+            )?,
+            ffm1_offset: Ffm::new(
+                fold,
+                vb.pp("ffm1_offset"),
+                inch[1],
+                mid[1],
+                mid[1],
+                Kernel::WinogradAmx,
+            )?,
+            ffm0_offset: Ffm::new(
+                fold,
+                vb.pp("ffm0_offset"),
+                inch[0],
+                mid[0],
+                mid[0],
+                Kernel::WinogradAmx,
+            )?,
             outconv_offset: Ao::new(fold, vb.pp("outconv_offset"), inch[0], 4)?,
         })
     }

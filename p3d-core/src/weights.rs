@@ -438,6 +438,8 @@ fn read_torch_zip(path: &Path) -> Result<StateDict> {
 /// `state_dict` (Lightning) / `model_state_dict` / `model`. The format is recognised by
 /// content, not extension.
 pub fn read_state_dict(path: impl AsRef<Path>) -> Result<StateDict> {
+    // Before the weights' own buffers, so that they too are reused once freed.
+    crate::model::tune_allocator();
     let path = path.as_ref();
     let mut head = [0u8; 8];
     let n = {
@@ -504,8 +506,58 @@ pub fn model_from_state_dict_with_options(
     cfg.validate()?;
     let sd = canonicalize(sd);
     check_state_dict(&sd, cfg)?;
-    let vb = VarBuilder::from_tensors(sd, DType::F32, device);
+    let vb = VarBuilder::from_backend(
+        Box::new(TakeOnce(std::sync::Mutex::new(sd))),
+        DType::F32,
+        device.clone(),
+    );
     P3Depth::new_with_options(vb, cfg, opts)
+}
+
+/// The state dict as a [`VarBuilder`] backend that hands each tensor out once and forgets
+/// it: the network converts most weights (Winograd filters, packed AMX operands), and an
+/// original the map kept would hold its memory until the whole network is built, so that
+/// each converted layer needed fresh pages (the page faults were half of the build time).
+struct TakeOnce(std::sync::Mutex<StateDict>);
+
+impl TakeOnce {
+    fn take(&self, name: &str) -> candle_core::Result<Tensor> {
+        let mut map = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        map.remove(name).ok_or_else(|| {
+            candle_core::Error::CannotFindTensor {
+                path: name.to_string(),
+            }
+            .bt()
+        })
+    }
+}
+
+impl candle_nn::var_builder::SimpleBackend for TakeOnce {
+    fn get(
+        &self,
+        s: candle_core::Shape,
+        name: &str,
+        _: candle_nn::Init,
+        dtype: DType,
+        dev: &Device,
+    ) -> candle_core::Result<Tensor> {
+        let t = self.take(name)?;
+        if t.shape() != &s {
+            candle_core::bail!("shape mismatch for {name}: expected {s:?}, got {:?}", t.shape());
+        }
+        t.to_device(dev)?.to_dtype(dtype)
+    }
+
+    fn get_unchecked(&self, name: &str, dtype: DType, dev: &Device) -> candle_core::Result<Tensor> {
+        self.take(name)?.to_device(dev)?.to_dtype(dtype)
+    }
+
+    fn contains_tensor(&self, name: &str) -> bool {
+        self.0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .contains_key(name)
+    }
 }
 
 /// Reads a weights file ([`read_state_dict`]) and builds the network from it.
