@@ -67,6 +67,9 @@ echo "== load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 for round in $(seq "$ROUNDS"); do
     for size in $SIZES; do
         "$BIN" --weights "$WEIGHTS" --size "$size" --iters "$ITERS" --warmup "$WARMUP" | tee -a "$RES"
+        # The float32 matrix products of the same binary (where the CPU has AMX).
+        P3D_AMX=off "$BIN" --weights "$WEIGHTS" --size "$size" --iters "$ITERS" --warmup "$WARMUP" \
+            | grep -v '"impl":"candle"' | tee -a "$RES" || true
         "$PY" bench/p3depth_torch.py bench "$WEIGHTS" --size "$size" --iters "$ITERS" \
             --warmup "$WARMUP" --threads "$THREADS" | tee -a "$RES"
     done
@@ -119,9 +122,9 @@ import json, statistics, sys
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
 by = {}
 for r in rows:
-    impl = "candle" if r["impl"] == "candle" else "torch"
+    impl = r["impl"] if r["impl"].startswith("candle") else "torch"
     by.setdefault(r["size"], {}).setdefault(impl, []).append(r)
-print(f"{'size':<10} {'impl':<7} {'min s':>7} {'median s':>9} {'CPU s':>7} {'peak RSS MiB':>13}")
+print(f"{'size':<10} {'impl':<10} {'min s':>7} {'median s':>9} {'CPU s':>7} {'peak RSS MiB':>13}")
 for size, d in by.items():
     stats = {}
     for impl, rs in sorted(d.items()):
@@ -130,10 +133,11 @@ for size, d in by.items():
         rss = max(r["peak_rss_mib"] for r in rs)
         cpu = min(r.get("cpu_s", float("nan")) for r in rs)
         stats[impl] = (mn, med)
-        print(f"{size:<10} {impl:<7} {mn:>7.2f} {med:>9.2f} {cpu:>7.2f} {rss:>13.0f}")
-    if len(stats) == 2:
-        print(f"{size:<10} ratio candle/torch: min {stats['candle'][0] / stats['torch'][0]:.2f}, "
-              f"median {stats['candle'][1] / stats['torch'][1]:.2f}")
+        print(f"{size:<10} {impl:<10} {mn:>7.2f} {med:>9.2f} {cpu:>7.2f} {rss:>13.0f}")
+    for impl in ("candle", "candle-f32"):
+        if impl in stats and "torch" in stats:
+            print(f"{size:<10} speed-up of {impl} over torch: min {stats['torch'][0] / stats[impl][0]:.2f}x, "
+                  f"median {stats['torch'][1] / stats[impl][1]:.2f}x")
 print("(wall seconds per forward; CPU s = user+system seconds per forward, lowest round;"
       " peak RSS during the forwards, weights included)")
 EOF

@@ -7,7 +7,8 @@
 //!
 //! Prints one JSON object per run: median/min seconds per forward, resident memory after
 //! loading and the peak resident memory during the forward passes (VmHWM, reset after
-//! loading through /proc/self/clear_refs where the kernel allows it). With `P3D_PROFILE=1`,
+//! loading through /proc/self/clear_refs where the kernel allows it). `impl` is `candle`
+//! with AMX matrix products, `candle-f32` without (no AMX, or `P3D_AMX=off`). With `P3D_PROFILE=1`,
 //! also the wall time per forward of each stage (p3d_core::profile) on stderr.
 
 use std::time::Instant;
@@ -108,9 +109,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let peak = status_kib("VmHWM:").unwrap_or(0);
     let threads = std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "all".into());
     println!(
-        "{{\"impl\":\"candle\",\"size\":\"{size}\",\"threads\":\"{threads}\",\"fold_bn\":{},\
+        "{{\"impl\":\"{}\",\"size\":\"{size}\",\"threads\":\"{threads}\",\"fold_bn\":{},\
          \"iters\":{iters},\"median_s\":{median:.4},\"min_s\":{:.4},\"cpu_s\":{cpu_per_iter:.3},\"load_s\":{load_s:.3},\
          \"rss_after_load_mib\":{:.1},\"peak_rss_mib\":{:.1},\"peak_reset_after_load\":{hwm_reset}}}",
+        if p3d_core::amx::available() { "candle" } else { "candle-f32" },
         opts.fold_batchnorm,
         times[0],
         rss_loaded as f64 / 1024.0,

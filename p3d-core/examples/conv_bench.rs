@@ -2,7 +2,7 @@
 //! Winograd convolution and of the 1x1 convolution, best of N, same run.
 //!
 //! ```text
-//! conv_bench [C O H W] [--reps N]     # default: 256 256 107 140 (a decoder layer at 426x560)
+//! conv_bench [C O H W] [--reps N] [--amx-only]   # default: 256 256 107 140 (a decoder layer at 426x560)
 //! ```
 use std::time::Instant;
 
@@ -44,8 +44,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let w3 = (Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev)? * (1.0 / (9.0 * c as f64).sqrt()))?;
     let w1 = (Tensor::randn(0f32, 1.0, (o, c, 1, 1), &dev)? * (1.0 / (c as f64).sqrt()))?;
     let u = winograd_filter(&w3)?;
-    let (t32, y32) = best(reps, || conv3x3_winograd(&x, &u, 1).unwrap());
-    let (t1_32, z32) = best(reps, || conv2d(&x, &w1, 1, 0).unwrap());
+    // --amx-only: one timing of the float32 paths (for the reference outputs), for profiling.
+    let reps32 = if args.iter().any(|a| a == "--amx-only") {
+        0
+    } else {
+        reps
+    };
+    let (t32, y32) = best(reps32, || conv3x3_winograd(&x, &u, 1).unwrap());
+    let (t1_32, z32) = best(reps32, || conv2d(&x, &w1, 1, 0).unwrap());
     let macs3 = (o * c * 9 * h * w) as f64;
     let macs1 = (o * c * h * w) as f64;
     println!(

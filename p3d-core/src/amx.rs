@@ -60,8 +60,8 @@ fn split3(x: f32) -> [u32; 3] {
     [h1 >> 16, h2 >> 16, bf16_bits(r2.to_bits()) >> 16]
 }
 
-/// Whether AMX products are used: the CPU has AMX-TILE and AMX-BF16 (and AVX-512 for the
-/// packing), the kernel granted this process the tile state (`arch_prctl`
+/// Whether AMX products are used: the CPU has AMX-TILE and AMX-BF16 (and AVX-512 with
+/// AVX512-BF16 for the packing), the kernel granted this process the tile state (`arch_prctl`
 /// `ARCH_REQ_XCOMP_PERM`), and `P3D_AMX` is not `off`. Checked once.
 pub fn available() -> bool {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
@@ -221,7 +221,10 @@ mod imp {
         // CPUID.(7,0):EDX bit 22 AMX-BF16, bit 24 AMX-TILE.
         let edx = std::arch::x86_64::__cpuid_count(7, 0).edx;
         let amx = edx & (1 << 22) != 0 && edx & (1 << 24) != 0;
-        if !(amx && is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512bw")) {
+        let avx512 = is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512bw")
+            && is_x86_feature_detected!("avx512bf16");
+        if !(amx && avx512) {
             return false;
         }
         // Linux keeps the 8 KiB tile state off until a process asks for it (5.16+).
@@ -297,7 +300,30 @@ mod imp {
         }
     }
 
-    #[target_feature(enable = "avx512f,avx512bw")]
+    /// The three parts of 16 values of row `2*pair` and 16 of row `2*pair+1`, interleaved
+    /// in pairs (`vcvtne2ps2bf16` rounds to nearest even, as [`super::split3`] does).
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+    fn split_pairs(x0: __m512, x1: __m512) -> [__m512i; 3] {
+        // Lane 2j <- x0's j (lanes 0-15 of the conversion), 2j+1 <- x1's j (16-31).
+        let idx = _mm512_set_epi16(
+            31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8, 23, 7, 22, 6, 21, 5, 20, 4, 19, 3,
+            18, 2, 17, 1, 16, 0,
+        );
+        let widen = |h: __m256i| _mm512_castsi512_ps(_mm512_slli_epi32::<16>(_mm512_cvtepu16_epi32(h)));
+        let (mut r0, mut r1) = (x0, x1);
+        let mut out = [_mm512_setzero_si512(); 3];
+        for (p, o) in out.iter_mut().enumerate() {
+            let h: __m512i = unsafe { std::mem::transmute(_mm512_cvtne2ps_pbh(r1, r0)) };
+            *o = _mm512_permutexvar_epi16(idx, h);
+            if p < 2 {
+                r0 = _mm512_sub_ps(r0, widen(_mm512_castsi512_si256(h)));
+                r1 = _mm512_sub_ps(r1, widen(_mm512_extracti64x4_epi64::<1>(h)));
+            }
+        }
+        out
+    }
+
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
     pub(super) unsafe fn set_pair(
         dst: &mut [Line],
         n: usize,
@@ -319,12 +345,9 @@ mod imp {
                 Some(r) => unsafe { _mm512_maskz_loadu_ps(mask, r.wrapping_add(j0)) },
                 None => _mm512_setzero_ps(),
             };
-            let (s0, s1) = (split3x16(load(r0)), split3x16(load(r1)));
+            let parts = split_pairs(load(r0), load(r1));
             let line = (ct * kt + pair / 16) * TILE + pair % 16;
-            for p in 0..3 {
-                // The pair (row 2*pair, row 2*pair+1) of column j as one 32-bit lane, the
-                // first row's part in the low half.
-                let v = _mm512_or_si512(_mm512_srli_epi32::<16>(s0[p]), s1[p]);
+            for (p, v) in parts.into_iter().enumerate() {
                 // SAFETY: the line lies in `dst` (asserted) and is 64-byte aligned.
                 unsafe { _mm512_store_si512(out.add(p * part + line) as *mut __m512i, v) };
             }

@@ -820,14 +820,26 @@ fn amx_products(x: &[f32], g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut Win
     s.q_odd.resize(4 * plane, 0.0);
     s.pair.resize(2 * nt, 0.0);
     s.packed.reshape(c, nt);
+    // Straight from the input rows (no padded copies): a row outside the image reads as
+    // zeros, and so do the columns outside it.
+    let (h, w, p) = (g.h, g.w, g.pad);
+    s.rows.clear();
+    s.rows.resize(w, 0.0);
+    let zeros = &s.rows[..];
     for ci in 0..c {
+        let src = &x[ci * h * w..(ci + 1) * h * w];
         for ty in g.ty0..g.ty1 {
-            g.load_rows(x, ci, ty, &mut s.rows);
-            let d = &s.rows;
-            let (d0, d1, d2, d3) = (&d[..wp], &d[wp..2 * wp], &d[2 * wp..3 * wp], &d[3 * wp..4 * wp]);
+            let row = |r: usize| {
+                let iy = (2 * ty + r) as isize - p as isize;
+                if iy < 0 || iy >= h as isize {
+                    zeros
+                } else {
+                    &src[iy as usize * w..(iy as usize + 1) * w]
+                }
+            };
+            let (d0, d1, d2, d3) = (row(0), row(1), row(2), row(3));
             let at = (ci * rows_n + ty - g.ty0) * half;
-            for (r, qs) in [&mut s.q_even, &mut s.q_odd].into_iter().enumerate() {
-                // r = 0: even columns, 1: odd columns.
+            for (parity, qs) in [&mut s.q_even, &mut s.q_odd].into_iter().enumerate() {
                 let (a, b) = qs.split_at_mut(2 * plane);
                 let (q0, q1) = a.split_at_mut(plane);
                 let (q2, q3) = b.split_at_mut(plane);
@@ -837,8 +849,16 @@ fn amx_products(x: &[f32], g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut Win
                     &mut q2[at..at + half],
                     &mut q3[at..at + half],
                 );
-                for j in 0..half {
-                    let k = 2 * j + r;
+                // Padded column 2j + parity is input column 2j + parity - p: inside the
+                // image for j in lo..hi.
+                let lo = (p.saturating_sub(parity)).div_ceil(2).min(half);
+                let hi = ((w + p).saturating_sub(parity)).div_ceil(2).clamp(lo, half);
+                for q in [&mut *q0, &mut *q1, &mut *q2, &mut *q3] {
+                    q[..lo].fill(0.0);
+                    q[hi..].fill(0.0);
+                }
+                for j in lo..hi {
+                    let k = 2 * j + parity - p;
                     q0[j] = d0[k] - d2[k];
                     q1[j] = d1[k] + d2[k];
                     q2[j] = d2[k] - d1[k];
