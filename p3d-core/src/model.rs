@@ -22,20 +22,18 @@ enum ConvWeights {
     Amx1x1(crate::amx::PackedA),
 }
 
-/// How a convolution is computed. Every choice keeps float32 accuracy; 1x1 stride-1
-/// convolutions run on AMX wherever the CPU has it, whatever the choice.
+/// How a convolution is computed. Both keep float32 accuracy; the matrix products run on
+/// AMX wherever the CPU has it and the layer has at least 32 output channels (measured
+/// per layer, 2 threads: 1.1-1.7x for Winograd, 1.5-2.9x for 1x1, from 1/2 to 1/32
+/// resolution; `examples/conv_bench.rs`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kernel {
     /// Shifted or im2col matrix products (the decoder's bottleneck at 1/32: its 68 MB of
-    /// weights would grow by ~50 MB as Winograd filters, for <1% of the multiplications).
+    /// weights would grow by ~50 MB as Winograd filters, for <1% of the multiplications);
+    /// 1x1 stride-1 convolutions as one matrix product.
     Direct,
-    /// Stride-1 3x3 by Winograd F(2x2,3x3), its products on float32 `gemm`: layers at 1/16
-    /// and 1/32 resolution, where a filter meets few tiles, so that AMX's 1.5x larger
-    /// packed weights would gain little (measured 0.9-1.1x there) and cost ~110 MB.
+    /// Stride-1 3x3 by Winograd F(2x2,3x3).
     Winograd,
-    /// The same with the products on AMX where the CPU has it: layers at 1/2 to 1/8
-    /// resolution (measured 1.3-1.7x per layer).
-    WinogradAmx,
 }
 
 /// A 2-D convolution with an optional per-channel bias (added after the convolution).
@@ -60,8 +58,7 @@ impl Conv2d {
             && crate::ops::winograd_enabled();
         let w = if winograd {
             match crate::ops::winograd_filter(&w) {
-                Ok(u) if amx && kernel == Kernel::WinogradAmx => match crate::ops::WinogradAmxFilter::new(&u)
-                {
+                Ok(u) if amx => match crate::ops::WinogradAmxFilter::new(&u) {
                     Ok(f) => ConvWeights::WinogradAmx(f),
                     Err(_) => ConvWeights::Winograd(u),
                 },
@@ -250,7 +247,6 @@ impl Bottleneck {
         planes: usize,
         stride: usize,
         down: bool,
-        kernel_3x3: Kernel,
     ) -> Result<Self> {
         let out = planes * 4;
         let conv1 = conv_bn(
@@ -278,7 +274,7 @@ impl Bottleneck {
             stride,
             1,
             false,
-            kernel_3x3,
+            Kernel::Winograd,
         )?;
         let conv3 = conv_bn(
             fold,
@@ -357,25 +353,10 @@ impl ResNetEncoder {
         for (li, (&n, planes)) in blocks.iter().zip([64, 128, 256, 512]).enumerate() {
             let stride = if li == 0 { 1 } else { 2 };
             let lvb = vb.pp(format!("layer{}", li + 1));
-            // layer1-2 at 1/4-1/8 resolution; layer3-4 at 1/16-1/32, where a filter meets
-            // too few tiles for AMX to pay for its larger weights (see [`Kernel`]).
-            let kernel_3x3 = if li < 2 {
-                Kernel::WinogradAmx
-            } else {
-                Kernel::Winograd
-            };
             let mut layer = Vec::with_capacity(n);
             for i in 0..n {
                 let (s, down) = if i == 0 { (stride, true) } else { (1, false) };
-                layer.push(Bottleneck::new(
-                    fold,
-                    lvb.pp(i),
-                    inplanes,
-                    planes,
-                    s,
-                    down,
-                    kernel_3x3,
-                )?);
+                layer.push(Bottleneck::new(fold, lvb.pp(i), inplanes, planes, s, down)?);
                 inplanes = planes * 4;
             }
             layers.push(layer);
@@ -478,9 +459,9 @@ impl Ao {
                 1,
                 1,
                 true,
-                Kernel::WinogradAmx,
+                Kernel::Winograd,
             )?,
-            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true, Kernel::WinogradAmx)?,
+            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true, Kernel::Winograd)?,
         })
     }
 
@@ -594,7 +575,7 @@ impl Decoder {
                 inch[1],
                 mid[1],
                 mid[1],
-                Kernel::WinogradAmx,
+                Kernel::Winograd,
             )?,
             ffm0_depth: Ffm::new(
                 fold,
@@ -602,7 +583,7 @@ impl Decoder {
                 inch[0],
                 mid[0],
                 mid[0],
-                Kernel::WinogradAmx,
+                Kernel::Winograd,
             )?,
             outconv_depth: Ao::new(fold, vb.pp("outconv_depth"), ao_in, 4)?,
             lpg,
@@ -620,7 +601,7 @@ impl Decoder {
                 inch[1],
                 mid[1],
                 mid[1],
-                Kernel::WinogradAmx,
+                Kernel::Winograd,
             )?,
             ffm0_offset: Ffm::new(
                 fold,
@@ -628,7 +609,7 @@ impl Decoder {
                 inch[0],
                 mid[0],
                 mid[0],
-                Kernel::WinogradAmx,
+                Kernel::Winograd,
             )?,
             outconv_offset: Ao::new(fold, vb.pp("outconv_offset"), inch[0], 4)?,
         })

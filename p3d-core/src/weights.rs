@@ -438,8 +438,6 @@ fn read_torch_zip(path: &Path) -> Result<StateDict> {
 /// `state_dict` (Lightning) / `model_state_dict` / `model`. The format is recognised by
 /// content, not extension.
 pub fn read_state_dict(path: impl AsRef<Path>) -> Result<StateDict> {
-    // Before the weights' own buffers, so that they too are reused once freed.
-    crate::model::tune_allocator();
     let path = path.as_ref();
     let mut head = [0u8; 8];
     let n = {
