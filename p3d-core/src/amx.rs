@@ -28,7 +28,7 @@
 //! - the right operand ([`pack_b`], k x n, the activations: packed per call):
 //!   `[part][n/16][k/32]` tiles of 16 k-pairs x 16 columns x 2 (AMX's "VNNI" pairs).
 //!
-//! m and n are padded to multiples of 32 and k to a multiple of 32, with zeros.
+//! m is padded to a multiple of 16, n and k to multiples of 32, with zeros.
 
 /// One 64-byte tile row: 32 bfloat16 values.
 #[repr(C, align(64))]
@@ -95,7 +95,8 @@ impl PackedA {
             m == 0 || a.len() >= (m - 1) * lda + k,
             "PackedA: operand too short"
         );
-        let (mp, kp) = (pad32(m), pad32(k));
+        // Rows in 16s (a last odd tile runs alone), k in 32s (one tile step).
+        let (mp, kp) = (m.div_ceil(16) * 16, pad32(k));
         let (mt, kt) = (mp / 16, kp / 32);
         let part = mt * kt * TILE;
         let mut lines = vec![Line([0; 32]); 3 * part];
@@ -364,14 +365,16 @@ mod imp {
         let at = |p: usize, rt: usize, ks: usize| unsafe { ap.add(p * apart + (rt * kt + ks) * TILE) };
         let bt = |p: usize, ct: usize, ks: usize| unsafe { bp.add(p * bpart + (ct * kt + ks) * TILE) };
         let mut edge = Edge([[0f32; 32]; 32]);
-        let s64 = 64usize;
         // SAFETY: every tile address lies in the packed operands (sizes checked by the
         // caller); stores go to `c` within rows < m, columns < n, or to `edge`.
         unsafe {
             asm!("ldtilecfg [{}]", in(reg) CONFIG.0.as_ptr(), options(nostack));
             for rt in (0..mt).step_by(2) {
+                // Two row tiles (32 rows), or the last one alone (16 rows).
+                let pair_rows = rt + 1 < mt;
+                let rows = if pair_rows { 32 } else { 16 };
                 for ct in (0..nt).step_by(2) {
-                    // The next block's 32 rows of `c`, fetched for writing while this one
+                    // The next block's rows of `c`, fetched for writing while this one
                     // computes: its stores would otherwise wait on each line (~15% of
                     // the time, measured).
                     let (nr, nc) = if ct + 2 < nt {
@@ -392,66 +395,21 @@ mod imp {
                         "tilezero tmm3",
                         options(nostack)
                     );
-                    for ks in 0..kt {
-                        // The six part products in an order where each step reloads one
-                        // operand pair only (14 tile loads per 24 products, not 18), the
-                        // small products first: a1b3, a1b2, a2b2, a2b1, a3b1, a1b1.
-                        macro_rules! load_a {
-                            ($p:expr) => {
-                                asm!(
-                                    "tileloadd tmm4, [{a0} + {s}*1]",
-                                    "tileloadd tmm5, [{a1} + {s}*1]",
-                                    a0 = in(reg) at($p, rt, ks),
-                                    a1 = in(reg) at($p, rt + 1, ks),
-                                    s = in(reg) s64,
-                                    options(nostack, readonly),
-                                )
-                            };
+                    if pair_rows {
+                        for ks in 0..kt {
+                            block_step::<true>(&at, &bt, rt, ct, ks);
                         }
-                        macro_rules! load_b_and_multiply {
-                            ($p:expr) => {
-                                asm!(
-                                    "tileloadd tmm6, [{b0} + {s}*1]",
-                                    "tileloadd tmm7, [{b1} + {s}*1]",
-                                    "tdpbf16ps tmm0, tmm4, tmm6",
-                                    "tdpbf16ps tmm1, tmm4, tmm7",
-                                    "tdpbf16ps tmm2, tmm5, tmm6",
-                                    "tdpbf16ps tmm3, tmm5, tmm7",
-                                    b0 = in(reg) bt($p, ct, ks),
-                                    b1 = in(reg) bt($p, ct + 1, ks),
-                                    s = in(reg) s64,
-                                    options(nostack, readonly),
-                                )
-                            };
+                    } else {
+                        for ks in 0..kt {
+                            block_step::<false>(&at, &bt, rt, ct, ks);
                         }
-                        macro_rules! multiply {
-                            () => {
-                                asm!(
-                                    "tdpbf16ps tmm0, tmm4, tmm6",
-                                    "tdpbf16ps tmm1, tmm4, tmm7",
-                                    "tdpbf16ps tmm2, tmm5, tmm6",
-                                    "tdpbf16ps tmm3, tmm5, tmm7",
-                                    options(nostack, nomem),
-                                )
-                            };
-                        }
-                        load_a!(0);
-                        load_b_and_multiply!(2); // a1 b3
-                        load_b_and_multiply!(1); // a1 b2
-                        load_a!(1);
-                        multiply!(); // a2 b2
-                        load_b_and_multiply!(0); // a2 b1
-                        load_a!(2);
-                        multiply!(); // a3 b1
-                        load_a!(0);
-                        multiply!(); // a1 b1
                     }
                     let (r0, c0) = (rt * 16, ct * 16);
-                    if r0 + 32 <= a.m && c0 + 32 <= n {
-                        store4(c.add(r0 * ldc + c0), ldc);
+                    if r0 + rows <= a.m && c0 + 32 <= n {
+                        store(c.add(r0 * ldc + c0), ldc, pair_rows);
                     } else {
-                        store4(edge.0.as_mut_ptr() as *mut f32, 32);
-                        for r in 0..(a.m.saturating_sub(r0)).min(32) {
+                        store(edge.0.as_mut_ptr() as *mut f32, 32, pair_rows);
+                        for r in 0..(a.m.saturating_sub(r0)).min(rows) {
                             let cols = n.saturating_sub(c0).min(32);
                             std::ptr::copy_nonoverlapping(
                                 edge.0[r].as_ptr(),
@@ -469,24 +427,105 @@ mod imp {
     #[repr(C, align(64))]
     struct Edge([[f32; 32]; 32]);
 
-    /// The four accumulators as a 32 x 32 block at `c` (row stride `ldc` floats).
+    /// One 32-wide step of k for a block of two column tiles and `TWO` row tiles (else
+    /// one): the six part products in an order where each step reloads one operand pair
+    /// only (14 tile loads per 24 products, not 18), the small products first:
+    /// a1b3, a1b2, a2b2, a2b1, a3b1, a1b1. Accumulators tmm0-3 (tmm0-1 for one row tile).
     #[inline(always)]
-    unsafe fn store4(c: *mut f32, ldc: usize) {
+    unsafe fn block_step<const TWO: bool>(
+        at: &impl Fn(usize, usize, usize) -> *const Line,
+        bt: &impl Fn(usize, usize, usize) -> *const Line,
+        rt: usize,
+        ct: usize,
+        ks: usize,
+    ) {
+        let s64 = 64usize;
+        let load_a = |p: usize| unsafe {
+            if TWO {
+                asm!(
+                    "tileloadd tmm4, [{a0} + {s}*1]",
+                    "tileloadd tmm5, [{a1} + {s}*1]",
+                    a0 = in(reg) at(p, rt, ks),
+                    a1 = in(reg) at(p, rt + 1, ks),
+                    s = in(reg) s64,
+                    options(nostack, readonly),
+                )
+            } else {
+                asm!(
+                    "tileloadd tmm4, [{a0} + {s}*1]",
+                    a0 = in(reg) at(p, rt, ks),
+                    s = in(reg) s64,
+                    options(nostack, readonly),
+                )
+            }
+        };
+        let load_b = |p: usize| unsafe {
+            asm!(
+                "tileloadd tmm6, [{b0} + {s}*1]",
+                "tileloadd tmm7, [{b1} + {s}*1]",
+                b0 = in(reg) bt(p, ct, ks),
+                b1 = in(reg) bt(p, ct + 1, ks),
+                s = in(reg) s64,
+                options(nostack, readonly),
+            )
+        };
+        let multiply = || unsafe {
+            if TWO {
+                asm!(
+                    "tdpbf16ps tmm0, tmm4, tmm6",
+                    "tdpbf16ps tmm1, tmm4, tmm7",
+                    "tdpbf16ps tmm2, tmm5, tmm6",
+                    "tdpbf16ps tmm3, tmm5, tmm7",
+                    options(nostack, nomem),
+                )
+            } else {
+                asm!(
+                    "tdpbf16ps tmm0, tmm4, tmm6",
+                    "tdpbf16ps tmm1, tmm4, tmm7",
+                    options(nostack, nomem)
+                )
+            }
+        };
+        load_a(0);
+        load_b(2);
+        multiply(); // a1 b3
+        load_b(1);
+        multiply(); // a1 b2
+        load_a(1);
+        multiply(); // a2 b2
+        load_b(0);
+        multiply(); // a2 b1
+        load_a(2);
+        multiply(); // a3 b1
+        load_a(0);
+        multiply(); // a1 b1
+    }
+
+    /// The accumulators as a 32 x 32 block at `c` (row stride `ldc` floats), or with
+    /// `two` false tmm0-1 as a 16 x 32 block.
+    #[inline(always)]
+    unsafe fn store(c: *mut f32, ldc: usize, two: bool) {
         let s = ldc * 4;
-        // SAFETY: the caller's block is 32 x 32 at stride ldc.
+        // SAFETY: the caller's block is 32 (or 16) x 32 at stride ldc.
         unsafe {
             asm!(
                 "tilestored [{c0} + {s}*1], tmm0",
                 "tilestored [{c1} + {s}*1], tmm1",
-                "tilestored [{c2} + {s}*1], tmm2",
-                "tilestored [{c3} + {s}*1], tmm3",
                 c0 = in(reg) c,
                 c1 = in(reg) c.add(16),
-                c2 = in(reg) c.add(16 * ldc),
-                c3 = in(reg) c.add(16 * ldc + 16),
                 s = in(reg) s,
                 options(nostack),
             );
+            if two {
+                asm!(
+                    "tilestored [{c2} + {s}*1], tmm2",
+                    "tilestored [{c3} + {s}*1], tmm3",
+                    c2 = in(reg) c.add(16 * ldc),
+                    c3 = in(reg) c.add(16 * ldc + 16),
+                    s = in(reg) s,
+                    options(nostack),
+                );
+            }
         }
     }
 }

@@ -277,16 +277,26 @@ impl CustomOp1 for UpsampleBilinear {
         let ty = bilinear_taps(h, oh);
         let tx = bilinear_taps(w, ow);
         // Planes in parallel (at 352x1216 the decoder's upsamplings were 0.26 s on one
-        // thread), rows within a plane in order.
-        let mut out = vec![0f32; n * c * oh * ow];
+        // thread). Each input row is interpolated along x once, `wx0*r[x0] + wx1*r[x1]`,
+        // and each output row blends two of those, `wy0*a + wy1*b`: PyTorch's expression,
+        // with its inner terms computed once instead of once per output row.
+        let mut out: Vec<f32> = Vec::with_capacity(n * c * oh * ow);
+        // SAFETY: every element is written below (each plane row by row, all columns).
+        unsafe { out.set_len(n * c * oh * ow) };
         out.par_chunks_mut(oh * ow)
             .zip(input.par_chunks(h * w))
-            .for_each(|(plane, src)| {
+            .for_each_init(Vec::new, |rows_x, (plane, src)| {
+                rows_x.resize(h * ow, 0f32);
+                for (y, hr) in rows_x.chunks_exact_mut(ow).enumerate() {
+                    let r = &src[y * w..(y + 1) * w];
+                    for (o, &(x0, x1, wx0, wx1)) in hr.iter_mut().zip(&tx) {
+                        *o = wx0 * r[x0] + wx1 * r[x1];
+                    }
+                }
                 for (row, &(y0, y1, wy0, wy1)) in plane.chunks_exact_mut(ow).zip(&ty) {
-                    let r0 = &src[y0 * w..(y0 + 1) * w];
-                    let r1 = &src[y1 * w..(y1 + 1) * w];
-                    for (o, &(x0, x1, wx0, wx1)) in row.iter_mut().zip(&tx) {
-                        *o = wy0 * (wx0 * r0[x0] + wx1 * r0[x1]) + wy1 * (wx0 * r1[x0] + wx1 * r1[x1]);
+                    let (a, b) = (&rows_x[y0 * ow..(y0 + 1) * ow], &rows_x[y1 * ow..(y1 + 1) * ow]);
+                    for ((o, &a), &b) in row.iter_mut().zip(a).zip(b) {
+                        *o = wy0 * a + wy1 * b;
                     }
                 }
             });
