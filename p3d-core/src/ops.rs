@@ -280,10 +280,10 @@ impl CustomOp1 for UpsampleBilinear {
         // thread). Each input row is interpolated along x once, `wx0*r[x0] + wx1*r[x1]`,
         // and each output row blends two of those, `wy0*a + wy1*b`: PyTorch's expression,
         // with its inner terms computed once instead of once per output row.
-        let mut out: Vec<f32> = Vec::with_capacity(n * c * oh * ow);
-        // SAFETY: every element is written below (each plane row by row, all columns).
-        unsafe { out.set_len(n * c * oh * ow) };
-        out.par_chunks_mut(oh * ow)
+        let len = n * c * oh * ow;
+        let mut out: Vec<f32> = Vec::with_capacity(len);
+        out.spare_capacity_mut()[..len]
+            .par_chunks_mut(oh * ow)
             .zip(input.par_chunks(h * w))
             .for_each_init(Vec::new, |rows_x, (plane, src)| {
                 rows_x.resize(h * ow, 0f32);
@@ -296,10 +296,12 @@ impl CustomOp1 for UpsampleBilinear {
                 for (row, &(y0, y1, wy0, wy1)) in plane.chunks_exact_mut(ow).zip(&ty) {
                     let (a, b) = (&rows_x[y0 * ow..(y0 + 1) * ow], &rows_x[y1 * ow..(y1 + 1) * ow]);
                     for ((o, &a), &b) in row.iter_mut().zip(a).zip(b) {
-                        *o = wy0 * a + wy1 * b;
+                        o.write(wy0 * a + wy1 * b);
                     }
                 }
             });
+        // SAFETY: every element was written above (each plane row by row, all columns).
+        unsafe { out.set_len(len) };
         Ok((CpuStorage::F32(out), Shape::from((n, c, oh, ow))))
     }
 }
