@@ -20,12 +20,15 @@
 #
 # Results: one JSON object per run in bench/out/infer.jsonl, and a summary table.
 #
-# Recorded (2026-12-15, evening, this project's 2-core x86_64 AVX-512 machine, quiet: load
-# average 1.1-1.7; candle = p3d-core with Winograd F(2x2,3x3) for every stride-1 3x3
-# convolution, unfolded BatchNorm; torch = 2.15.0 from PyPI on the CPU; min / median wall):
-#   426x560   candle 1.92 / 2.06 s (CPU 3.46 s, 734 MiB)   torch 2.05 / 2.30 s (CPU 4.25 s, 1296 MiB)
-#   352x1216  candle 3.14 / 3.16 s (CPU 5.75 s, 973 MiB)   torch 3.58 / 3.85 s (CPU 7.34 s, 1574 MiB)
-#   cold start, median of 3: infer 2.14 s (.safetensors), 2.40 s (.ckpt); torch script 4.96 / 5.31 s
+# Recorded (2026-12-15, session 17, this project's 2-core x86_64 machine with AMX, quiet: load
+# average 1.2-1.9, ROUNDS=3; candle = p3d-core with Winograd F(2x2,3x3) and its matrix
+# products on AMX (bf16x3), candle-f32 = the same with P3D_AMX=off, unfolded BatchNorm;
+# torch = 2.15.0 from PyPI on the CPU; min / median wall):
+#   426x560   candle 1.09 / 1.15 s (CPU 1.97 s, 901 MiB)   candle-f32 1.27 / 1.37 s
+#             torch  1.61 / 1.66 s (CPU 3.23 s, 1307 MiB)  -> 1.47x / 1.45x
+#   352x1216  candle 1.91 / 1.97 s (CPU 3.56 s, 1018 MiB)  candle-f32 2.18 / 2.23 s
+#             torch  2.86 / 2.95 s (CPU 5.81 s, 1599 MiB)  -> 1.50x / 1.50x
+#   cold start, median of 3: infer 1.63 s (.safetensors), 1.59 s (.ckpt); torch script 4.23 / 3.85 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -6,7 +6,10 @@
 //! * [`weights`] reads `.safetensors`, `.pth` and Lightning `.ckpt` files, checks them
 //!   strictly, converts them, and generates the deterministic test weights
 //!   `p3d-testweights-v1`.
-//! * [`ops`] holds `grid_sample` and the PyTorch-exact resizes.
+//! * [`ops`] holds `grid_sample`, the PyTorch-exact resizes and the convolutions (Winograd
+//!   F(2x2,3x3), 1x1 as one matrix product).
+//! * [`amx`] runs those matrix products on Intel AMX at float32 accuracy (the bf16x3 split)
+//!   where the CPU has it; `P3D_AMX=off` keeps them on float32 `gemm`.
 //! * [`preprocess`] turns RGB pixels into the normalised input tensor.
 //!
 //! Typical use (the CLI's `infer`):
