@@ -25,7 +25,7 @@
 //! Layouts (bfloat16 parts as `u16`, tile rows of 64 bytes, [`Line`]):
 //! - the left operand ([`PackedA`], m x k, the weights: packed once, at load time):
 //!   `[part][m/16][k/32]` tiles of 16 rows x 32 k;
-//! - the right operand ([`pack_b`], k x n, the activations: packed per call):
+//! - the right operand ([`PackedB`], k x n, the activations: packed per call):
 //!   `[part][n/16][k/32]` tiles of 16 k-pairs x 16 columns x 2 (AMX's "VNNI" pairs).
 //!
 //! m is padded to a multiple of 16, n and k to multiples of 32, with zeros.
@@ -79,7 +79,7 @@ pub fn describe() -> &'static str {
     }
 }
 
-/// A left operand (m x k, row-major float32) split and packed for [`gemm`].
+/// A left operand (m x k, row-major float32) split and packed for [`gemm()`](fn@gemm).
 pub struct PackedA {
     m: usize,
     k: usize,
@@ -143,7 +143,7 @@ impl PackedA {
     }
 }
 
-/// A right operand (k x n) split and packed for [`gemm`]; the buffer is reused from call
+/// A right operand (k x n) split and packed for [`gemm()`](fn@gemm); the buffer is reused from call
 /// to call.
 #[derive(Default)]
 pub struct PackedB {
