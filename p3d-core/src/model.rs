@@ -96,7 +96,7 @@ impl Conv2d {
         };
         crate::profile::time(kind, || match &self.w {
             ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding),
-            ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding),
+            ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, None),
             ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w),
             ConvWeights::Direct(w) => crate::ops::conv2d(x, w, self.cfg.stride, self.cfg.padding),
         })
@@ -104,11 +104,31 @@ impl Conv2d {
 
     /// The convolution, its bias and `act`, the last two fused in one pass.
     fn forward_act(&self, x: &Tensor, act: Act) -> candle_core::Result<Tensor> {
-        let y = self.conv(x)?;
         if self.b.is_none() && act == Act::None {
-            return Ok(y);
+            return self.conv(x);
         }
-        crate::ops::channel_affine_owned(y, self.b.as_ref(), None, None, act)
+        self.conv_affine(x, None, None, act)
+    }
+
+    /// The convolution, then its bias, `x * scale + shift` (an unfolded BatchNorm) and
+    /// `act`: applied as the output is written where the algorithm allows (Winograd on
+    /// AMX), else in one pass over the fresh output. The same arithmetic either way.
+    fn conv_affine(
+        &self,
+        x: &Tensor,
+        scale: Option<&Tensor>,
+        shift: Option<&Tensor>,
+        act: Act,
+    ) -> candle_core::Result<Tensor> {
+        if let ConvWeights::WinogradAmx(f) = &self.w {
+            let epi = crate::ops::Epilogue::new(self.b.as_ref(), scale, shift, act)?;
+            let st = crate::profile::stage_name();
+            return crate::profile::time(
+                || format!("{st} conv 3x3 stride 1 (Winograd, AMX) + bias/BatchNorm/activation"),
+                || crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, Some(&epi)),
+            );
+        }
+        crate::ops::channel_affine_owned(self.conv(x)?, self.b.as_ref(), scale, shift, act)
     }
 }
 
@@ -152,11 +172,7 @@ impl ConvBn {
     fn forward_act(&self, x: &Tensor, act: Act) -> candle_core::Result<Tensor> {
         match &self.post {
             None => self.conv.forward_act(x, act),
-            Some((a, t)) => {
-                let c = &self.conv;
-                let y = c.conv(x)?;
-                crate::ops::channel_affine_owned(y, c.b.as_ref(), Some(a), Some(t), act)
-            }
+            Some((a, t)) => self.conv.conv_affine(x, Some(a), Some(t), act),
         }
     }
 }

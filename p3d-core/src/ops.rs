@@ -605,6 +605,8 @@ struct WinogradConv {
 struct WinogradConvAmx<'a> {
     pad: usize,
     filter: &'a WinogradAmxFilter,
+    /// Bias/BatchNorm/activation applied to each output row as it is written.
+    epi: Option<&'a Epilogue>,
 }
 
 /// [`winograd_filter`]'s 16 O x C matrices, each split and packed for [`crate::amx::gemm`].
@@ -674,7 +676,7 @@ impl CustomOp2 for WinogradConv {
             &[16, o, c2] if c2 == c => o,
             d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
         };
-        winograd_forward(x, c, h, w, self.pad, o, Products::F32(u))
+        winograd_forward(x, c, h, w, self.pad, o, Products::F32(u), None)
     }
 }
 
@@ -696,7 +698,7 @@ impl CustomOp1 for WinogradConvAmx<'_> {
             );
         }
         let o = self.filter.out_channels();
-        winograd_forward(x, c, h, w, self.pad, o, Products::Amx(self.filter))
+        winograd_forward(x, c, h, w, self.pad, o, Products::Amx(self.filter), self.epi)
     }
 }
 
@@ -927,7 +929,13 @@ fn amx_products(x: &[f32], g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut Win
 
 /// The output transform, Y = A^T M A, into this block's output rows: the column transform
 /// A^T over the 16 product streams, then the row transform.
-fn output_transform(g: &WinogradBlock, m: &[f32], rows: &mut Vec<f32>, dst: SharedMut) {
+fn output_transform(
+    g: &WinogradBlock,
+    m: &[f32],
+    rows: &mut Vec<f32>,
+    epi: Option<&Epilogue>,
+    dst: SharedMut,
+) {
     let (o, tw, oh, ow) = (g.o, g.tw, g.oh, g.ow);
     let nt = g.tiles();
     let on = o * nt;
@@ -958,6 +966,9 @@ fn output_transform(g: &WinogradBlock, m: &[f32], rows: &mut Vec<f32>, dst: Shar
                     line[2 * tx] = s0[tx] + s1[tx] + s2[tx];
                     line[2 * tx + 1] = s1[tx] - s2[tx] - s3[tx];
                 }
+                if let Some(e) = epi {
+                    e.0.plane(oi, &mut line[..ow], None);
+                }
                 // SAFETY: row y of channel oi lies in this block's output rows
                 // (2*ty0..2*ty1), which no other block writes; ow <= 2*tw.
                 unsafe {
@@ -977,6 +988,7 @@ fn winograd_forward(
     pad: usize,
     o: usize,
     products: Products,
+    epi: Option<&Epilogue>,
 ) -> Result<(CpuStorage, Shape)> {
     if h + 2 * pad < 3 || w + 2 * pad < 3 {
         candle_core::bail!("winograd conv: input {h}x{w} too small");
@@ -1049,7 +1061,7 @@ fn winograd_forward(
                 }
                 Products::Amx(f) => amx_products(x, &g, f, s),
             }
-            output_transform(&g, &s.m, &mut s.rows, dst);
+            output_transform(&g, &s.m, &mut s.rows, epi, dst);
         })
     });
     // SAFETY: all o*oh*ow elements were written (each block writes every column of
@@ -1125,14 +1137,23 @@ pub fn conv1x1_amx(x: &Tensor, w: &crate::amx::PackedA) -> Result<Tensor> {
     stack_batch(outs)
 }
 
-/// [`conv3x3_winograd`] with the products on AMX.
-pub fn conv3x3_winograd_amx(x: &Tensor, filter: &WinogradAmxFilter, padding: usize) -> Result<Tensor> {
+/// [`conv3x3_winograd`] with the products on AMX, and `epi` (bias, BatchNorm, activation:
+/// [`Epilogue`]) applied to each output row as it is written, with the same arithmetic as
+/// [`channel_affine`] after the convolution but without a second pass over the output.
+pub fn conv3x3_winograd_amx(
+    x: &Tensor,
+    filter: &WinogradAmxFilter,
+    padding: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
     let n = x.dim(0)?;
     let outs = (0..n)
         .map(|b| {
-            x.get(b)?
-                .contiguous()?
-                .apply_op1_no_bwd(&WinogradConvAmx { pad: padding, filter })
+            x.get(b)?.contiguous()?.apply_op1_no_bwd(&WinogradConvAmx {
+                pad: padding,
+                filter,
+                epi,
+            })
         })
         .collect::<Result<Vec<_>>>()?;
     stack_batch(outs)
@@ -1372,6 +1393,22 @@ impl InplaceOp1 for ChannelAffine {
             .enumerate()
             .for_each(|(i, o)| self.plane(i % c, o, None));
         Ok(())
+    }
+}
+
+/// A convolution's bias, eval-mode BatchNorm (`x * alpha + beta`) and activation, for
+/// [`conv3x3_winograd_amx`] to apply as it writes its output.
+pub struct Epilogue(ChannelAffine);
+
+impl Epilogue {
+    /// As the arguments of [`channel_affine`].
+    pub fn new(
+        bias: Option<&Tensor>,
+        scale: Option<&Tensor>,
+        shift: Option<&Tensor>,
+        act: Act,
+    ) -> Result<Self> {
+        Ok(Self(channel_affine_op(bias, scale, shift, act)?))
     }
 }
 
@@ -1773,7 +1810,7 @@ mod tests {
                 .unwrap();
             let u = winograd_filter(&wt).unwrap();
             let f32_err = rel_err(&conv3x3_winograd(&x, &u, pad).unwrap(), &reference);
-            let amx = conv3x3_winograd_amx(&x, &WinogradAmxFilter::new(&u).unwrap(), pad).unwrap();
+            let amx = conv3x3_winograd_amx(&x, &WinogradAmxFilter::new(&u).unwrap(), pad, None).unwrap();
             assert_eq!(amx.dims(), reference.dims());
             let amx_err = rel_err(&amx, &reference);
             eprintln!("winograd {c}->{o} {h}x{w} pad {pad}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
@@ -1797,6 +1834,46 @@ mod tests {
             assert!(
                 amx_err <= 2.0 * f32_err.max(1e-7),
                 "1x1 {c} {h} {w} {o}: AMX {amx_err:e}, f32 {f32_err:e}"
+            );
+        }
+    }
+
+    /// The bias/BatchNorm/activation applied as the AMX Winograd output is written gives
+    /// the same bits as the separate pass after it.
+    #[test]
+    fn amx_epilogue_matches_the_separate_pass() {
+        if !crate::amx::available() {
+            eprintln!("AMX epilogue not exercised: {}", crate::amx::describe());
+            return;
+        }
+        let (c, o, h, w) = (40, 48, 13, 11);
+        let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
+        let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / 20.0).unwrap();
+        let f = WinogradAmxFilter::new(&winograd_filter(&wt).unwrap()).unwrap();
+        let v = |seed: f64| Tensor::randn(seed as f32, 1f32, o, &Device::Cpu).unwrap();
+        let (b, a, t) = (
+            v(0.0),
+            v(1.0).reshape((1, o, 1, 1)).unwrap(),
+            v(-1.0).reshape((1, o, 1, 1)).unwrap(),
+        );
+        for act in [Act::None, Act::Relu, Act::Elu] {
+            let epi = Epilogue::new(Some(&b), Some(&a), Some(&t), act).unwrap();
+            let fused: Vec<f32> = conv3x3_winograd_amx(&x, &f, 1, Some(&epi))
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let plain = conv3x3_winograd_amx(&x, &f, 1, None).unwrap();
+            let apart: Vec<f32> = channel_affine(&plain, Some(&b), Some(&a), Some(&t), act)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            assert!(
+                fused.iter().zip(&apart).all(|(p, q)| p.to_bits() == q.to_bits()),
+                "{act:?}"
             );
         }
     }
