@@ -980,6 +980,7 @@ fn output_transform(
 }
 
 /// The body of both Winograd ops: (C, H, W) input, O output channels.
+#[allow(clippy::too_many_arguments)]
 fn winograd_forward(
     x: &[f32],
     c: usize,
