@@ -58,8 +58,11 @@ fn none_framing_equals_the_library_forward_and_saves_extras() {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let got = read_depth(&out, DepthScale::png(1000.0)).unwrap();
     assert_eq!(got.shape(), (106, 140), "resized back to the input size");
-    // The same forward through the library, at the network's 108x140 output.
-    let model = p3d_core::load_model_auto(weights(), &P3DepthConfig::nyu(), &Device::Cpu).unwrap();
+    // The same forward through the library, at the network's 108x140 output, from the
+    // weights read into memory first (the CLI builds from the mapped file, each tensor
+    // copied out as its layer is built): both must give the same bits.
+    let sd = p3d_core::read_state_dict(weights()).unwrap();
+    let model = p3d_core::P3Depth::from_state_dict(sd, &P3DepthConfig::nyu(), &Device::Cpu).unwrap();
     let rgb = p3d_tools::io::read_rgb(&img).unwrap();
     let fwd = model.infer_rgb8(rgb.as_raw(), 106, 140).unwrap();
     let (h, w, want) = map_to_vec(&fwd.depth_final).unwrap();

@@ -13,7 +13,7 @@
 
 use std::time::Instant;
 
-use p3d_core::weights::{self, model_from_state_dict_with_options, testweights_from_file};
+use p3d_core::weights::{self, testweights_from_file};
 use p3d_core::{Device, ModelOptions, P3DepthConfig, Tensor};
 
 fn status_kib(field: &str) -> Option<u64> {
@@ -70,7 +70,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let t0 = Instant::now();
     let model =
-        model_from_state_dict_with_options(weights::read_state_dict(&wpath)?, &cfg, &Device::Cpu, opts)?;
+        weights::model_from_weights_file(weights::WeightsFile::open(&wpath)?, &cfg, &Device::Cpu, opts)?;
     let load_s = t0.elapsed().as_secs_f64();
     let rss_loaded = status_kib("VmRSS:").unwrap_or(0);
     let hwm_reset = std::fs::write("/proc/self/clear_refs", "5").is_ok();

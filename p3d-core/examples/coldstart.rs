@@ -1,6 +1,6 @@
-//! Cold-start phases of one process (used by `bench/bench_infer.sh`): reading the weights
-//! file, building the network, then the first and later forwards, each with its wall,
-//! user and system seconds.
+//! Cold-start phases of one process: mapping and indexing the weights file, building the
+//! network (each tensor copied out of the file as its layer is built), then the first and
+//! later forwards, each with its wall, user and system seconds.
 //!
 //! ```text
 //! coldstart WEIGHTS [--size 426x560] [--iters 3] [--fold]
@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use p3d_core::weights::{self, model_from_state_dict_with_options};
+use p3d_core::weights;
 use p3d_core::{Device, ModelOptions, P3DepthConfig, Tensor};
 
 /// (user, system) CPU seconds of this process (from /proc/self/stat, 100 ticks/s).
@@ -58,11 +58,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let cfg = P3DepthConfig::nyu();
     let t0 = Instant::now();
     let p = Phase::start();
-    let sd = weights::read_state_dict(wpath)?;
-    p.end("read");
+    let file = weights::WeightsFile::open(wpath)?;
+    p.end("open");
     let p = Phase::start();
-    let model = model_from_state_dict_with_options(sd, &cfg, &Device::Cpu, opts)?;
-    p.end("build");
+    let model = weights::model_from_weights_file(file, &cfg, &Device::Cpu, opts)?;
+    p.end("read + build");
     let n = 3 * h * w;
     let data: Vec<f32> = (0..n).map(|i| ((i % 97) as f32 / 97.0 - 0.45) / 0.225).collect();
     let x = Tensor::from_vec(data, (1, 3, h, w), &Device::Cpu)?;

@@ -48,6 +48,6 @@ pub use preprocess::{
     map_to_vec, offsets_to_vecs, preprocess_rgb8, preprocess_rgb_f32, IMAGENET_MEAN, IMAGENET_STD,
 };
 pub use weights::{
-    convert_checkpoint, load_model, load_model_auto, read_state_dict, testweights_from_file, testweights_v1,
-    StateDict,
+    convert_checkpoint, load_model, load_model_auto, model_from_weights_file, read_state_dict,
+    testweights_from_file, testweights_v1, StateDict, WeightsFile,
 };

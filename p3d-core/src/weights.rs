@@ -167,34 +167,39 @@ pub fn canonicalize(sd: StateDict) -> StateDict {
 
 /// Compares a canonical state dict with the architecture, PyTorch `strict=True` style.
 pub fn check_state_dict(sd: &StateDict, cfg: &P3DepthConfig) -> Result<()> {
+    check_shapes(&sd.iter().map(|(k, t)| (k.as_str(), t.dims())).collect(), cfg)
+}
+
+/// [`check_state_dict`] on names and shapes.
+fn check_shapes(shapes: &HashMap<&str, &[usize]>, cfg: &P3DepthConfig) -> Result<()> {
     let spec = schema(cfg);
     let mut missing = Vec::new();
-    let mut shapes = Vec::new();
+    let mut mismatched = Vec::new();
     for p in &spec {
-        match sd.get(&p.key) {
+        match shapes.get(p.key.as_str()) {
             None => missing.push(p.key.clone()),
-            Some(t) if t.dims() != p.shape.as_slice() => shapes.push(ShapeMismatch {
+            Some(dims) if *dims != p.shape.as_slice() => mismatched.push(ShapeMismatch {
                 key: p.key.clone(),
                 expected: p.shape.clone(),
-                found: t.dims().to_vec(),
+                found: dims.to_vec(),
             }),
             Some(_) => {}
         }
     }
     let known: BTreeSet<&str> = spec.iter().map(|p| p.key.as_str()).collect();
-    let mut unexpected: Vec<String> = sd
+    let mut unexpected: Vec<String> = shapes
         .keys()
-        .filter(|k| !known.contains(k.as_str()))
-        .cloned()
+        .filter(|k| !known.contains(*k))
+        .map(|k| k.to_string())
         .collect();
     unexpected.sort();
-    if missing.is_empty() && unexpected.is_empty() && shapes.is_empty() {
+    if missing.is_empty() && unexpected.is_empty() && mismatched.is_empty() {
         Ok(())
     } else {
         Err(P3dError::StateDictMismatch {
             missing,
             unexpected,
-            shapes,
+            shapes: mismatched,
         })
     }
 }
@@ -203,9 +208,18 @@ pub fn check_state_dict(sd: &StateDict, cfg: &P3DepthConfig) -> Result<()> {
 /// backbone (from the number of layer2/layer3 blocks) and whether the lpg modules exist.
 /// The numeric settings (MAX_DEPTH, ...) are not stored in weights and stay as in `base`.
 pub fn infer_architecture(sd: &StateDict, base: &P3DepthConfig) -> P3DepthConfig {
+    infer_from_keys(|k| sd.contains_key(k), sd.keys().map(String::as_str), base)
+}
+
+/// [`infer_architecture`] on the names alone.
+fn infer_from_keys<'a>(
+    has: impl Fn(&str) -> bool,
+    mut keys: impl Iterator<Item = &'a str>,
+    base: &P3DepthConfig,
+) -> P3DepthConfig {
     let count = |layer: &str| {
         (0..)
-            .take_while(|i| sd.contains_key(&format!("encoder.{layer}.{i}.conv1.weight")))
+            .take_while(|i| has(&format!("encoder.{layer}.{i}.conv1.weight")))
             .count()
     };
     let backbone = match (count("layer2"), count("layer3")) {
@@ -214,8 +228,8 @@ pub fn infer_architecture(sd: &StateDict, base: &P3DepthConfig) -> P3DepthConfig
         (8, 36) => Backbone::ResNet152,
         _ => base.backbone,
     };
-    let multiscale = if sd.keys().any(|k| k.starts_with("decoder.")) {
-        sd.contains_key("decoder.lpg2.reduce_feat.weight")
+    let multiscale = if keys.any(|k| k.starts_with("decoder.")) {
+        has("decoder.lpg2.reduce_feat.weight")
     } else {
         base.multiscale_adjustment
     };
@@ -249,10 +263,9 @@ fn map_file(path: &Path) -> Result<memmap2::Mmap> {
     Ok(map)
 }
 
-fn read_safetensors(path: &Path) -> Result<StateDict> {
-    use rayon::prelude::*;
-    let map = map_file(path)?;
-    let bytes: &[u8] = &map;
+/// The place of every tensor in a mapped safetensors file (the header checked: every
+/// tensor lies inside the file).
+fn index_safetensors(path: &Path, bytes: &[u8]) -> Result<HashMap<String, Stored>> {
     if bytes.len() < 8 {
         return Err(file_err(path, "truncated safetensors file (no header)"));
     }
@@ -268,15 +281,20 @@ fn read_safetensors(path: &Path) -> Result<StateDict> {
     }
     let st = safetensors::SafeTensors::deserialize(bytes)
         .map_err(|e| file_err(path, format!("invalid safetensors file (truncated?): {e}")))?;
-    // One copy per tensor, from the mapped file into the tensor's storage, on all threads.
-    st.tensors()
-        .into_par_iter()
+    Ok(st
+        .tensors()
+        .into_iter()
         .map(|(name, view)| {
-            let t = candle_core::safetensors::Load::load(&view, &Device::Cpu)
-                .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?;
-            Ok((name, t))
+            let data = view.data();
+            let stored = Stored::Safetensors {
+                dtype: view.dtype(),
+                shape: view.shape().to_vec(),
+                start: data.as_ptr() as usize - bytes.as_ptr() as usize,
+                len: data.len(),
+            };
+            (name, stored)
         })
-        .collect()
+        .collect())
 }
 
 /// Keys that may hold the state dict inside a checkpoint dict, in order of preference.
@@ -342,39 +360,41 @@ fn zip_entries(path: &Path, bytes: &[u8]) -> Result<HashMap<String, ZipEntry>> {
     Ok(entries)
 }
 
-/// One tensor of a torch zip, read in place from its stored storage entry (`None` when the
-/// entry is compressed: the caller falls back to candle's reader).
-fn tensor_in_place(
+/// The byte range (inside its zip entry) of one tensor of a torch zip, and whether it is
+/// column-major; errors name what does not fit.
+fn zip_tensor_range(
     info: &candle_core::pickle::TensorInfo,
-    entries: &HashMap<String, ZipEntry>,
-    bytes: &[u8],
-) -> std::result::Result<Option<Tensor>, String> {
-    let entry = entries
-        .get(&info.path)
-        .ok_or_else(|| format!("storage {} missing from the archive", info.path))?;
-    if !entry.stored {
-        return Ok(None);
-    }
+    entry: &ZipEntry,
+) -> std::result::Result<(usize, usize, bool), String> {
     let layout = &info.layout;
     let fortran = layout.is_fortran_contiguous();
     if !layout.is_contiguous() && !fortran {
         return Err(format!("cannot retrieve non-contiguous tensors {layout:?}"));
     }
-    let dims = layout.dims();
-    let numel: usize = dims.iter().product();
-    let size = info.dtype.size_in_bytes();
+    let numel: usize = layout.dims().iter().product();
     // candle's pickle reader stores the storage offset in bytes.
     let first = layout.start_offset();
-    let end = first + numel * size;
+    let end = first + numel * info.dtype.size_in_bytes();
     if end > entry.len {
         return Err(format!(
             "storage {} has {} bytes, the tensor needs {end}",
             info.path, entry.len
         ));
     }
+    Ok((first, end, fortran && layout.dims().len() > 1))
+}
+
+/// One tensor of a torch zip, read in place from its stored storage entry.
+fn zip_tensor(
+    info: &candle_core::pickle::TensorInfo,
+    entry: &ZipEntry,
+    bytes: &[u8],
+) -> std::result::Result<Tensor, String> {
+    let (first, end, fortran) = zip_tensor_range(info, entry)?;
     let raw = &bytes[entry.start + first..entry.start + end];
+    let dims = info.layout.dims();
     let rank = dims.len();
-    let t = if rank > 1 && fortran {
+    let t = if fortran {
         // Column-major storage: read it as the reversed shape, then transpose back.
         let rev: Vec<usize> = dims.iter().rev().copied().collect();
         Tensor::from_raw_buffer(raw, info.dtype, &rev, &Device::Cpu)
@@ -383,14 +403,12 @@ fn tensor_in_place(
     } else {
         Tensor::from_raw_buffer(raw, info.dtype, dims, &Device::Cpu)
     };
-    t.map(Some).map_err(|e| e.to_string())
+    t.map_err(|e| e.to_string())
 }
 
-fn read_torch_zip(path: &Path) -> Result<StateDict> {
-    use rayon::prelude::*;
-    let map = map_file(path)?;
-    let bytes: &[u8] = &map;
-    let entries = zip_entries(path, bytes)?;
+/// The tensors of a mapped torch zip: where each lies (stored storages, read in place when
+/// taken), or the tensor itself for the rare compressed storage (read now, by candle).
+fn index_torch_zip(path: &Path, entries: &HashMap<String, ZipEntry>) -> Result<HashMap<String, Stored>> {
     let mut last_err = None;
     for key in std::iter::once(None).chain(NESTED_KEYS.iter().map(|k| Some(*k))) {
         let pth = match candle_core::pickle::PthTensors::new(path, key) {
@@ -403,21 +421,30 @@ fn read_torch_zip(path: &Path) -> Result<StateDict> {
         if pth.tensor_infos().is_empty() {
             continue;
         }
-        let infos: Vec<_> = pth.tensor_infos().iter().collect();
-        return infos
-            .into_par_iter()
+        return pth
+            .tensor_infos()
+            .iter()
             .map(|(name, info)| {
-                let t = match tensor_in_place(info, &entries, bytes)
-                    .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?
-                {
-                    Some(t) => t,
-                    None => pth
+                let entry = entries.get(&info.path).ok_or_else(|| {
+                    file_err(
+                        path,
+                        format!("tensor {name}: storage {} missing from the archive", info.path),
+                    )
+                })?;
+                let stored = if entry.stored {
+                    // Checked now, so that taking it later cannot fail on the layout.
+                    zip_tensor_range(info, entry)
+                        .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?;
+                    Stored::Zip(info.clone())
+                } else {
+                    let t = pth
                         .get(name)
                         .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?
                         .ok_or_else(|| file_err(path, format!("tensor {name} vanished")))?
-                        .contiguous()?,
+                        .contiguous()?;
+                    Stored::Tensor(t)
                 };
-                Ok((name.clone(), t))
+                Ok((name.clone(), stored))
             })
             .collect();
     }
@@ -438,36 +465,180 @@ fn read_torch_zip(path: &Path) -> Result<StateDict> {
 /// `state_dict` (Lightning) / `model_state_dict` / `model`. The format is recognised by
 /// content, not extension.
 pub fn read_state_dict(path: impl AsRef<Path>) -> Result<StateDict> {
-    let path = path.as_ref();
-    let mut head = [0u8; 8];
-    let n = {
-        let mut f = std::fs::File::open(path).map_err(|e| file_err(path, e.to_string()))?;
-        let mut n = 0;
-        while n < 8 {
-            match f.read(&mut head[n..]) {
-                Ok(0) => break,
-                Ok(k) => n += k,
-                Err(e) => return Err(file_err(path, e.to_string())),
+    WeightsFile::open(path)?.into_state_dict()
+}
+
+/// Where one tensor of a weights file lies.
+enum Stored {
+    Safetensors {
+        dtype: safetensors::Dtype,
+        shape: Vec<usize>,
+        /// Byte range in the mapped file.
+        start: usize,
+        len: usize,
+    },
+    /// A stored (uncompressed) storage entry of a torch zip.
+    Zip(candle_core::pickle::TensorInfo),
+    /// Read already: a compressed zip storage, or a state dict given in memory.
+    Tensor(Tensor),
+}
+
+impl Stored {
+    fn shape(&self) -> &[usize] {
+        match self {
+            Stored::Safetensors { shape, .. } => shape,
+            Stored::Zip(info) => info.layout.dims(),
+            Stored::Tensor(t) => t.dims(),
+        }
+    }
+}
+
+/// The mapped bytes that [`Stored`] entries point into.
+struct Mapped {
+    path: std::path::PathBuf,
+    map: Option<memmap2::Mmap>,
+    zip: HashMap<String, ZipEntry>,
+}
+
+impl Mapped {
+    /// Copies one tensor out of the file (the only copy a weight goes through before its
+    /// layer converts it).
+    fn read(&self, name: &str, stored: Stored) -> Result<Tensor> {
+        let bytes: &[u8] = self.map.as_deref().unwrap_or(&[]);
+        let err = |e: String| file_err(&self.path, format!("tensor {name}: {e}"));
+        match stored {
+            Stored::Tensor(t) => Ok(t),
+            Stored::Safetensors {
+                dtype,
+                shape,
+                start,
+                len,
+            } => {
+                let view = safetensors::tensor::TensorView::new(dtype, shape, &bytes[start..start + len])
+                    .map_err(|e| err(e.to_string()))?;
+                candle_core::safetensors::Load::load(&view, &Device::Cpu).map_err(|e| err(e.to_string()))
+            }
+            Stored::Zip(info) => {
+                let entry = self
+                    .zip
+                    .get(&info.path)
+                    .ok_or_else(|| err(format!("storage {} missing from the archive", info.path)))?;
+                zip_tensor(&info, entry, bytes).map_err(err)
             }
         }
-        n
-    };
-    if n == 0 {
-        return Err(file_err(path, "empty file"));
     }
-    if head.starts_with(b"PK") {
-        return read_torch_zip(path);
+}
+
+/// A weights file, memory-mapped, each tensor read out of the mapping only when it is
+/// taken: building the network from it ([`model_from_weights_file`]) holds one layer's
+/// float32 copy at a time instead of a copy of the whole model (338 MB for ResNet-101),
+/// which on a VM costs a page fault per 4 KiB. `.safetensors` or a PyTorch zip, recognised
+/// by content (see [`read_state_dict`]); the file's structure is checked when opened.
+pub struct WeightsFile {
+    mapped: Mapped,
+    tensors: HashMap<String, Stored>,
+}
+
+impl WeightsFile {
+    /// Maps and indexes `path`.
+    pub fn open(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let mut head = [0u8; 8];
+        let n = {
+            let mut f = std::fs::File::open(path).map_err(|e| file_err(path, e.to_string()))?;
+            let mut n = 0;
+            while n < 8 {
+                match f.read(&mut head[n..]) {
+                    Ok(0) => break,
+                    Ok(k) => n += k,
+                    Err(e) => return Err(file_err(path, e.to_string())),
+                }
+            }
+            n
+        };
+        if n == 0 {
+            return Err(file_err(path, "empty file"));
+        }
+        if head[0] == 0x80 {
+            return Err(file_err(
+                path,
+                "legacy (pre-1.6, non-zip) PyTorch pickle; re-save it with a recent torch.save",
+            ));
+        }
+        if !head.starts_with(b"PK") && n < 8 {
+            return Err(file_err(path, "unknown or truncated weights file"));
+        }
+        let map = map_file(path)?;
+        let (zip, tensors) = if head.starts_with(b"PK") {
+            let zip = zip_entries(path, &map)?;
+            let tensors = index_torch_zip(path, &zip)?;
+            (zip, tensors)
+        } else {
+            (HashMap::new(), index_safetensors(path, &map)?)
+        };
+        Ok(Self {
+            mapped: Mapped {
+                path: path.to_path_buf(),
+                map: Some(map),
+                zip,
+            },
+            tensors,
+        })
     }
-    if head[0] == 0x80 {
-        return Err(file_err(
-            path,
-            "legacy (pre-1.6, non-zip) PyTorch pickle; re-save it with a recent torch.save",
-        ));
+
+    /// A state dict already in memory, as a weights source.
+    pub fn from_state_dict(sd: StateDict) -> Self {
+        Self {
+            mapped: Mapped {
+                path: "<state dict>".into(),
+                map: None,
+                zip: HashMap::new(),
+            },
+            tensors: sd.into_iter().map(|(k, t)| (k, Stored::Tensor(t))).collect(),
+        }
     }
-    if n == 8 {
-        return read_safetensors(path);
+
+    /// Tensor names, as stored.
+    pub fn keys(&self) -> impl Iterator<Item = &str> {
+        self.tensors.keys().map(String::as_str)
     }
-    Err(file_err(path, "unknown or truncated weights file"))
+
+    /// A tensor's shape, without reading it.
+    pub fn shape(&self, key: &str) -> Option<&[usize]> {
+        self.tensors.get(key).map(Stored::shape)
+    }
+
+    /// Canonical keys (see [`canonicalize`]).
+    pub fn canonicalize(mut self) -> Self {
+        self.tensors = std::mem::take(&mut self.tensors)
+            .into_iter()
+            .filter_map(|(k, v)| {
+                let c = canonical_key(&k).to_string();
+                (!is_ignored_key(&c)).then_some((c, v))
+            })
+            .collect();
+        self
+    }
+
+    /// Reads every tensor (one copy per tensor, on all threads).
+    pub fn into_state_dict(self) -> Result<StateDict> {
+        use rayon::prelude::*;
+        let mapped = &self.mapped;
+        self.tensors
+            .into_par_iter()
+            .map(|(name, stored)| {
+                let t = mapped.read(&name, stored)?;
+                Ok((name, t))
+            })
+            .collect()
+    }
+
+    fn shape_index(&self) -> HashMap<&str, &[usize]> {
+        self.tensors
+            .iter()
+            .map(|(k, v)| (k.as_str(), v.shape()))
+            .collect()
+    }
 }
 
 /// Writes a state dict as safetensors (tensors made contiguous).
@@ -501,32 +672,56 @@ pub fn model_from_state_dict_with_options(
     device: &Device,
     opts: ModelOptions,
 ) -> Result<P3Depth> {
+    model_from_weights_file(WeightsFile::from_state_dict(sd), cfg, device, opts)
+}
+
+/// Builds the network from a mapped weights file (any prefix), checking it strictly first;
+/// each tensor is copied out of the file as its layer is built.
+pub fn model_from_weights_file(
+    file: WeightsFile,
+    cfg: &P3DepthConfig,
+    device: &Device,
+    opts: ModelOptions,
+) -> Result<P3Depth> {
     cfg.validate()?;
-    let sd = canonicalize(sd);
-    check_state_dict(&sd, cfg)?;
+    let file = file.canonicalize();
+    check_shapes(&file.shape_index(), cfg)?;
     let vb = VarBuilder::from_backend(
-        Box::new(TakeOnce(std::sync::Mutex::new(sd))),
+        Box::new(TakeOnce {
+            mapped: file.mapped,
+            tensors: std::sync::Mutex::new(file.tensors),
+        }),
         DType::F32,
         device.clone(),
     );
     P3Depth::new_with_options(vb, cfg, opts)
 }
 
-/// The state dict as a [`VarBuilder`] backend that hands each tensor out once and forgets
+/// The weights as a [`VarBuilder`] backend that hands each tensor out once and forgets
 /// it: the network converts most weights (Winograd filters, packed AMX operands), and an
-/// original the map kept would hold its memory until the whole network is built, so that
-/// each converted layer needed fresh pages (the page faults were half of the build time).
-struct TakeOnce(std::sync::Mutex<StateDict>);
+/// original kept until the whole network is built would hold its memory, so that each
+/// converted layer needed fresh pages (the page faults were half of the build time). A
+/// tensor still in the mapped file is copied out only now, into memory the previous
+/// layer's original just gave back.
+struct TakeOnce {
+    mapped: Mapped,
+    tensors: std::sync::Mutex<HashMap<String, Stored>>,
+}
 
 impl TakeOnce {
     fn take(&self, name: &str) -> candle_core::Result<Tensor> {
-        let mut map = self.0.lock().unwrap_or_else(|e| e.into_inner());
-        map.remove(name).ok_or_else(|| {
-            candle_core::Error::CannotFindTensor {
-                path: name.to_string(),
-            }
-            .bt()
-        })
+        let stored = {
+            let mut map = self.tensors.lock().unwrap_or_else(|e| e.into_inner());
+            map.remove(name).ok_or_else(|| {
+                candle_core::Error::CannotFindTensor {
+                    path: name.to_string(),
+                }
+                .bt()
+            })?
+        };
+        self.mapped
+            .read(name, stored)
+            .map_err(|e| candle_core::Error::Msg(e.to_string()))
     }
 }
 
@@ -551,24 +746,24 @@ impl candle_nn::var_builder::SimpleBackend for TakeOnce {
     }
 
     fn contains_tensor(&self, name: &str) -> bool {
-        self.0
+        self.tensors
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .contains_key(name)
     }
 }
 
-/// Reads a weights file ([`read_state_dict`]) and builds the network from it.
+/// Maps a weights file ([`WeightsFile`]) and builds the network from it.
 pub fn load_model(path: impl AsRef<Path>, cfg: &P3DepthConfig, device: &Device) -> Result<P3Depth> {
-    model_from_state_dict(read_state_dict(path)?, cfg, device)
+    model_from_weights_file(WeightsFile::open(path)?, cfg, device, ModelOptions::default())
 }
 
 /// As [`load_model`], with the backbone and MULTISCALE_ADJUSTMENT taken from the weights
 /// ([`infer_architecture`]); the numeric settings (MAX_DEPTH, ...) come from `base`.
 pub fn load_model_auto(path: impl AsRef<Path>, base: &P3DepthConfig, device: &Device) -> Result<P3Depth> {
-    let sd = canonicalize(read_state_dict(path)?);
-    let cfg = infer_architecture(&sd, base);
-    model_from_state_dict(sd, &cfg, device)
+    let file = WeightsFile::open(path)?.canonicalize();
+    let cfg = infer_from_keys(|k| file.shape(k).is_some(), file.keys(), base);
+    model_from_weights_file(file, &cfg, device, ModelOptions::default())
 }
 
 impl P3Depth {

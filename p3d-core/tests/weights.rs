@@ -48,6 +48,36 @@ fn lightning_checkpoint_loads_as_expected() {
 }
 
 #[test]
+fn a_mapped_weights_file_gives_the_same_tensors() {
+    // Shapes come from the index, before anything is read; the tensors, copied out of the
+    // mapping (column-major and offset storages included), equal the expected ones.
+    for name in ["lightning_like.ckpt", "plain_state_dict.pth"] {
+        let expected_name = name
+            .replace(".ckpt", ".expected.safetensors")
+            .replace(".pth", ".expected.safetensors");
+        let expected = candle_core::safetensors::load(fixture(&expected_name), &Device::Cpu).unwrap();
+        let file = weights::WeightsFile::open(fixture(name)).unwrap();
+        let mut keys: Vec<&str> = file.keys().collect();
+        let mut want: Vec<&str> = expected.keys().map(String::as_str).collect();
+        keys.sort();
+        want.sort();
+        assert_eq!(keys, want, "{name}");
+        for (k, v) in &expected {
+            assert_eq!(file.shape(k), Some(v.dims()), "{name}: {k}");
+        }
+        let sd = file.into_state_dict().unwrap();
+        for (k, v) in &expected {
+            assert_same(&sd[k], v, k);
+        }
+    }
+    let err = weights::WeightsFile::open(fixture("does-not-exist.safetensors"))
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(err.contains("does-not-exist.safetensors"), "{err}");
+}
+
+#[test]
 fn convert_checkpoint_roundtrip() {
     let dir = std::env::temp_dir().join(format!("p3d-core-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
