@@ -66,11 +66,8 @@ impl Conv2d {
                 Err(_) => ConvWeights::Direct(w),
             }
         } else if amx && dims[2..] == [1, 1] && cfg.stride == 1 && cfg.padding == 0 {
-            match w.flatten_from(1).and_then(|m| m.to_vec2::<f32>()) {
-                Ok(rows) => {
-                    let flat: Vec<f32> = rows.concat();
-                    ConvWeights::Amx1x1(crate::amx::PackedA::new(&flat, dims[0], dims[1], dims[1]))
-                }
+            match crate::ops::amx_1x1_weights(&w) {
+                Ok(packed) => ConvWeights::Amx1x1(packed),
                 Err(_) => ConvWeights::Direct(w),
             }
         } else {

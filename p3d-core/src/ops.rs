@@ -645,6 +645,22 @@ impl WinogradAmxFilter {
     }
 }
 
+/// A 1x1 convolution's (O, C, 1, 1) weights packed for [`conv1x1_amx`], read in place
+/// from the tensor's storage (no row vectors or flat copy on the way).
+pub fn amx_1x1_weights(w: &Tensor) -> Result<crate::amx::PackedA> {
+    let (o, c, kh, kw) = w.dims4()?;
+    if (kh, kw) != (1, 1) {
+        candle_core::bail!("amx_1x1_weights: expected 1x1 weights, got {kh}x{kw}");
+    }
+    let w = w.contiguous()?;
+    let (storage, layout) = w.storage_and_layout();
+    let a = match &*storage {
+        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "1x1 weights")?,
+        _ => candle_core::bail!("amx_1x1_weights: CPU weights expected"),
+    };
+    Ok(crate::amx::PackedA::new(a, o, c, c))
+}
+
 /// Where a Winograd convolution's 16 matrix products run.
 #[derive(Clone, Copy)]
 enum Products<'a> {

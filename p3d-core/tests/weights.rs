@@ -123,6 +123,17 @@ fn truncated_files_give_clear_errors() {
         assert!(matches!(err, P3dError::WeightsFile { .. }), "{msg}");
         assert!(msg.contains("truncated"), "{name} {keep}: {msg}");
         assert!(msg.contains(&p.display().to_string()), "{msg}");
+        // The mapped reader behind load_model checks the structure when it opens the
+        // file, before any layer is built.
+        let err = weights::WeightsFile::open(&p)
+            .err()
+            .expect("truncated file opened");
+        let msg = err.to_string();
+        assert!(matches!(err, P3dError::WeightsFile { .. }), "{msg}");
+        assert!(
+            msg.contains("truncated") && msg.contains(&p.display().to_string()),
+            "{msg}"
+        );
     }
     let err = weights::read_state_dict(fixture("does-not-exist.pth")).unwrap_err();
     assert!(matches!(err, P3dError::WeightsFile { .. }));
