@@ -8,6 +8,7 @@
 
 use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{Conv2dConfig, VarBuilder};
+use rayon::prelude::*;
 
 /// A convolution's weights, as its algorithm needs them.
 enum ConvWeights {
@@ -366,12 +367,19 @@ impl ResNetEncoder {
         for (li, (&n, planes)) in blocks.iter().zip([64, 128, 256, 512]).enumerate() {
             let stride = if li == 0 { 1 } else { 2 };
             let lvb = vb.pp(format!("layer{}", li + 1));
-            let mut layer = Vec::with_capacity(n);
-            for i in 0..n {
-                let (s, down) = if i == 0 { (stride, true) } else { (1, false) };
-                layer.push(Bottleneck::new(fold, lvb.pp(i), inplanes, planes, s, down)?);
-                inplanes = planes * 4;
-            }
+            // The blocks are independent to build (23 in ResNet-101's layer3): in parallel.
+            let layer = (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let (cin, s, down) = if i == 0 {
+                        (inplanes, stride, true)
+                    } else {
+                        (planes * 4, 1, false)
+                    };
+                    Bottleneck::new(fold, lvb.pp(i), cin, planes, s, down)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            inplanes = planes * 4;
             layers.push(layer);
         }
         Ok(Self { conv1, layers })
@@ -827,8 +835,13 @@ impl P3Depth {
         let device = vb.device().clone();
         let dtype = vb.dtype();
         let fold = opts.fold_batchnorm;
-        let encoder = ResNetEncoder::new(vb.pp("encoder"), cfg.backbone.blocks(), fold)?;
-        let decoder = Decoder::new(vb.pp("decoder"), cfg, fold)?;
+        // Encoder and decoder built side by side: a layer's build has serial parts (the copy
+        // out of the weights file, small layers' packing) that leave the other thread idle.
+        let (encoder, decoder) = rayon::join(
+            || ResNetEncoder::new(vb.pp("encoder"), cfg.backbone.blocks(), fold),
+            || Decoder::new(vb.pp("decoder"), cfg, fold),
+        );
+        let (encoder, decoder) = (encoder?, decoder?);
         Ok(Self {
             cfg: cfg.clone(),
             encoder,
