@@ -8,7 +8,6 @@
 
 use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{Conv2dConfig, VarBuilder};
-use rayon::prelude::*;
 
 /// A convolution's weights, as its algorithm needs them.
 enum ConvWeights {
@@ -367,19 +366,12 @@ impl ResNetEncoder {
         for (li, (&n, planes)) in blocks.iter().zip([64, 128, 256, 512]).enumerate() {
             let stride = if li == 0 { 1 } else { 2 };
             let lvb = vb.pp(format!("layer{}", li + 1));
-            // The blocks are independent to build (23 in ResNet-101's layer3): in parallel.
-            let layer = (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    let (cin, s, down) = if i == 0 {
-                        (inplanes, stride, true)
-                    } else {
-                        (planes * 4, 1, false)
-                    };
-                    Bottleneck::new(fold, lvb.pp(i), cin, planes, s, down)
-                })
-                .collect::<Result<Vec<_>>>()?;
-            inplanes = planes * 4;
+            let mut layer = Vec::with_capacity(n);
+            for i in 0..n {
+                let (s, down) = if i == 0 { (stride, true) } else { (1, false) };
+                layer.push(Bottleneck::new(fold, lvb.pp(i), inplanes, planes, s, down)?);
+                inplanes = planes * 4;
+            }
             layers.push(layer);
         }
         Ok(Self { conv1, layers })
@@ -837,11 +829,17 @@ impl P3Depth {
         let fold = opts.fold_batchnorm;
         // Encoder and decoder built side by side: a layer's build has serial parts (the copy
         // out of the weights file, small layers' packing) that leave the other thread idle.
-        let (encoder, decoder) = rayon::join(
-            || ResNetEncoder::new(vb.pp("encoder"), cfg.backbone.blocks(), fold),
-            || Decoder::new(vb.pp("decoder"), cfg, fold),
-        );
-        let (encoder, decoder) = (encoder?, decoder?);
+        // The encoder stays on the calling thread: the memory its build frees (the originals,
+        // the Winograd filters) is then in this thread's glibc arena, where the forward's
+        // activations reuse it. Built wholly on pool threads (`rayon::join`, or the blocks in
+        // parallel), the load took 0.52-0.62 s instead of 0.63-0.75 s but the forward's peak
+        // RSS rose by 20-60 MiB at 426x560 (this way: +8-15 MiB over the serial build).
+        let mut decoder = None;
+        let encoder = rayon::in_place_scope(|s| {
+            s.spawn(|_| decoder = Some(Decoder::new(vb.pp("decoder"), cfg, fold)));
+            ResNetEncoder::new(vb.pp("encoder"), cfg.backbone.blocks(), fold)
+        });
+        let (encoder, decoder) = (encoder?, decoder.expect("decoder built")?);
         Ok(Self {
             cfg: cfg.clone(),
             encoder,
