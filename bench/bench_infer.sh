@@ -29,7 +29,8 @@
 #   352x1216  candle 1.91 / 1.97 s (CPU 3.56 s, 1018 MiB)  candle-f32 2.18 / 2.23 s
 #             torch  2.86 / 2.95 s (CPU 5.81 s, 1599 MiB)  -> 1.50x / 1.50x
 #   cold start, median of 3: infer 1.63 s (.safetensors), 1.59 s (.ckpt); torch script 4.23 / 3.85 s
-# Session 18, a slower and noisier VM of the same kind (run C, parallel build; min / median):
+# Session 18, a slower and noisier VM of the same kind (run C, 9f44632, all built on pool
+# threads; f5ce8cc builds the encoder on the caller: lower peak, .ckpt ~0.3 s slower; min / median):
 #   426x560   candle 2.54 / 2.83 s (932-950 MiB)   torch 2.63 / 3.02 s  -> 1.04x / 1.07x
 #   352x1216  candle 3.62 / 3.90 s (1068-1123 MiB) torch 5.44 / 6.20 s  -> 1.50x / 1.59x
 #   cold start, median of 3: infer 3.06 s (.safetensors), 3.40 s (.ckpt); torch 8.75 / 6.97 s
