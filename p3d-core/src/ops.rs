@@ -32,6 +32,15 @@ fn f32_slice_mut<'a>(s: &'a mut CpuStorage, l: &Layout, what: &str) -> Result<&'
     }
 }
 
+/// A custom op's one-image input: its contiguous f32 data and (C, H, W).
+fn chw_input<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<(&'a [f32], usize, usize, usize)> {
+    let x = f32_slice(s, l, op)?;
+    match l.dims() {
+        &[c, h, w] => Ok((x, c, h, w)),
+        d => candle_core::bail!("{op}: expected (C, H, W), got {d:?}"),
+    }
+}
+
 fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
     let data = match s {
         CpuStorage::F32(d) => d.as_slice(),
@@ -361,11 +370,7 @@ impl CustomOp1 for Im2Col {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let input = f32_slice(s, l, "im2col")?;
-        let (c, h, w) = match l.dims() {
-            &[c, h, w] => (c, h, w),
-            d => candle_core::bail!("im2col: expected (C, H, W), got {d:?}"),
-        };
+        let (input, c, h, w) = chw_input(s, l, "im2col")?;
         let (k, st, pad, ow) = (self.k, self.stride, self.pad, self.out_w);
         let rows = self.oy1 - self.oy0;
         let npx = rows * ow;
@@ -436,12 +441,8 @@ impl CustomOp2 for ShiftedConv {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s1, l1, "conv input")?;
+        let (x, c, h, w) = chw_input(s1, l1, "shifted conv")?;
         let wt = f32_slice(s2, l2, "conv weight")?;
-        let (c, h, w) = match l1.dims() {
-            &[c, h, w] => (c, h, w),
-            d => candle_core::bail!("shifted conv: expected (C, H, W), got {d:?}"),
-        };
         let (k, p, o) = (self.k, self.pad, self.c_out);
         let (hp, wp) = (h + 2 * p, w + 2 * p);
         let (oh, ow) = (hp - k + 1, wp - k + 1);
@@ -682,12 +683,8 @@ impl CustomOp2 for WinogradConv {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s1, l1, "conv input")?;
+        let (x, c, h, w) = chw_input(s1, l1, "winograd conv")?;
         let u = f32_slice(s2, l2, "winograd filter")?;
-        let (c, h, w) = match l1.dims() {
-            &[c, h, w] => (c, h, w),
-            d => candle_core::bail!("winograd conv: expected (C, H, W), got {d:?}"),
-        };
         let o = match l2.dims() {
             &[16, o, c2] if c2 == c => o,
             d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
@@ -702,11 +699,7 @@ impl CustomOp1 for WinogradConvAmx<'_> {
     }
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s1, l1, "conv input")?;
-        let (c, h, w) = match l1.dims() {
-            &[c, h, w] => (c, h, w),
-            d => candle_core::bail!("winograd conv: expected (C, H, W), got {d:?}"),
-        };
+        let (x, c, h, w) = chw_input(s1, l1, "winograd conv")?;
         if self.filter.packed.len() != 16 || self.filter.packed[0].cols() != c {
             candle_core::bail!(
                 "winograd conv: AMX filter for {} channels, input has {c}",
@@ -1107,11 +1100,7 @@ impl CustomOp1 for Conv1x1Amx<'_> {
     }
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s1, l1, "conv input")?;
-        let (c, h, w) = match l1.dims() {
-            &[c, h, w] => (c, h, w),
-            d => candle_core::bail!("1x1 conv: expected (C, H, W), got {d:?}"),
-        };
+        let (x, c, h, w) = chw_input(s1, l1, "1x1 conv")?;
         if self.w.cols() != c {
             candle_core::bail!("1x1 conv: weights for {} channels, input has {c}", self.w.cols());
         }
