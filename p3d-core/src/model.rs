@@ -127,6 +127,47 @@ impl Conv2d {
         }
         crate::ops::channel_affine_owned(self.conv(x)?, self.b.as_ref(), scale, shift, act)
     }
+
+    /// [`Self::conv_affine`] of `cat([upsample_bilinear2x(low), extra], 1)`. The Winograd
+    /// kernels read that input as they go, never forming it (same values); the others get
+    /// it formed.
+    fn conv_affine_up2x(
+        &self,
+        low: &Tensor,
+        extra: Option<&Tensor>,
+        scale: Option<&Tensor>,
+        shift: Option<&Tensor>,
+        act: Act,
+    ) -> candle_core::Result<Tensor> {
+        let st = crate::profile::stage_name();
+        let pad = self.cfg.padding;
+        match &self.w {
+            ConvWeights::WinogradAmx(f) => {
+                let epi = crate::ops::Epilogue::new(self.b.as_ref(), scale, shift, act)?;
+                crate::profile::time(
+                    || {
+                        format!("{st} conv 3x3 stride 1 (Winograd, AMX, input upsampled as read) + bias/BatchNorm/activation")
+                    },
+                    || crate::ops::conv3x3_winograd_amx_up2x(low, extra, f, pad, Some(&epi)),
+                )
+            }
+            ConvWeights::Winograd(u) => {
+                let y = crate::profile::time(
+                    || format!("{st} conv 3x3 stride 1 (Winograd, input upsampled as read)"),
+                    || crate::ops::conv3x3_winograd_up2x(low, extra, u, pad),
+                )?;
+                crate::ops::channel_affine_owned(y, self.b.as_ref(), scale, shift, act)
+            }
+            _ => {
+                let up = upsample_bilinear2x(low)?;
+                let x = match extra {
+                    Some(e) => Tensor::cat(&[&up, e], 1)?,
+                    None => up,
+                };
+                self.conv_affine(&x, scale, shift, act)
+            }
+        }
+    }
 }
 
 impl Module for Conv2d {
@@ -171,6 +212,18 @@ impl ConvBn {
             None => self.conv.forward_act(x, act),
             Some((a, t)) => self.conv.conv_affine(x, Some(a), Some(t), act),
         }
+    }
+
+    /// [`Self::forward_act`] of `cat([upsample_bilinear2x(low), extra], 1)`
+    /// ([`Conv2d::conv_affine_up2x`]).
+    fn forward_act_up2x(
+        &self,
+        low: &Tensor,
+        extra: Option<&Tensor>,
+        act: Act,
+    ) -> candle_core::Result<Tensor> {
+        let (a, t) = self.post.as_ref().map(|(a, t)| (a, t)).unzip();
+        self.conv.conv_affine_up2x(low, extra, a, t, act)
     }
 }
 
@@ -442,13 +495,17 @@ impl Ffm {
     }
 
     fn forward(&self, low: &Tensor, high: &Tensor) -> Result<Tensor> {
+        Ok(upsample_bilinear2x(&self.forward_before_upsampling(low, high)?)?)
+    }
+
+    /// The module's output before its closing bilinear x2 upsampling.
+    fn forward_before_upsampling(&self, low: &Tensor, high: &Tensor) -> Result<Tensor> {
         let x = self.ftb1.forward(low)?;
         let (_, _, h, w) = x.dims4()?;
         // Legacy nearest resize of the coarser input when the sizes differ (odd inputs).
         let high = resize_nearest(high, h, w)?;
         // x is ftb1's fresh output.
-        let x = self.ftb2.forward(&add_act_owned(x, &high, Act::None)?)?;
-        Ok(upsample_bilinear2x(&x)?)
+        self.ftb2.forward(&add_act_owned(x, &high, Act::None)?)
     }
 }
 
@@ -478,8 +535,12 @@ impl Ao {
         })
     }
 
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self.conv0.forward_act(x, Act::Elu)?;
+    /// The module on `cat([upsample_bilinear2x(low), extra], 1)`, the preceding FFM's
+    /// output (before its upsampling) with the guidance maps appended: the first
+    /// convolution reads that 1/2-resolution input as it goes (same values), so it is
+    /// never formed.
+    fn forward_up2x(&self, low: &Tensor, extra: Option<&Tensor>) -> Result<Tensor> {
+        let y = self.conv0.forward_act_up2x(low, extra, Act::Elu)?;
         Ok(upsample_bilinear2x(&self.conv3.forward(&y)?)?)
     }
 }
@@ -503,9 +564,36 @@ impl Lpg {
     /// Returns the (N, 1, H*r, W*r) depth.
     fn forward(&self, feat: &Tensor) -> Result<Tensor> {
         let plane = self.reduce.forward(feat)?;
+        self.depth_from_plane(&plane, feat.device(), feat.dtype())
+    }
+
+    /// [`Self::forward`] of `upsample_bilinear2x(low)`, the same values, with the
+    /// upsampled features (61 MB at 426x560, the forward's peak when formed whole) formed
+    /// 16 rows at a time for the 1x1 reduction. Each output column's product is the
+    /// same, whatever the block (tested: `lpg_of_upsampled_features_in_blocks`).
+    fn forward_up2x(&self, low: &Tensor) -> Result<Tensor> {
+        const ROWS: usize = 16;
+        let (_, _, h, w) = low.dims4()?;
+        let (oh, ow) = (2 * h, 2 * w);
+        let parts = (0..oh)
+            .step_by(ROWS)
+            .map(|y0| {
+                let up = crate::profile::time(
+                    || "decoder bilinear x2 upsampling (lpg2's input, by rows)".into(),
+                    || crate::ops::upsample_bilinear_rows(low, oh, ow, y0..(y0 + ROWS).min(oh)),
+                )?;
+                self.reduce.forward(&up)
+            })
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        let plane = Tensor::cat(&parts, 2)?;
+        self.depth_from_plane(&plane, low.device(), low.dtype())
+    }
+
+    /// The reduced (N, 4, H, W) features as planes, and their depth patches.
+    fn depth_from_plane(&self, plane: &Tensor, dev: &Device, dtype: DType) -> Result<Tensor> {
         let (_, _, h, w) = plane.dims4()?;
         let r = self.ratio;
-        let (p, q, rr, s) = split4(&plane)?;
+        let (p, q, rr, s) = split4(plane)?;
         let norm = (p.sqr()? + q.sqr()? + rr.sqr()?)?
             .affine(1.0, PLANE_EPS)?
             .sqrt()?;
@@ -518,11 +606,10 @@ impl Lpg {
         let (p, q, rr, s) = split4(&planes)?;
         let rf = r as f32;
         let local = |i: usize| ((i % r) as f32 - (rf - 1.0) * 0.5) / rf;
-        let dev = feat.device();
         let u: Vec<f32> = (0..w * r).map(local).collect();
         let v: Vec<f32> = (0..h * r).map(local).collect();
-        let u = Tensor::from_vec(u, (1, 1, 1, w * r), dev)?.to_dtype(feat.dtype())?;
-        let v = Tensor::from_vec(v, (1, 1, h * r, 1), dev)?.to_dtype(feat.dtype())?;
+        let u = Tensor::from_vec(u, (1, 1, 1, w * r), dev)?.to_dtype(dtype)?;
+        let v = Tensor::from_vec(v, (1, 1, h * r, 1), dev)?.to_dtype(dtype)?;
         let disp = (p.broadcast_mul(&u)? + q.broadcast_mul(&v)?)?.add(&rr)?.mul(&s)?;
         let disp = disp.maximum(1.0 / self.max_depth)?;
         Ok(disp.recip()?)
@@ -644,9 +731,9 @@ impl Decoder {
             let o4 = self.ffm2_offset.forward(&f2, &b)?;
             let o3 = self.ffm1_offset.forward(&f1, &o4)?;
             drop(o4);
-            let o2 = self.ffm0_offset.forward(&f0, &o3)?;
+            let o2 = self.ffm0_offset.forward_before_upsampling(&f0, &o3)?;
             drop(o3);
-            self.outconv_offset.forward(&o2)?
+            self.outconv_offset.forward_up2x(&o2, None)?
         };
 
         let d4 = self.ffm2_depth.forward(&f2, &b)?;
@@ -664,23 +751,26 @@ impl Decoder {
         let d3 = self.ffm1_depth.forward(&f1, &d4)?;
         drop((f1, d4));
         let g3 = guide(2, &d3)?;
-        let d2 = self.ffm0_depth.forward(&f0, &d3)?;
+        // ffm0's output before its upsampling: the head reads it upsampled as it goes.
+        let d2_low = self.ffm0_depth.forward_before_upsampling(&f0, &d3)?;
         drop((f0, d3));
-        let depth_in = match (guide(3, &d2)?, g3, g4, g5) {
-            (Some(g2), Some(g3), Some(g4), Some(g5)) => {
-                let (_, _, h, w) = d2.dims4()?;
+        // The guidance maps, appended to the upsampled d2 (the official concatenation).
+        let guides = match (&self.lpg, g3, g4, g5) {
+            (Some(lpg), Some(g3), Some(g4), Some(g5)) => {
+                let g2 = lpg[3].forward_up2x(&d2_low)?;
+                let (_, _, h, w) = g2.dims4()?;
                 let g2 = resize_nearest(&g2, h, w)?;
                 let g3 = resize_nearest(&g3, h, w)?;
                 let g4 = resize_nearest(&g4, h, w)?;
                 let g5 = resize_nearest(&g5, h, w)?;
-                crate::profile::time(
-                    || "decoder concatenation".into(),
-                    || Tensor::cat(&[&d2, &g2, &g3, &g4, &g5], 1),
-                )?
+                Some(crate::profile::time(
+                    || "decoder concatenation (guidance maps)".into(),
+                    || Tensor::cat(&[&g2, &g3, &g4, &g5], 1),
+                )?)
             }
-            _ => d2,
+            _ => None,
         };
-        let depth_feat = self.outconv_depth.forward(&depth_in)?;
+        let depth_feat = self.outconv_depth.forward_up2x(&d2_low, guides.as_ref())?;
         Ok(DecoderOut {
             depth_feat,
             offset_feat,
@@ -1002,5 +1092,34 @@ impl P3DepthOutput {
             depth_final,
             confidence,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// lpg2 on the upsampled features formed by blocks of rows gives the same bits as on
+    /// the whole upsampled image (sizes whose rows are not a multiple of the block).
+    #[test]
+    fn lpg_of_upsampled_features_in_blocks() {
+        let dev = Device::Cpu;
+        for (c, h, w) in [(256, 21, 30), (8, 3, 5), (16, 9, 2)] {
+            let w4 = (Tensor::randn(0f32, 1., (4, c, 1, 1), &dev).unwrap() / (c as f64).sqrt()).unwrap();
+            let lpg = Lpg {
+                reduce: Conv2d::new(w4, None, conv_cfg(1, 0), Kernel::Direct),
+                ratio: 1,
+                max_depth: 10.0,
+            };
+            let low = Tensor::randn(0f32, 1., (2, c, h, w), &dev).unwrap();
+            let bits = |t: Tensor| -> Vec<u32> {
+                let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+                v.into_iter().map(f32::to_bits).collect()
+            };
+            let whole = lpg.forward(&upsample_bilinear2x(&low).unwrap()).unwrap();
+            let blocks = lpg.forward_up2x(&low).unwrap();
+            assert_eq!(whole.dims(), blocks.dims());
+            assert!(bits(whole) == bits(blocks), "{c} channels at {h}x{w}");
+        }
     }
 }

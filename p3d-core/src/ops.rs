@@ -253,11 +253,16 @@ fn resize_nearest_untimed(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tens
 struct UpsampleBilinear {
     out_h: usize,
     out_w: usize,
+    /// The output rows formed (all: `0..out_h`).
+    rows: std::ops::Range<usize>,
 }
+
+/// One output index's two source indices and their weights.
+type Tap = (usize, usize, f32, f32);
 
 /// Source indices and weights of `upsample_bilinear2d(align_corners=True)` along one axis,
 /// computed in `f32` as PyTorch's CPU kernel does.
-fn bilinear_taps(in_size: usize, out_size: usize) -> Vec<(usize, usize, f32, f32)> {
+fn bilinear_taps(in_size: usize, out_size: usize) -> Vec<Tap> {
     let scale = if out_size > 1 {
         (in_size as f32 - 1.0) / (out_size as f32 - 1.0)
     } else {
@@ -282,9 +287,15 @@ impl CustomOp1 for UpsampleBilinear {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let input = f32_slice(s, l, "upsample_bilinear")?;
         let (n, c, h, w) = dims4(l, "upsample_bilinear")?;
-        let (oh, ow) = (self.out_h, self.out_w);
-        let ty = bilinear_taps(h, oh);
+        let (ow, rows) = (self.out_w, self.rows.clone());
+        if rows.start >= rows.end || rows.end > self.out_h {
+            candle_core::bail!("upsample_bilinear: rows {rows:?} of {}", self.out_h);
+        }
+        let ty = &bilinear_taps(h, self.out_h)[rows];
         let tx = bilinear_taps(w, ow);
+        let oh = ty.len();
+        // The input rows that the output rows blend (the taps rise with the row).
+        let (l0, l1) = (ty[0].0, ty[oh - 1].1 + 1);
         // Planes in parallel (at 352x1216 the decoder's upsamplings were 0.26 s on one
         // thread). Each input row is interpolated along x once, `wx0*r[x0] + wx1*r[x1]`,
         // and each output row blends two of those, `wy0*a + wy1*b`: PyTorch's expression,
@@ -295,17 +306,16 @@ impl CustomOp1 for UpsampleBilinear {
             .par_chunks_mut(oh * ow)
             .zip(input.par_chunks(h * w))
             .for_each_init(Vec::new, |rows_x, (plane, src)| {
-                rows_x.resize(h * ow, 0f32);
-                for (y, hr) in rows_x.chunks_exact_mut(ow).enumerate() {
-                    let r = &src[y * w..(y + 1) * w];
-                    for (o, &(x0, x1, wx0, wx1)) in hr.iter_mut().zip(&tx) {
-                        *o = wx0 * r[x0] + wx1 * r[x1];
-                    }
+                rows_x.resize((l1 - l0) * ow, 0f32);
+                for (y, hr) in (l0..l1).zip(rows_x.chunks_exact_mut(ow)) {
+                    bilinear_row_x(&src[y * w..(y + 1) * w], &tx, hr);
                 }
-                for (row, &(y0, y1, wy0, wy1)) in plane.chunks_exact_mut(ow).zip(&ty) {
-                    let (a, b) = (&rows_x[y0 * ow..(y0 + 1) * ow], &rows_x[y1 * ow..(y1 + 1) * ow]);
-                    for ((o, &a), &b) in row.iter_mut().zip(a).zip(b) {
-                        o.write(wy0 * a + wy1 * b);
+                for (row, &(y0, y1, wy0, wy1)) in plane.chunks_exact_mut(ow).zip(ty) {
+                    for (o, v) in row
+                        .iter_mut()
+                        .zip(bilinear_blend(rows_x, ow, (y0 - l0, y1 - l0, wy0, wy1)))
+                    {
+                        o.write(v);
                     }
                 }
             });
@@ -313,6 +323,22 @@ impl CustomOp1 for UpsampleBilinear {
         unsafe { out.set_len(len) };
         Ok((CpuStorage::F32(out), Shape::from((n, c, oh, ow))))
     }
+}
+
+/// One input row interpolated along x, `wx0 * r[x0] + wx1 * r[x1]` per output column.
+#[inline(always)]
+fn bilinear_row_x(r: &[f32], tx: &[Tap], out: &mut [f32]) {
+    for (o, &(x0, x1, wx0, wx1)) in out.iter_mut().zip(tx) {
+        *o = wx0 * r[x0] + wx1 * r[x1];
+    }
+}
+
+/// One output row, `wy0 * a + wy1 * b`, from rows `y0` and `y1` of `rows_x` (rows of `ow`
+/// values interpolated along x, row 0 being input row 0): PyTorch's expression.
+#[inline(always)]
+fn bilinear_blend(rows_x: &[f32], ow: usize, (y0, y1, wy0, wy1): Tap) -> impl Iterator<Item = f32> + '_ {
+    let (a, b) = (&rows_x[y0 * ow..(y0 + 1) * ow], &rows_x[y1 * ow..(y1 + 1) * ow]);
+    a.iter().zip(b).map(move |(&a, &b)| wy0 * a + wy1 * b)
 }
 
 /// `nn.Upsample(scale_factor=2, mode="bilinear", align_corners=True)` on (N, C, H, W).
@@ -330,9 +356,20 @@ fn upsample_bilinear2x_untimed(x: &Tensor) -> Result<Tensor> {
 
 /// Bilinear resize to (out_h, out_w) with `align_corners=True`.
 pub fn upsample_bilinear(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
+    upsample_bilinear_rows(x, out_h, out_w, 0..out_h)
+}
+
+/// Rows `rows` of [`upsample_bilinear`]'s output, the same values: for a consumer that
+/// takes the upsampled image a block of rows at a time.
+pub fn upsample_bilinear_rows(
+    x: &Tensor,
+    out_h: usize,
+    out_w: usize,
+    rows: std::ops::Range<usize>,
+) -> Result<Tensor> {
     let dtype = x.dtype();
     on_cpu(&[x], |t| {
-        t[0].apply_op1_no_bwd(&UpsampleBilinear { out_h, out_w })
+        t[0].apply_op1_no_bwd(&UpsampleBilinear { out_h, out_w, rows })
     })?
     .to_dtype(dtype)
 }
@@ -598,8 +635,9 @@ impl SharedMut {
 /// 4x4 input patches (`B^T d B`), multiply per transformed position (16 matrix products,
 /// (O x C) x (C x tiles)), transform back (`A^T M A`). 4 multiplications per output
 /// instead of 9. Second operand: [`winograd_filter`]'s (16, O, C).
-struct WinogradConv {
+struct WinogradConv<'a> {
     pad: usize,
+    up: Option<Up2x<'a>>,
 }
 
 /// The same with the 16 products on AMX ([`crate::amx`]), the filter packed at load time.
@@ -608,6 +646,47 @@ struct WinogradConvAmx<'a> {
     filter: &'a WinogradAmxFilter,
     /// Bias/BatchNorm/activation applied to each output row as it is written.
     epi: Option<&'a Epilogue>,
+    up: Option<Up2x<'a>>,
+}
+
+/// A Winograd op whose tensor operand is `low` of [`ConvInput::Up2x`]: the channels
+/// appended after the upsampled ones (`extra`, `channels` x 2H x 2W; may be none).
+#[derive(Clone, Copy)]
+struct Up2x<'a> {
+    extra: &'a [f32],
+    channels: usize,
+}
+
+/// The op's input: the tensor operand itself, or (`up`) the upsampled image with `extra`
+/// appended, with its (C, H, W); runs `f` on it.
+fn with_conv_input<T>(
+    x: &[f32],
+    (c, h, w): (usize, usize, usize),
+    up: Option<Up2x>,
+    f: impl FnOnce(ConvInput, usize, usize, usize) -> Result<T>,
+) -> Result<T> {
+    let Some(up) = up else {
+        return f(ConvInput::Plain(x), c, h, w);
+    };
+    let (oh, ow) = (2 * h, 2 * w);
+    if up.extra.len() != up.channels * oh * ow {
+        candle_core::bail!(
+            "winograd conv: {} appended values for {} channels of {oh}x{ow}",
+            up.extra.len(),
+            up.channels
+        );
+    }
+    let (ty, tx) = (bilinear_taps(h, oh), bilinear_taps(w, ow));
+    let input = ConvInput::Up2x {
+        low: x,
+        cl: c,
+        hl: h,
+        wl: w,
+        ty: &ty,
+        tx: &tx,
+        extra: up.extra,
+    };
+    f(input, c + up.channels, oh, ow)
 }
 
 /// [`winograd_filter`]'s 16 O x C matrices, each split and packed for [`crate::amx::gemm`].
@@ -671,7 +750,7 @@ enum Products<'a> {
     Amx(&'a WinogradAmxFilter),
 }
 
-impl CustomOp2 for WinogradConv {
+impl CustomOp2 for WinogradConv<'_> {
     fn name(&self) -> &'static str {
         "p3d-winograd-f2x2-3x3"
     }
@@ -685,11 +764,13 @@ impl CustomOp2 for WinogradConv {
     ) -> Result<(CpuStorage, Shape)> {
         let (x, c, h, w) = chw_input(s1, l1, "winograd conv")?;
         let u = f32_slice(s2, l2, "winograd filter")?;
-        let o = match l2.dims() {
-            &[16, o, c2] if c2 == c => o,
-            d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
-        };
-        winograd_forward(x, c, h, w, self.pad, o, Products::F32(u), None)
+        with_conv_input(x, (c, h, w), self.up, |x, c, h, w| {
+            let o = match l2.dims() {
+                &[16, o, c2] if c2 == c => o,
+                d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
+            };
+            winograd_forward(x, c, h, w, self.pad, o, Products::F32(u), None)
+        })
     }
 }
 
@@ -700,14 +781,16 @@ impl CustomOp1 for WinogradConvAmx<'_> {
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
         let (x, c, h, w) = chw_input(s1, l1, "winograd conv")?;
-        if self.filter.packed.len() != 16 || self.filter.packed[0].cols() != c {
-            candle_core::bail!(
-                "winograd conv: AMX filter for {} channels, input has {c}",
-                self.filter.packed[0].cols()
-            );
-        }
-        let o = self.filter.out_channels();
-        winograd_forward(x, c, h, w, self.pad, o, Products::Amx(self.filter), self.epi)
+        with_conv_input(x, (c, h, w), self.up, |x, c, h, w| {
+            if self.filter.packed.len() != 16 || self.filter.packed[0].cols() != c {
+                candle_core::bail!(
+                    "winograd conv: AMX filter for {} channels, input has {c}",
+                    self.filter.packed[0].cols()
+                );
+            }
+            let o = self.filter.out_channels();
+            winograd_forward(x, c, h, w, self.pad, o, Products::Amx(self.filter), self.epi)
+        })
     }
 }
 
@@ -727,6 +810,74 @@ struct WinogradScratch {
     pair: Vec<f32>,
     /// AMX: the packed right operand of one product.
     packed: crate::amx::PackedB,
+    /// [`ConvInput::Up2x`]: one channel's rows of the block, and the input rows they
+    /// interpolate (along x).
+    up: Vec<f32>,
+    up_x: Vec<f32>,
+}
+
+/// What a Winograd convolution reads: a (C, H, W) image, or one formed as it is read.
+#[derive(Clone, Copy)]
+enum ConvInput<'a> {
+    Plain(&'a [f32]),
+    /// `cat([upsample_bilinear2x(low), extra], 1)`, `low` (CL, H/2, W/2) and `extra`
+    /// (C - CL, H, W), never formed: each block interpolates the rows it reads, one channel
+    /// at a time, with the upsampling op's arithmetic (so the same values). The decoder's
+    /// 1/2-resolution inputs (61 MB each at 426x560) then exist only a few rows at a time.
+    Up2x {
+        low: &'a [f32],
+        /// `low`'s (CL, H/2, W/2).
+        cl: usize,
+        hl: usize,
+        wl: usize,
+        ty: &'a [Tap],
+        tx: &'a [Tap],
+        extra: &'a [f32],
+    },
+}
+
+impl ConvInput<'_> {
+    /// Rows `y0..y1` (inside the h x w image) of channel `ci`, as a slice whose first row
+    /// is image row `.1`.
+    fn rows<'b>(
+        &'b self,
+        ci: usize,
+        (h, w): (usize, usize),
+        (y0, y1): (usize, usize),
+        up: &'b mut Vec<f32>,
+        up_x: &mut Vec<f32>,
+    ) -> (&'b [f32], usize) {
+        match *self {
+            ConvInput::Plain(x) => (&x[ci * h * w..(ci + 1) * h * w], 0),
+            ConvInput::Up2x { extra, cl, .. } if ci >= cl => {
+                (&extra[(ci - cl) * h * w..(ci - cl + 1) * h * w], 0)
+            }
+            ConvInput::Up2x {
+                low, hl, wl, ty, tx, ..
+            } => {
+                if y0 >= y1 {
+                    return (&[], y0);
+                }
+                let src = &low[ci * hl * wl..(ci + 1) * hl * wl];
+                // The input rows that output rows y0..y1 blend (the taps rise with y).
+                let (l0, l1) = (ty[y0].0, ty[y1 - 1].1 + 1);
+                up_x.resize((l1 - l0) * w, 0.0);
+                for (l, r) in (l0..l1).zip(up_x.chunks_exact_mut(w)) {
+                    bilinear_row_x(&src[l * wl..(l + 1) * wl], tx, r);
+                }
+                up.resize((y1 - y0) * w, 0.0);
+                for (row, &(a, b, wa, wb)) in up.chunks_exact_mut(w).zip(&ty[y0..y1]) {
+                    for (o, v) in row
+                        .iter_mut()
+                        .zip(bilinear_blend(up_x, w, (a - l0, b - l0, wa, wb)))
+                    {
+                        *o = v;
+                    }
+                }
+                (&up[..], y0)
+            }
+        }
+    }
 }
 
 /// The geometry of one Winograd convolution and one block of its tile rows.
@@ -749,12 +900,20 @@ impl WinogradBlock {
         (self.ty1 - self.ty0) * self.tw
     }
 
-    /// Input rows `2*ty + r - pad`, r = 0..4, of channel `ci`, zero-padded to `wp = 2*tw + 2`
-    /// columns (`d[r][j]` = input column `j - pad`), into `d` (4 x wp).
-    fn load_rows(&self, x: &[f32], ci: usize, ty: usize, d: &mut [f32]) {
+    /// The image rows this block reads: `2*ty + r - pad` for r = 0..4, ty in ty0..ty1,
+    /// clamped to the image.
+    fn input_rows(&self) -> (usize, usize) {
+        let y0 = (2 * self.ty0).saturating_sub(self.pad);
+        let y1 = (2 * self.ty1 + 2).saturating_sub(self.pad).min(self.h);
+        (y0, y1.max(y0))
+    }
+
+    /// Input rows `2*ty + r - pad`, r = 0..4, of one channel (`src`, its first row being
+    /// image row `first`), zero-padded to `wp = 2*tw + 2` columns (`d[r][j]` = input
+    /// column `j - pad`), into `d` (4 x wp).
+    fn load_rows(&self, src: &[f32], first: usize, ty: usize, d: &mut [f32]) {
         let (h, w, p) = (self.h, self.w, self.pad);
         let wp = 2 * self.tw + 2;
-        let src = &x[ci * h * w..(ci + 1) * h * w];
         for r in 0..4 {
             let dr = &mut d[r * wp..(r + 1) * wp];
             let iy = (2 * ty + r) as isize - p as isize;
@@ -762,7 +921,8 @@ impl WinogradBlock {
                 dr.fill(0.0);
                 continue;
             }
-            let sr = &src[iy as usize * w..(iy as usize + 1) * w];
+            let iy = iy as usize - first;
+            let sr = &src[iy * w..(iy + 1) * w];
             let n = w.min(wp - p);
             dr[..p].fill(0.0);
             dr[p..p + n].copy_from_slice(&sr[..n]);
@@ -787,16 +947,17 @@ fn column_transform(r: usize, d: &[f32], wp: usize, j: usize) -> f32 {
 /// The float32 path's input transform, V[xi][ci][t] = (B^T d B)[xi], a tile row at a time:
 /// the column transform over 4 zero-padded input rows, then the row transform over the
 /// tiles, each a loop over contiguous memory.
-fn input_transform(x: &[f32], g: &WinogradBlock, v: &mut [f32], rows: &mut Vec<f32>) {
+fn input_transform(x: ConvInput, g: &WinogradBlock, v: &mut [f32], s: &mut WinogradScratch) {
     let (c, tw) = (g.c, g.tw);
     let nt = g.tiles();
     let wp = 2 * tw + 2;
-    rows.resize(8 * wp, 0.0);
-    let (d, q) = rows.split_at_mut(4 * wp);
+    s.rows.resize(8 * wp, 0.0);
+    let (d, q) = s.rows.split_at_mut(4 * wp);
     let cn = c * nt;
     for ci in 0..c {
+        let (src, first) = x.rows(ci, (g.h, g.w), g.input_rows(), &mut s.up, &mut s.up_x);
         for ty in g.ty0..g.ty1 {
-            g.load_rows(x, ci, ty, d);
+            g.load_rows(src, first, ty, d);
             for r in 0..4 {
                 for j in 0..wp {
                     q[r * wp + j] = column_transform(r, d, wp, j);
@@ -831,7 +992,7 @@ fn input_transform(x: &[f32], g: &WinogradBlock, v: &mut [f32], rows: &mut Vec<f
 /// apart), then per transformed position (r, col) V[r][col], formed two channels at a time
 /// straight into the packed operand of product 4r + col, which then runs. Same
 /// arithmetic as [`input_transform`], so the same V.
-fn amx_products(x: &[f32], g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut WinogradScratch) {
+fn amx_products(x: ConvInput, g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut WinogradScratch) {
     let (c, o, tw) = (g.c, g.o, g.tw);
     let nt = g.tiles();
     let rows_n = g.ty1 - g.ty0;
@@ -850,14 +1011,15 @@ fn amx_products(x: &[f32], g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut Win
     s.rows.resize(w, 0.0);
     let zeros = &s.rows[..];
     for ci in 0..c {
-        let src = &x[ci * h * w..(ci + 1) * h * w];
+        let (src, first) = x.rows(ci, (h, w), g.input_rows(), &mut s.up, &mut s.up_x);
         for ty in g.ty0..g.ty1 {
             let row = |r: usize| {
                 let iy = (2 * ty + r) as isize - p as isize;
                 if iy < 0 || iy >= h as isize {
                     zeros
                 } else {
-                    &src[iy as usize * w..(iy as usize + 1) * w]
+                    let iy = iy as usize - first;
+                    &src[iy * w..(iy + 1) * w]
                 }
             };
             let (d0, d1, d2, d3) = (row(0), row(1), row(2), row(3));
@@ -991,7 +1153,7 @@ fn output_transform(
 /// The body of both Winograd ops: (C, H, W) input, O output channels.
 #[allow(clippy::too_many_arguments)]
 fn winograd_forward(
-    x: &[f32],
+    x: ConvInput,
     c: usize,
     h: usize,
     w: usize,
@@ -1038,8 +1200,10 @@ fn winograd_forward(
             s.m.resize(16 * o * nt, 0.0);
             match products {
                 Products::F32(u) => {
-                    s.v.resize(16 * c * nt, 0.0);
-                    input_transform(x, &g, &mut s.v, &mut s.rows);
+                    let mut v = std::mem::take(&mut s.v);
+                    v.resize(16 * c * nt, 0.0);
+                    input_transform(x, &g, &mut v, s);
+                    s.v = v;
                     // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
                     for xi in 0..16 {
                         // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
@@ -1152,28 +1316,95 @@ pub fn conv3x3_winograd_amx(
     padding: usize,
     epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
-    let n = x.dim(0)?;
-    let outs = (0..n)
-        .map(|b| {
-            x.get(b)?.contiguous()?.apply_op1_no_bwd(&WinogradConvAmx {
-                pad: padding,
-                filter,
-                epi,
-            })
+    per_image(x, None, |x, up| {
+        x.apply_op1_no_bwd(&WinogradConvAmx {
+            pad: padding,
+            filter,
+            epi,
+            up,
         })
-        .collect::<Result<Vec<_>>>()?;
-    stack_batch(outs)
+    })
+}
+
+/// [`conv3x3_winograd_amx`] of `cat([upsample_bilinear2x(low), extra], 1)` (`extra`
+/// (N, E, 2H, 2W), or none), the same values, without forming that input: each block of
+/// output rows interpolates the input rows it reads.
+pub fn conv3x3_winograd_amx_up2x(
+    low: &Tensor,
+    extra: Option<&Tensor>,
+    filter: &WinogradAmxFilter,
+    padding: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
+    per_image(low, Some(extra), |x, up| {
+        x.apply_op1_no_bwd(&WinogradConvAmx {
+            pad: padding,
+            filter,
+            epi,
+            up,
+        })
+    })
 }
 
 /// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` (no bias) by Winograd F(2x2,3x3),
 /// `u` being [`winograd_filter`] of the weights. CPU, f32.
 pub fn conv3x3_winograd(x: &Tensor, u: &Tensor, padding: usize) -> Result<Tensor> {
+    per_image(x, None, |x, up| {
+        x.apply_op2_no_bwd(u, &WinogradConv { pad: padding, up })
+    })
+}
+
+/// [`conv3x3_winograd`] of `cat([upsample_bilinear2x(low), extra], 1)`, as
+/// [`conv3x3_winograd_amx_up2x`].
+pub fn conv3x3_winograd_up2x(
+    low: &Tensor,
+    extra: Option<&Tensor>,
+    u: &Tensor,
+    padding: usize,
+) -> Result<Tensor> {
+    per_image(low, Some(extra), |x, up| {
+        x.apply_op2_no_bwd(u, &WinogradConv { pad: padding, up })
+    })
+}
+
+/// Runs a Winograd op on each image of the batch `x` (contiguous, (C, H, W)) and stacks
+/// the results. `up`: the op reads `x` upsampled, with image b of `extra` appended
+/// (`Some(None)`: nothing appended).
+fn per_image(
+    x: &Tensor,
+    up: Option<Option<&Tensor>>,
+    op: impl Fn(&Tensor, Option<Up2x>) -> Result<Tensor>,
+) -> Result<Tensor> {
     let n = x.dim(0)?;
     let outs = (0..n)
         .map(|b| {
-            x.get(b)?
-                .contiguous()?
-                .apply_op2_no_bwd(u, &WinogradConv { pad: padding })
+            let xb = x.get(b)?.contiguous()?;
+            match up {
+                None => op(&xb, None),
+                Some(None) => op(
+                    &xb,
+                    Some(Up2x {
+                        extra: &[],
+                        channels: 0,
+                    }),
+                ),
+                Some(Some(e)) => {
+                    let (_, _, h, w) = x.dims4()?;
+                    let eb = e.get(b)?.to_dtype(DType::F32)?.contiguous()?;
+                    let channels = match eb.dims() {
+                        &[ce, eh, ew] if (eh, ew) == (2 * h, 2 * w) => ce,
+                        d => candle_core::bail!(
+                            "winograd conv: appended channels {d:?} for a {h}x{w} input upsampled x2"
+                        ),
+                    };
+                    let (storage, layout) = eb.storage_and_layout();
+                    let extra = match &*storage {
+                        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "appended channels")?,
+                        _ => candle_core::bail!("winograd conv: appended channels must be on the CPU"),
+                    };
+                    op(&xb, Some(Up2x { extra, channels }))
+                }
+            }
         })
         .collect::<Result<Vec<_>>>()?;
     stack_batch(outs)
@@ -1882,6 +2113,53 @@ mod tests {
                 "{act:?}"
             );
         }
+    }
+
+    /// The Winograd convolutions of an upsampled input with channels appended, read as
+    /// they go, give the same bits as the convolution of the formed input, on both paths:
+    /// odd sizes (the taps' edges), pad 0 and 1, one and many blocks, no appended channels.
+    #[test]
+    fn winograd_of_upsampled_input_matches_the_formed_input() {
+        for (cl, ce, hl, wl, o, pad) in [
+            (6, 4, 5, 7, 8, 1),
+            (40, 0, 23, 9, 33, 1),
+            (33, 3, 17, 30, 48, 0),
+            (256, 4, 12, 35, 130, 1),
+        ] {
+            let low = Tensor::randn(0f32, 1., (2, cl, hl, wl), &Device::Cpu).unwrap();
+            let extra = Tensor::randn(0f32, 1., (2, ce, 2 * hl, 2 * wl), &Device::Cpu).unwrap();
+            let extra = (ce > 0).then_some(&extra);
+            let up = upsample_bilinear2x(&low).unwrap();
+            let formed = match extra {
+                Some(e) => Tensor::cat(&[&up, e], 1).unwrap(),
+                None => up,
+            };
+            let wt = (Tensor::randn(0f32, 1., (o, cl + ce, 3, 3), &Device::Cpu).unwrap() / 30.0).unwrap();
+            let u = winograd_filter(&wt).unwrap();
+            let bits = |t: Tensor| -> Vec<u32> {
+                let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+                v.into_iter().map(f32::to_bits).collect()
+            };
+            let case = format!("{cl}+{ce} channels at {hl}x{wl} -> {o}, pad {pad}");
+            let want = conv3x3_winograd(&formed, &u, pad).unwrap();
+            let got = conv3x3_winograd_up2x(&low, extra, &u, pad).unwrap();
+            assert_eq!(got.dims(), want.dims(), "{case}");
+            assert!(bits(got) == bits(want), "float32 path, {case}");
+            if crate::amx::available() {
+                let f = WinogradAmxFilter::new(&u).unwrap();
+                let want = conv3x3_winograd_amx(&formed, &f, pad, None).unwrap();
+                let got = conv3x3_winograd_amx_up2x(&low, extra, &f, pad, None).unwrap();
+                assert!(bits(got) == bits(want), "AMX path, {case}");
+            }
+        }
+        // Appended channels of the wrong size are an error, not a misread.
+        let low = Tensor::zeros((1, 4, 5, 6), DType::F32, &Device::Cpu).unwrap();
+        let bad = Tensor::zeros((1, 2, 10, 11), DType::F32, &Device::Cpu).unwrap();
+        let u = winograd_filter(&Tensor::zeros((3, 6, 3, 3), DType::F32, &Device::Cpu).unwrap()).unwrap();
+        let err = conv3x3_winograd_up2x(&low, Some(&bad), &u, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("appended channels"), "{err}");
     }
 
     #[test]
