@@ -806,6 +806,8 @@ struct WinogradScratch {
     /// AMX: one transformed row of B^T d, even and odd columns, (C, tile rows, tw + 1) each.
     q_even: Vec<f32>,
     q_odd: Vec<f32>,
+    /// AMX: the column transform of one tile row's 4 input rows.
+    col: Vec<f32>,
     /// AMX: V for two channels, one position at a time.
     pair: Vec<f32>,
     /// AMX: the packed right operand of one product.
@@ -947,6 +949,7 @@ fn column_transform(r: usize, d: &[f32], wp: usize, j: usize) -> f32 {
 /// The float32 path's input transform, V[xi][ci][t] = (B^T d B)[xi], a tile row at a time:
 /// the column transform over 4 zero-padded input rows, then the row transform over the
 /// tiles, each a loop over contiguous memory.
+#[inline(always)]
 fn input_transform(x: ConvInput, g: &WinogradBlock, v: &mut [f32], s: &mut WinogradScratch) {
     let (c, tw) = (g.c, g.tw);
     let nt = g.tiles();
@@ -992,6 +995,7 @@ fn input_transform(x: ConvInput, g: &WinogradBlock, v: &mut [f32], s: &mut Winog
 /// apart), then per transformed position (r, col) V[r][col], formed two channels at a time
 /// straight into the packed operand of product 4r + col, which then runs. Same
 /// arithmetic as [`input_transform`], so the same V.
+#[inline(always)]
 fn amx_products(x: ConvInput, g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut WinogradScratch) {
     let (c, o, tw) = (g.c, g.o, g.tw);
     let nt = g.tiles();
@@ -1003,6 +1007,7 @@ fn amx_products(x: ConvInput, g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut 
     s.q_even.resize(4 * plane, 0.0);
     s.q_odd.resize(4 * plane, 0.0);
     s.pair.resize(2 * nt, 0.0);
+    s.col.resize(4 * g.w, 0.0);
     s.packed.reshape(c, nt);
     // Straight from the input rows (no padded copies): a row outside the image reads as
     // zeros, and so do the columns outside it.
@@ -1024,31 +1029,21 @@ fn amx_products(x: ConvInput, g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut 
             };
             let (d0, d1, d2, d3) = (row(0), row(1), row(2), row(3));
             let at = (ci * rows_n + ty - g.ty0) * half;
-            for (parity, qs) in [&mut s.q_even, &mut s.q_odd].into_iter().enumerate() {
-                let (a, b) = qs.split_at_mut(2 * plane);
-                let (q0, q1) = a.split_at_mut(plane);
-                let (q2, q3) = b.split_at_mut(plane);
-                let (q0, q1, q2, q3) = (
-                    &mut q0[at..at + half],
-                    &mut q1[at..at + half],
-                    &mut q2[at..at + half],
-                    &mut q3[at..at + half],
-                );
-                // Padded column 2j + parity is input column 2j + parity - p: inside the
-                // image for j in lo..hi.
-                let lo = (p.saturating_sub(parity)).div_ceil(2).min(half);
-                let hi = ((w + p).saturating_sub(parity)).div_ceil(2).clamp(lo, half);
-                for q in [&mut *q0, &mut *q1, &mut *q2, &mut *q3] {
-                    q[..lo].fill(0.0);
-                    q[hi..].fill(0.0);
-                }
-                for j in lo..hi {
-                    let k = 2 * j + parity - p;
-                    q0[j] = d0[k] - d2[k];
-                    q1[j] = d1[k] + d2[k];
-                    q2[j] = d2[k] - d1[k];
-                    q3[j] = d1[k] - d3[k];
-                }
+            // The column transform over the input columns (contiguous, so vectorised) ...
+            let (t0, t) = s.col.split_at_mut(w);
+            let (t1, t) = t.split_at_mut(w);
+            let (t2, t3) = t.split_at_mut(w);
+            for k in 0..w {
+                t0[k] = d0[k] - d2[k];
+                t1[k] = d1[k] + d2[k];
+                t2[k] = d2[k] - d1[k];
+                t3[k] = d1[k] - d3[k];
+            }
+            // ... then dealt into the even and odd padded columns.
+            for (r, tr) in s.col.chunks_exact(w).enumerate() {
+                let e = &mut s.q_even[r * plane + at..][..half];
+                let od = &mut s.q_odd[r * plane + at..][..half];
+                split_padded_columns(tr, p, e, od);
             }
         }
     }
@@ -1098,8 +1093,79 @@ fn amx_products(x: ConvInput, g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut 
     }
 }
 
+/// `out[2i] = a[i]`, `out[2i + 1] = b[i]` (`a` and `b` of the same length, `out` twice
+/// that). Compilers leave this loop scalar; on AVX-512, 16 pairs per two permutes.
+#[inline(always)]
+fn interleave(a: &[f32], b: &[f32], out: &mut [f32]) {
+    assert!(b.len() == a.len() && out.len() == 2 * a.len());
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if avx512() {
+        #[target_feature(enable = "avx512f")]
+        fn wide(a: &[f32], b: &[f32], out: &mut [f32]) -> usize {
+            use std::arch::x86_64::*;
+            let lo = _mm512_set_epi32(23, 7, 22, 6, 21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+            let hi = _mm512_set_epi32(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8);
+            let n = a.len() / 16 * 16;
+            for i in (0..n).step_by(16) {
+                // SAFETY: i + 16 <= n <= a.len() = b.len(); 2i + 32 <= out.len().
+                unsafe {
+                    let (va, vb) = (
+                        _mm512_loadu_ps(a.as_ptr().add(i)),
+                        _mm512_loadu_ps(b.as_ptr().add(i)),
+                    );
+                    _mm512_storeu_ps(out.as_mut_ptr().add(2 * i), _mm512_permutex2var_ps(va, lo, vb));
+                    _mm512_storeu_ps(
+                        out.as_mut_ptr().add(2 * i + 16),
+                        _mm512_permutex2var_ps(va, hi, vb),
+                    );
+                }
+            }
+            n
+        }
+        // SAFETY: the CPU has AVX-512F (`avx512`).
+        done = unsafe { wide(a, b, out) };
+    }
+    for i in done..a.len() {
+        out[2 * i] = a[i];
+        out[2 * i + 1] = b[i];
+    }
+}
+
+/// Input row `tr` zero-padded by `p` columns on the left, its even columns into `e` and
+/// its odd ones into `od` (padded column j = `tr[j - p]`; zeros outside the row).
+#[inline(always)]
+fn split_padded_columns(tr: &[f32], p: usize, e: &mut [f32], od: &mut [f32]) {
+    if p > 1 {
+        for (j, (e, od)) in e.iter_mut().zip(od.iter_mut()).enumerate() {
+            let at = |k: usize| k.checked_sub(p).and_then(|k| tr.get(k)).copied().unwrap_or(0.0);
+            (*e, *od) = (at(2 * j), at(2 * j + 1));
+        }
+        return;
+    }
+    // Input columns 2m and 2m + 1 are padded columns 2m + p and 2m + 1 + p: with p = 0 the
+    // even and odd columns m, with p = 1 odd column m and even column m + 1.
+    let (first, second) = if p == 0 { (e, od) } else { (od, e) };
+    let n = tr.len() / 2;
+    let pairs = tr.chunks_exact(2);
+    let last = pairs.remainder().first().copied();
+    for ((a, b), pair) in first[..n].iter_mut().zip(&mut second[p..p + n]).zip(pairs) {
+        *a = pair[0];
+        *b = pair[1];
+    }
+    let mut tail = n;
+    if let Some(v) = last {
+        first[n] = v;
+        tail += 1;
+    }
+    first[tail..].fill(0.0);
+    second[..p].fill(0.0);
+    second[p + n..].fill(0.0);
+}
+
 /// The output transform, Y = A^T M A, into this block's output rows: the column transform
 /// A^T over the 16 product streams, then the row transform.
+#[inline(always)]
 fn output_transform(
     g: &WinogradBlock,
     m: &[f32],
@@ -1110,12 +1176,14 @@ fn output_transform(
     let (o, tw, oh, ow) = (g.o, g.tw, g.oh, g.ow);
     let nt = g.tiles();
     let on = o * nt;
-    rows.resize(18 * tw, 0.0);
-    let (rows, line) = rows.split_at_mut(16 * tw);
+    rows.resize(12 * tw, 0.0);
+    let (rows, line) = rows.split_at_mut(8 * tw);
+    let (line, halves) = line.split_at_mut(2 * tw);
+    let (even, odd) = halves.split_at_mut(tw);
     for oi in 0..o {
         for ty in g.ty0..g.ty1 {
             let t0 = oi * nt + (ty - g.ty0) * tw;
-            let (a0, a1) = rows[..8 * tw].split_at_mut(4 * tw);
+            let (a0, a1) = rows.split_at_mut(4 * tw);
             for s in 0..4 {
                 let m0 = &m[s * on + t0..s * on + t0 + tw];
                 let m1 = &m[(4 + s) * on + t0..(4 + s) * on + t0 + tw];
@@ -1134,9 +1202,10 @@ fn output_transform(
                 }
                 let (s0, s1, s2, s3) = (&ar[..tw], &ar[tw..2 * tw], &ar[2 * tw..3 * tw], &ar[3 * tw..]);
                 for tx in 0..tw {
-                    line[2 * tx] = s0[tx] + s1[tx] + s2[tx];
-                    line[2 * tx + 1] = s1[tx] - s2[tx] - s3[tx];
+                    even[tx] = s0[tx] + s1[tx] + s2[tx];
+                    odd[tx] = s1[tx] - s2[tx] - s3[tx];
                 }
+                interleave(even, odd, line);
                 if let Some(e) = epi {
                     e.0.plane(oi, &mut line[..ow], None);
                 }
@@ -1181,6 +1250,7 @@ fn winograd_forward(
         // Kept from call to call: no fresh, zeroed pages per convolution.
         static SCRATCH: std::cell::RefCell<WinogradScratch> = std::cell::RefCell::default();
     }
+    let wide = avx512();
     (0..nblocks).into_par_iter().for_each(|b| {
         SCRATCH.with_borrow_mut(|s| {
             let ty0 = b * rows_b;
@@ -1196,52 +1266,103 @@ fn winograd_forward(
                 ty0,
                 ty1: (ty0 + rows_b).min(th),
             };
-            let nt = g.tiles();
-            s.m.resize(16 * o * nt, 0.0);
-            match products {
-                Products::F32(u) => {
-                    let mut v = std::mem::take(&mut s.v);
-                    v.resize(16 * c * nt, 0.0);
-                    input_transform(x, &g, &mut v, s);
-                    s.v = v;
-                    // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
-                    for xi in 0..16 {
-                        // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
-                        // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t].
-                        unsafe {
-                            gemm::gemm(
-                                o,
-                                nt,
-                                c,
-                                s.m.as_mut_ptr().add(xi * o * nt),
-                                1,
-                                nt as isize,
-                                false,
-                                u.as_ptr().add(xi * o * c),
-                                1,
-                                c as isize,
-                                s.v.as_ptr().add(xi * c * nt),
-                                1,
-                                nt as isize,
-                                0.0,
-                                1.0,
-                                false,
-                                false,
-                                false,
-                                gemm::Parallelism::None,
-                            );
-                        }
-                    }
-                }
-                Products::Amx(f) => amx_products(x, &g, f, s),
+            #[cfg(target_arch = "x86_64")]
+            if wide {
+                // SAFETY: the CPU has AVX-512F and BW (`avx512`).
+                return unsafe { winograd_block_avx512(x, &g, products, epi, dst, s) };
             }
-            output_transform(&g, &s.m, &mut s.rows, epi, dst);
+            winograd_block(x, &g, products, epi, dst, s)
         })
     });
     // SAFETY: all o*oh*ow elements were written (each block writes every column of
     // its output rows, the blocks cover all rows).
     unsafe { out.set_len(o * oh * ow) };
     Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
+}
+
+/// One block of a Winograd convolution: transform, multiply, transform back into `dst`.
+#[inline(always)]
+fn winograd_block(
+    x: ConvInput,
+    g: &WinogradBlock,
+    products: Products,
+    epi: Option<&Epilogue>,
+    dst: SharedMut,
+    s: &mut WinogradScratch,
+) {
+    let (c, o) = (g.c, g.o);
+    let nt = g.tiles();
+    s.m.resize(16 * o * nt, 0.0);
+    match products {
+        Products::F32(u) => {
+            let mut v = std::mem::take(&mut s.v);
+            v.resize(16 * c * nt, 0.0);
+            input_transform(x, g, &mut v, s);
+            s.v = v;
+            // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
+            for xi in 0..16 {
+                // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
+                // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t].
+                unsafe {
+                    gemm::gemm(
+                        o,
+                        nt,
+                        c,
+                        s.m.as_mut_ptr().add(xi * o * nt),
+                        1,
+                        nt as isize,
+                        false,
+                        u.as_ptr().add(xi * o * c),
+                        1,
+                        c as isize,
+                        s.v.as_ptr().add(xi * c * nt),
+                        1,
+                        nt as isize,
+                        0.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::None,
+                    );
+                }
+            }
+        }
+        Products::Amx(f) => amx_products(x, g, f, s),
+    }
+    output_transform(g, &s.m, &mut s.rows, epi, dst);
+}
+
+/// [`winograd_block`] compiled for AVX-512: its transforms are plain loops over contiguous
+/// rows, which the compiler vectorises 16 lanes wide here instead of the baseline's 4. The
+/// same operations in the same order (no FMA contraction), so the same results.
+///
+/// # Safety
+/// The CPU must have AVX-512F and AVX-512BW ([`avx512`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+unsafe fn winograd_block_avx512(
+    x: ConvInput,
+    g: &WinogradBlock,
+    products: Products,
+    epi: Option<&Epilogue>,
+    dst: SharedMut,
+    s: &mut WinogradScratch,
+) {
+    winograd_block(x, g, products, epi, dst, s)
+}
+
+/// Whether the CPU has AVX-512F and AVX-512BW (checked once).
+fn avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *ON.get_or_init(|| {
+            std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512bw")
+        })
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
 }
 
 /// Per-image results as one batch; a single image is only reshaped (no copy).
