@@ -91,6 +91,24 @@ pub struct PackedA {
 impl PackedA {
     /// Packs `a` (m rows of k values, row stride `lda`).
     pub fn new(a: &[f32], m: usize, k: usize, lda: usize) -> Self {
+        let mut p = Self {
+            m: 0,
+            k: 0,
+            mp: 0,
+            kp: 0,
+            lines: Vec::new(),
+        };
+        p.pack(a, m, k, lda, true);
+        p
+    }
+
+    /// [`Self::new`] into this operand's buffer, on the calling thread: for weights split
+    /// as they are used, a block at a time, by code that already runs in parallel.
+    pub fn repack(&mut self, a: &[f32], m: usize, k: usize, lda: usize) {
+        self.pack(a, m, k, lda, false);
+    }
+
+    fn pack(&mut self, a: &[f32], m: usize, k: usize, lda: usize, parallel: bool) {
         assert!(
             m == 0 || a.len() >= (m - 1) * lda + k,
             "PackedA: operand too short"
@@ -99,8 +117,24 @@ impl PackedA {
         let (mp, kp) = (m.div_ceil(16) * 16, pad32(k));
         let (mt, kt) = (mp / 16, kp / 32);
         let part = mt * kt * TILE;
-        let mut lines = vec![Line([0; 32]); 3 * part];
-        if available() {
+        (self.m, self.k, self.mp, self.kp) = (m, k, mp, kp);
+        let lines = &mut self.lines;
+        // Every line is written below (zeros beyond m and k), so no clearing.
+        lines.resize(3 * part, Line([0; 32]));
+        if available() && !parallel {
+            let (p0, rest) = lines.split_at_mut(part);
+            let (p1, p2) = rest.split_at_mut(part);
+            let strip = kt * TILE;
+            for (rt, ((l0, l1), l2)) in p0
+                .chunks_mut(strip)
+                .zip(p1.chunks_mut(strip))
+                .zip(p2.chunks_mut(strip))
+                .enumerate()
+            {
+                // SAFETY: as below.
+                unsafe { imp::pack_a_strip(a, m, k, lda, rt, kt, [l0, l1, l2]) }
+            }
+        } else if available() {
             // One strip of 16 rows per task (its lines are contiguous in each part).
             use rayon::prelude::*;
             let (p0, rest) = lines.split_at_mut(part);
@@ -116,6 +150,7 @@ impl PackedA {
                     unsafe { imp::pack_a_strip(a, m, k, lda, rt, kt, [l0, l1, l2]) }
                 });
         } else {
+            lines.fill(Line([0; 32]));
             for r in 0..m {
                 for c in 0..k {
                     let s = split3(a[r * lda + c]);
@@ -126,7 +161,6 @@ impl PackedA {
                 }
             }
         }
-        Self { m, k, mp, kp, lines }
     }
 
     pub fn rows(&self) -> usize {
@@ -209,7 +243,18 @@ impl PackedB {
 pub unsafe fn gemm(a: &PackedA, b: &PackedB, c: *mut f32, ldc: usize) {
     assert_eq!(a.k, b.k, "amx::gemm: inner dimensions");
     // SAFETY: forwarded from the caller.
-    unsafe { imp::gemm(a, &b.lines, b.n, pad32(b.n), c, ldc) }
+    unsafe { imp::gemm(a, &b.lines, b.n, pad32(b.n), c, ldc, false) }
+}
+
+/// `c += a * b`, as [`gemm()`](fn@gemm) otherwise (the accumulators start from `c`): a
+/// product over k in chunks, each chunk's operands cache-sized.
+///
+/// # Safety
+/// As [`gemm()`](fn@gemm), and `c`'s m x n block must be readable (initialised).
+pub unsafe fn gemm_acc(a: &PackedA, b: &PackedB, c: *mut f32, ldc: usize) {
+    assert_eq!(a.k, b.k, "amx::gemm_acc: inner dimensions");
+    // SAFETY: forwarded from the caller.
+    unsafe { imp::gemm(a, &b.lines, b.n, pad32(b.n), c, ldc, true) }
 }
 
 #[cfg(all(target_arch = "x86_64", target_os = "linux", target_env = "gnu"))]
@@ -357,7 +402,15 @@ mod imp {
 
     /// 32 x 32 blocks of `c`, four accumulator tiles each; per 32-wide step of k the six
     /// part products, the large ones last.
-    pub(super) unsafe fn gemm(a: &PackedA, b: &[Line], n: usize, np: usize, c: *mut f32, ldc: usize) {
+    pub(super) unsafe fn gemm(
+        a: &PackedA,
+        b: &[Line],
+        n: usize,
+        np: usize,
+        c: *mut f32,
+        ldc: usize,
+        acc: bool,
+    ) {
         let (mt, kt, nt) = (a.mp / 16, a.kp / 32, np / 16);
         let (apart, bpart) = (mt * kt * TILE, nt * kt * TILE);
         let ap = a.lines.as_ptr();
@@ -388,13 +441,31 @@ mod imp {
                             asm!("prefetchw [{}]", "prefetchw [{} + 64]", in(reg) line, in(reg) line, options(nostack, readonly));
                         }
                     }
-                    asm!(
-                        "tilezero tmm0",
-                        "tilezero tmm1",
-                        "tilezero tmm2",
-                        "tilezero tmm3",
-                        options(nostack)
-                    );
+                    let (r0, c0) = (rt * 16, ct * 16);
+                    let full = r0 + rows <= a.m && c0 + 32 <= n;
+                    if !acc {
+                        asm!(
+                            "tilezero tmm0",
+                            "tilezero tmm1",
+                            "tilezero tmm2",
+                            "tilezero tmm3",
+                            options(nostack)
+                        );
+                    } else if full {
+                        load(c.add(r0 * ldc + c0), ldc, pair_rows);
+                    } else {
+                        // The valid part of the block, zeros around it.
+                        edge.0 = [[0f32; 32]; 32];
+                        for r in 0..(a.m.saturating_sub(r0)).min(rows) {
+                            let cols = n.saturating_sub(c0).min(32);
+                            std::ptr::copy_nonoverlapping(
+                                c.add((r0 + r) * ldc + c0),
+                                edge.0[r].as_mut_ptr(),
+                                cols,
+                            );
+                        }
+                        load(edge.0.as_ptr() as *const f32, 32, pair_rows);
+                    }
                     if pair_rows {
                         for ks in 0..kt {
                             block_step::<true>(&at, &bt, rt, ct, ks);
@@ -404,8 +475,7 @@ mod imp {
                             block_step::<false>(&at, &bt, rt, ct, ks);
                         }
                     }
-                    let (r0, c0) = (rt * 16, ct * 16);
-                    if r0 + rows <= a.m && c0 + 32 <= n {
+                    if full {
                         store(c.add(r0 * ldc + c0), ldc, pair_rows);
                     } else {
                         store(edge.0.as_mut_ptr() as *mut f32, 32, pair_rows);
@@ -501,6 +571,34 @@ mod imp {
         multiply(); // a1 b1
     }
 
+    /// The accumulators from a 32 x 32 block at `c` (row stride `ldc` floats), or with
+    /// `two` false tmm0-1 from a 16 x 32 block.
+    #[inline(always)]
+    unsafe fn load(c: *const f32, ldc: usize, two: bool) {
+        let s = ldc * 4;
+        // SAFETY: the caller's block is 32 (or 16) x 32 at stride ldc.
+        unsafe {
+            asm!(
+                "tileloadd tmm0, [{c0} + {s}*1]",
+                "tileloadd tmm1, [{c1} + {s}*1]",
+                c0 = in(reg) c,
+                c1 = in(reg) c.add(16),
+                s = in(reg) s,
+                options(nostack, readonly),
+            );
+            if two {
+                asm!(
+                    "tileloadd tmm2, [{c2} + {s}*1]",
+                    "tileloadd tmm3, [{c3} + {s}*1]",
+                    c2 = in(reg) c.add(16 * ldc),
+                    c3 = in(reg) c.add(16 * ldc + 16),
+                    s = in(reg) s,
+                    options(nostack, readonly),
+                );
+            }
+        }
+    }
+
     /// The accumulators as a 32 x 32 block at `c` (row stride `ldc` floats), or with
     /// `two` false tmm0-1 as a 16 x 32 block.
     #[inline(always)]
@@ -562,7 +660,7 @@ mod imp {
         unreachable!("amx::PackedB::set_pair without AMX")
     }
 
-    pub(super) unsafe fn gemm(_: &PackedA, _: &[Line], _: usize, _: usize, _: *mut f32, _: usize) {
+    pub(super) unsafe fn gemm(_: &PackedA, _: &[Line], _: usize, _: usize, _: *mut f32, _: usize, _: bool) {
         unreachable!("amx::gemm without AMX")
     }
 }
@@ -612,6 +710,55 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// A product over k in two chunks, the second accumulated onto the first (`gemm_acc`,
+    /// weights repacked into one buffer), is as close to the float64 product as one call;
+    /// nothing outside the block is read or written.
+    #[test]
+    fn gemm_acc_accumulates_chunks() {
+        if !available() {
+            eprintln!("amx::gemm_acc not exercised: {}", describe());
+            return;
+        }
+        let mut s = 5;
+        for &(m, n, k, k1) in &[
+            (32, 32, 64, 32),
+            (130, 77, 300, 96),
+            (40, 45, 70, 37),
+            (17, 200, 512, 256),
+        ] {
+            let a: Vec<f32> = (0..m * k).map(|_| lcg(&mut s)).collect();
+            let b: Vec<f32> = (0..k * n).map(|_| lcg(&mut s)).collect();
+            let ldc = n + 3;
+            let mut c = vec![f32::NAN; m * ldc];
+            let (mut pa, mut pb) = (PackedA::new(&a, m, k1, k), PackedB::new());
+            unsafe {
+                pb.reshape(k1, n);
+                pb.pack(b.as_ptr(), n);
+                gemm(&pa, &pb, c.as_mut_ptr(), ldc);
+                pa.repack(&a[k1..], m, k - k1, k);
+                pb.reshape(k - k1, n);
+                pb.pack(b[k1 * n..].as_ptr(), n);
+                gemm_acc(&pa, &pb, c.as_mut_ptr(), ldc);
+            }
+            let mut worst = 0f64;
+            for i in 0..m {
+                for j in 0..n {
+                    let r: f64 = (0..k).map(|t| a[i * k + t] as f64 * b[t * n + j] as f64).sum();
+                    let abs: f64 = (0..k)
+                        .map(|t| (a[i * k + t] as f64 * b[t * n + j] as f64).abs())
+                        .sum();
+                    worst = worst.max((c[i * ldc + j] as f64 - r).abs() / abs);
+                }
+                assert!(
+                    c[i * ldc + n..(i + 1) * ldc].iter().all(|v| v.is_nan()),
+                    "row {i}: wrote outside the block"
+                );
+            }
+            eprintln!("amx::gemm_acc {m}x{n}x{k} in chunks of {k1}: worst error {worst:.2e} of sum |terms|");
+            assert!(worst <= 4.0 * 2f64.powi(-24), "{m}x{n}x{k}: {worst:e}");
         }
     }
 

@@ -20,6 +20,9 @@ enum ConvWeights {
     WinogradAmx(crate::ops::WinogradAmxFilter),
     /// 1x1 stride 1 on CPU/f32 with AMX: the (O x C) weights, split and packed.
     Amx1x1(crate::amx::PackedA),
+    /// Any other convolution on CPU/f32 with AMX, by [`crate::ops::conv2d_amx`]: the
+    /// (O, C, k, k) float32 weights, split as they are used.
+    AmxIm2col(Tensor),
 }
 
 /// How a convolution is computed. Both keep float32 accuracy; the matrix products run on
@@ -28,9 +31,10 @@ enum ConvWeights {
 /// resolution; `examples/conv_bench.rs`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kernel {
-    /// Shifted or im2col matrix products (the decoder's bottleneck at 1/32: its 68 MB of
-    /// weights would grow by ~50 MB as Winograd filters, for <1% of the multiplications);
-    /// 1x1 stride-1 convolutions as one matrix product.
+    /// Matrix products on the weights as they are (the decoder's bottleneck at 1/32: its
+    /// 61 MB of weights would grow by ~100 MB as packed Winograd filters): on AMX
+    /// [`crate::ops::conv2d_amx`], else shifted or im2col products; 1x1 stride-1
+    /// convolutions as one matrix product.
     Direct,
     /// Stride-1 3x3 by Winograd F(2x2,3x3).
     Winograd,
@@ -70,6 +74,10 @@ impl Conv2d {
                 Ok(packed) => ConvWeights::Amx1x1(packed),
                 Err(_) => ConvWeights::Direct(w),
             }
+        } else if amx && dims[2] == dims[3] {
+            // The decoder's bottleneck at 1/32 and the encoder's stride-2 layers: 159 ms at
+            // 426x560 with float32 products, 82 ms this way (P3D_PROFILE).
+            ConvWeights::AmxIm2col(w)
         } else {
             ConvWeights::Direct(w)
         };
@@ -85,6 +93,13 @@ impl Conv2d {
                 ConvWeights::Winograd(_) => format!("{st} conv 3x3 stride 1 (Winograd)"),
                 ConvWeights::WinogradAmx(_) => format!("{st} conv 3x3 stride 1 (Winograd, AMX)"),
                 ConvWeights::Amx1x1(_) => format!("{st} conv 1x1 stride 1 (AMX)"),
+                ConvWeights::AmxIm2col(w) => {
+                    let k = w.dims().get(3).copied().unwrap_or(0);
+                    format!(
+                        "{st} conv {k}x{k} stride {} (AMX, im2col by blocks)",
+                        self.cfg.stride
+                    )
+                }
                 ConvWeights::Direct(w) => {
                     let k = w.dims().get(3).copied().unwrap_or(0);
                     format!("{st} conv {k}x{k} stride {}", self.cfg.stride)
@@ -95,6 +110,7 @@ impl Conv2d {
             ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding),
             ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, None),
             ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w),
+            ConvWeights::AmxIm2col(w) => crate::ops::conv2d_amx(x, w, self.cfg.stride, self.cfg.padding),
             ConvWeights::Direct(w) => crate::ops::conv2d(x, w, self.cfg.stride, self.cfg.padding),
         })
     }
@@ -657,8 +673,8 @@ impl Decoder {
         };
         let ao_in = if ms { inch[0] + 4 } else { inch[0] };
         Ok(Self {
-            // The bottleneck's convolutions (at 1/32 resolution, <1% of the multiplications,
-            // 68 MB of weights) stay direct: Winograd would add ~50 MB for no gain.
+            // The bottleneck's convolutions (at 1/32 resolution, 2% of the multiplications,
+            // 61 MB of weights) stay direct: Winograd on AMX would add ~100 MB.
             conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3], Kernel::Direct)?,
             conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true, Kernel::Direct)?,
             ffm2_depth: Ffm::new(

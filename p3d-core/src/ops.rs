@@ -1418,6 +1418,186 @@ impl CustomOp1 for Conv1x1Amx<'_> {
     }
 }
 
+/// A convolution of one (C, H, W) image by (O, C, k, k) float32 weights (any k, stride and
+/// padding) with its products on AMX, in column blocks (output pixels) that run in
+/// parallel. Per block and per chunk of the K = C k k im2col rows, the chunk's rows are
+/// formed and packed (never the whole column matrix), the weights' chunk is split and
+/// packed, and the product is accumulated onto the block. The weights stay float32 (2/3 of
+/// the memory of packed ones): at these layers (the decoder's bottleneck at 1/32, the
+/// encoder's stride-2 convolutions) splitting them per block costs less than the memory.
+struct ConvAmx<'a> {
+    w: &'a [f32],
+    o: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+}
+
+/// Per-thread buffers of [`ConvAmx`].
+#[derive(Default)]
+struct ConvAmxScratch {
+    a: Option<crate::amx::PackedA>,
+    b: crate::amx::PackedB,
+    rows: Vec<f32>,
+}
+
+impl ConvAmx<'_> {
+    /// Im2col row `kr` (input channel, kernel row, kernel column) for the output pixels
+    /// `j0..j0 + dst.len()` (row-major over the (oh, ow) output) into `dst`.
+    fn im2col_row(
+        &self,
+        x: &[f32],
+        (h, w): (usize, usize),
+        ow: usize,
+        kr: usize,
+        j0: usize,
+        dst: &mut [f32],
+    ) {
+        let (k, st, p) = (self.k, self.stride, self.pad);
+        let (ci, t) = (kr / (k * k), kr % (k * k));
+        let (dy, dx) = (t / k, t % k);
+        let src = &x[ci * h * w..(ci + 1) * h * w];
+        // Output columns whose input column ox * st + dx - p lies in the image.
+        let lo = p.saturating_sub(dx).div_ceil(st).min(ow);
+        let hi = (w + p).saturating_sub(dx).div_ceil(st).clamp(lo, ow);
+        let end = j0 + dst.len();
+        let mut j = j0;
+        while j < end {
+            let (oy, ox0) = (j / ow, j % ow);
+            let ox1 = ow.min(ox0 + end - j);
+            let d = &mut dst[j - j0..j - j0 + (ox1 - ox0)];
+            let iy = (oy * st + dy) as isize - p as isize;
+            if iy < 0 || iy >= h as isize {
+                d.fill(0.0);
+            } else {
+                let srow = &src[iy as usize * w..(iy as usize + 1) * w];
+                let (a, b) = (lo.clamp(ox0, ox1), hi.clamp(ox0, ox1));
+                d[..a - ox0].fill(0.0);
+                d[b - ox0..].fill(0.0);
+                let d = &mut d[a - ox0..b - ox0];
+                if st == 1 {
+                    let x0 = a + dx - p;
+                    d.copy_from_slice(&srow[x0..x0 + d.len()]);
+                } else {
+                    for (v, ox) in d.iter_mut().zip(a..b) {
+                        *v = srow[ox * st + dx - p];
+                    }
+                }
+            }
+            j += ox1 - ox0;
+        }
+    }
+}
+
+impl CustomOp1 for ConvAmx<'_> {
+    fn name(&self) -> &'static str {
+        "p3d-conv-amx"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (x, c, h, w) = chw_input(s1, l1, "AMX conv")?;
+        let (k, st, p, o) = (self.k, self.stride, self.pad, self.o);
+        let kk = c * k * k;
+        if self.w.len() != o * kk {
+            candle_core::bail!("AMX conv: {} weights for {o} x {c} x {k} x {k}", self.w.len());
+        }
+        if h + 2 * p < k || w + 2 * p < k || st == 0 {
+            candle_core::bail!("AMX conv: input {h}x{w} too small for a {k}x{k} kernel (padding {p})");
+        }
+        let (oh, ow) = ((h + 2 * p - k) / st + 1, (w + 2 * p - k) / st + 1);
+        let n = oh * ow;
+        // Chunks of 512 im2col rows; column blocks whose packed chunk (6 bytes per element)
+        // stays near 1 MiB, in L2, and at least one block per thread.
+        let kc = kk.min(512);
+        let threads = rayon::current_num_threads().max(1);
+        let nb = ((1usize << 20) / (6 * kc)).max(32) / 32 * 32;
+        let nb = nb.min(n.div_ceil(threads).div_ceil(32) * 32).max(32);
+        let nblocks = n.div_ceil(nb);
+        let mut out: Vec<f32> = Vec::with_capacity(o * n);
+        let dst = SharedMut(out.as_mut_ptr());
+        thread_local! {
+            static SCRATCH: std::cell::RefCell<ConvAmxScratch> = std::cell::RefCell::default();
+        }
+        (0..nblocks).into_par_iter().for_each(|bi| {
+            SCRATCH.with_borrow_mut(|s| {
+                let j0 = bi * nb;
+                let cols = nb.min(n - j0);
+                s.rows.resize(2 * cols, 0.0);
+                for k0 in (0..kk).step_by(kc) {
+                    let k1 = (k0 + kc).min(kk);
+                    let a = match &mut s.a {
+                        Some(a) => {
+                            a.repack(&self.w[k0..], o, k1 - k0, kk);
+                            a
+                        }
+                        None => {
+                            s.a.insert(crate::amx::PackedA::new(&self.w[k0..], o, k1 - k0, kk))
+                        }
+                    };
+                    s.b.reshape(k1 - k0, cols);
+                    for pair in 0..s.b.pairs() {
+                        let (r0, r1) = s.rows.split_at_mut(cols);
+                        let row = |i: usize, r: &mut [f32]| {
+                            let kr = k0 + 2 * pair + i;
+                            (kr < k1).then(|| {
+                                self.im2col_row(x, (h, w), ow, kr, j0, r);
+                                r.as_ptr()
+                            })
+                        };
+                        let (p0, p1) = (row(0, r0), row(1, r1));
+                        // SAFETY: each row holds `cols` floats; AMX is available (this op is
+                        // chosen only then).
+                        unsafe { s.b.set_pair(pair, p0, p1) };
+                    }
+                    // SAFETY: writes (and, after the first chunk, reads) out rows 0..o,
+                    // columns j0..j0+cols (stride n), which only this block touches; the first
+                    // chunk writes the whole block.
+                    unsafe {
+                        if k0 == 0 {
+                            crate::amx::gemm(a, &s.b, dst.ptr().add(j0), n);
+                        } else {
+                            crate::amx::gemm_acc(a, &s.b, dst.ptr().add(j0), n);
+                        }
+                    }
+                }
+            })
+        });
+        // SAFETY: the blocks cover all n columns of all o rows.
+        unsafe { out.set_len(o * n) };
+        Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
+    }
+}
+
+/// Square-kernel convolution `(N, C, H, W) * (O, C, k, k)` (no bias), any stride and
+/// padding, with its matrix products on AMX ([`ConvAmx`]). CPU, f32; requires
+/// [`crate::amx::available`].
+pub fn conv2d_amx(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<Tensor> {
+    let (o, c, kh, kw) = w.dims4()?;
+    if kh != kw || x.dim(1)? != c {
+        candle_core::bail!("conv2d_amx: weights {:?} for input {:?}", w.dims(), x.dims());
+    }
+    if !crate::amx::available() {
+        candle_core::bail!("conv2d_amx: {}", crate::amx::describe());
+    }
+    let w = w.to_dtype(DType::F32)?.contiguous()?;
+    let (storage, layout) = w.storage_and_layout();
+    let ws = match &*storage {
+        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "AMX conv weights")?,
+        _ => candle_core::bail!("conv2d_amx: CPU weights expected"),
+    };
+    let op = ConvAmx {
+        w: ws,
+        o,
+        k: kh,
+        stride,
+        pad: padding,
+    };
+    let outs = (0..x.dim(0)?)
+        .map(|b| x.get(b)?.contiguous()?.apply_op1_no_bwd(&op))
+        .collect::<Result<Vec<_>>>()?;
+    stack_batch(outs)
+}
+
 /// 1x1 stride-1 convolution `(N, C, H, W) * (O, C, 1, 1)` (no bias) on AMX, `w` the packed
 /// (O x C) weights.
 pub fn conv1x1_amx(x: &Tensor, w: &crate::amx::PackedA) -> Result<Tensor> {
@@ -2192,6 +2372,58 @@ mod tests {
             assert!(
                 amx_err <= 2.0 * f32_err.max(1e-7),
                 "1x1 {c} {h} {w} {o}: AMX {amx_err:e}, f32 {f32_err:e}"
+            );
+        }
+    }
+
+    /// The im2col convolution on AMX against float64, as close as the float32 one: 3x3
+    /// stride 1 and 2, 1x1 stride 2, 7x7 stride 2 (the layers it serves), K over several
+    /// 512-row chunks, one and several column blocks with tails.
+    #[test]
+    fn amx_im2col_convolution_matches_float64() {
+        if !crate::amx::available() {
+            eprintln!("AMX im2col convolution not exercised: {}", crate::amx::describe());
+            return;
+        }
+        for (c, h, w, o, k, st, pad) in [
+            (300, 9, 11, 40, 3, 1, 1),
+            (64, 23, 30, 64, 3, 2, 1),
+            (96, 13, 17, 128, 1, 2, 0),
+            (3, 41, 37, 64, 7, 2, 3),
+            (130, 5, 4, 33, 3, 1, 0),
+        ] {
+            let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu)
+                .unwrap()
+                .relu()
+                .unwrap();
+            let wt = (Tensor::randn(0f32, 1., (o, c, k, k), &Device::Cpu).unwrap()
+                / ((k * k * c) as f64).sqrt())
+            .unwrap();
+            let reference = x
+                .to_dtype(DType::F64)
+                .unwrap()
+                .conv2d(&wt.to_dtype(DType::F64).unwrap(), pad, st, 1, 1)
+                .unwrap();
+            let rel_err = |a: &Tensor| -> f64 {
+                let a: Vec<f32> = a.flatten_all().unwrap().to_vec1().unwrap();
+                let b: Vec<f64> = reference.flatten_all().unwrap().to_vec1().unwrap();
+                let scale = b.iter().fold(0f64, |m, v| m.max(v.abs()));
+                a.iter()
+                    .zip(&b)
+                    .fold(0f64, |m, (&x, &y)| m.max((x as f64 - y).abs()))
+                    / scale
+            };
+            let amx = conv2d_amx(&x, &wt, st, pad).unwrap();
+            assert_eq!(amx.dims(), reference.dims());
+            let (amx_err, f32_err) = (rel_err(&amx), rel_err(&conv2d(&x, &wt, st, pad).unwrap()));
+            eprintln!("AMX conv {c}->{o} {k}x{k}/{st} at {h}x{w}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
+            // The six part products of a k step round into one float32 accumulator, so over
+            // long K the error grows about sqrt(6) times a float32 dot product's: measured
+            // 0.6-3x the float32 path here (K = 147 to 2700). A wrong index or a lost chunk
+            // gives errors of order 1.
+            assert!(
+                amx_err <= 4.0 * f32_err.max(1e-7),
+                "{c} {h} {w} {o} {k} {st} {pad}: AMX {amx_err:e}, f32 {f32_err:e}"
             );
         }
     }
