@@ -95,34 +95,50 @@ done
 COLDRES="$OUT/coldstart.tsv"
 : > "$COLDRES"
 PNG=fixtures/inpaint/nyu/rgb_00000.png
+# Prepared weights (src/prepared.rs): the first run on a checkpoint writes them
+# (candle-write), later runs map them (candle); candle-nocache is --prepared-cache off.
+PREP="$OUT/prepared"
+rm -rf "$PREP"
+infer_once() { # impl weights cache-arg
+    /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$TOOLS" infer --checkpoint "$2" \
+        --input "$PNG" --out "$OUT/cold.npy" --dataset nyu --overwrite --quiet --prepared-cache "$3" > /dev/null
+    printf '%s\t%s\t%s\n' "$1" "${2##*.}" "$(cat "$OUT/time.txt")" >> "$COLDRES"
+}
 echo "== cold start, load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+for w in "$WEIGHTS" "$CKPT"; do
+    infer_once candle-write "$w" "$PREP"
+done
 for round in $(seq "$COLD"); do
     for w in "$WEIGHTS" "$CKPT"; do
-        /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$TOOLS" infer --checkpoint "$w" \
-            --input "$PNG" --out "$OUT/cold.npy" --dataset nyu --overwrite --quiet > /dev/null
-        printf 'candle\t%s\t%s\n' "${w##*.}" "$(cat "$OUT/time.txt")" >> "$COLDRES"
+        infer_once candle "$w" "$PREP"
+        infer_once candle-nocache "$w" off
         /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$PY" bench/p3depth_torch.py first "$w" \
             --size 426x560 --threads "$THREADS" > "$OUT/first.json"
         printf 'torch\t%s\t%s\t%s\n' "${w##*.}" "$(cat "$OUT/time.txt")" "$(cat "$OUT/first.json")" >> "$COLDRES"
     done
 done
 echo "== cold start, load average after: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+rm -rf "$PREP" # 1.2 GB
 
 python3 - "$COLDRES" <<'EOF'
 import json, sys
+import statistics
 rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
-best = {}
+best, walls = {}, {}
 for r in rows:
     wall, user, sys_s, rss = (float(v) for v in r[2].split())
     extra = json.loads(r[3]) if len(r) > 3 else {}
     k = (r[0], r[1])
+    walls.setdefault(k, []).append(wall)
     if k not in best or wall < best[k][0]:
         best[k] = (wall, user, sys_s, rss / 1024, extra)
-print("time to first depth (whole process, best of rounds):")
+print("time to first depth (whole process; best of rounds, median; candle-write: the one run")
+print("that writes the prepared weights, candle: later runs, candle-nocache: --prepared-cache off):")
 for (impl, fmt), (wall, user, sys_s, rss, extra) in sorted(best.items()):
     more = "".join(f" {k} {extra[k]} s" for k in ("import_s", "load_s", "forward_s") if k in extra)
-    print(f"  {impl:<7} .{fmt:<12} wall {wall:5.2f} s  user {user:5.2f} s  sys {sys_s:4.2f} s  "
-          f"peak RSS {rss:5.0f} MiB{more}")
+    med = statistics.median(walls[(impl, fmt)])
+    print(f"  {impl:<14} .{fmt:<12} wall {wall:5.2f} s (median {med:5.2f})  user {user:5.2f} s  "
+          f"sys {sys_s:4.2f} s  peak RSS {rss:5.0f} MiB{more}")
 EOF
 
 

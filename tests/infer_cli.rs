@@ -294,3 +294,65 @@ fn a_list_on_stdin_is_read() {
         .collect();
     assert_eq!(written.len(), 1, "{written:?}");
 }
+
+/// The prepared-weights cache: the first run writes it, the next maps it, and a damaged
+/// file is not used; every run gives the same bits as a run without it. (Without AMX
+/// nothing is prepared and no file appears.)
+#[test]
+fn prepared_weights_give_the_same_depth_and_are_kept_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (img, cache) = (dir.path().join("room.png"), dir.path().join("cache"));
+    image(&img, 140, 106);
+    let infer = |out: &Path, cache_arg: &str| {
+        let o = run(&[
+            "infer",
+            "--checkpoint",
+            p(weights()),
+            "--input",
+            p(&img),
+            "--out",
+            p(out),
+            "--prepared-cache",
+            cache_arg,
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        (std::fs::read(out).unwrap(), stderr(&o))
+    };
+    let files = || -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(&cache)
+            .map(|rd| rd.map(|e| e.unwrap().path()).collect())
+            .unwrap_or_default();
+        v.sort();
+        v
+    };
+    let (plain, _) = infer(&dir.path().join("plain.npy"), "off");
+    assert!(files().is_empty(), "--prepared-cache off writes nothing");
+    let (first, log) = infer(&dir.path().join("first.npy"), p(&cache));
+    assert_eq!(first, plain, "written while building");
+    if !p3d_core::amx::available() {
+        assert!(files().is_empty(), "no AMX, nothing prepared: {:?}", files());
+        return;
+    }
+    assert!(log.contains("prepared weights written to"), "{log}");
+    let kept = files();
+    assert_eq!(kept.len(), 1, "one file, no temporary left: {kept:?}");
+    assert!(kept[0].extension().is_some_and(|x| x == "p3dprep"));
+    let size = std::fs::metadata(&kept[0]).unwrap().len();
+    assert!(
+        size > 500 << 20,
+        "the packed operands of ResNet-101: {size} bytes"
+    );
+    let (second, log) = infer(&dir.path().join("second.npy"), p(&cache));
+    assert_eq!(second, plain, "mapped");
+    assert!(!log.contains("written"), "mapped, not written again: {log}");
+    // A truncated file is not used (and is replaced).
+    let f = std::fs::OpenOptions::new().write(true).open(&kept[0]).unwrap();
+    f.set_len(size / 2).unwrap();
+    drop(f);
+    let (third, log) = infer(&dir.path().join("third.npy"), p(&cache));
+    assert_eq!(third, plain, "after truncation");
+    assert!(log.contains("prepared weights written to"), "{log}");
+    // The same operands, written in another order (the layers are built in parallel): the
+    // index's offsets, and so its length, may differ by a few bytes.
+    assert!(std::fs::metadata(&kept[0]).unwrap().len().abs_diff(size) < 4096);
+}

@@ -3,8 +3,11 @@
 //! later forwards, each with its wall, user and system seconds.
 //!
 //! ```text
-//! coldstart WEIGHTS [--size 426x560] [--iters 3] [--fold]
+//! coldstart WEIGHTS [--size 426x560] [--iters 3] [--fold] [--prepared DIR]
 //! ```
+//!
+//! `--prepared DIR`: the AMX operands from (or, the first time, recorded into) a prepared-
+//! weights file in DIR, as `p3d-tools infer` does (`p3d_core::prepared`).
 
 use std::time::Instant;
 
@@ -61,8 +64,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let file = weights::WeightsFile::open(wpath)?;
     p.end("open");
     let p = Phase::start();
-    let model = weights::model_from_weights_file(file, &cfg, &Device::Cpu, opts)?;
+    let prepared = get("--prepared")
+        .map(|dir| p3d_core::prepared::Prepared::open(dir.as_ref(), wpath.as_ref(), opts.fold_batchnorm))
+        .transpose()?;
+    let model = weights::model_from_weights_file_prepared(file, &cfg, &Device::Cpu, opts, prepared.as_ref())?;
     p.end("read + build");
+    if let Some(prepared) = prepared {
+        let p = Phase::start();
+        eprintln!("prepared weights: {:?}", prepared.finish());
+        p.end("finish");
+    }
     let n = 3 * h * w;
     let data: Vec<f32> = (0..n).map(|i| ((i % 97) as f32 / 97.0 - 0.45) / 0.225).collect();
     let x = Tensor::from_vec(data, (1, 3, h, w), &Device::Cpu)?;

@@ -7,7 +7,8 @@
 use std::time::Instant;
 
 use p3d_core::ops::{
-    conv1x1_amx, conv2d, conv3x3_winograd, conv3x3_winograd_amx, winograd_filter, WinogradAmxFilter,
+    conv1x1_amx, conv2d, conv2d_amx, conv3x3_winograd, conv3x3_winograd_amx, winograd_filter,
+    WinogradAmxFilter,
 };
 use p3d_core::{Device, Tensor};
 
@@ -77,6 +78,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let pa = p3d_core::amx::PackedA::new(&flat, o, c, c);
     let (tamx, yamx) = best(reps, || conv3x3_winograd_amx(&x, &fa, 1, None).unwrap());
     let (t1_amx, zamx) = best(reps, || conv1x1_amx(&x, &pa).unwrap());
+    let (tim2col, yim2col) = best(reps, || conv2d_amx(&x, &w3, 1, 1).unwrap());
     let rel = |a: &Tensor, b: &Tensor| -> f32 {
         let d = (a - b)
             .unwrap()
@@ -94,6 +96,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         2.0 * macs3 / tamx / 1e9,
         t32 / tamx,
         rel(&yamx, &y32)
+    );
+    println!(
+        "  3x3 im2col AMX   : {:8.2} ms ({:.0} GFLOP/s), {:.2}x, max diff {:.1e} rel (weights split per block)",
+        tim2col * 1e3,
+        2.0 * macs3 / tim2col / 1e9,
+        t32 / tim2col,
+        rel(&yim2col, &y32)
     );
     println!(
         "  1x1 AMX          : {:8.2} ms ({:.0} GFLOP/s), {:.2}x, max diff {:.1e} rel",

@@ -85,7 +85,42 @@ pub struct PackedA {
     k: usize,
     mp: usize,
     kp: usize,
-    lines: Vec<Line>,
+    lines: Lines,
+}
+
+/// Where a [`PackedA`]'s lines live: its own buffer, or a read-only mapped file that holds
+/// them as [`PackedA::write_to`] wrote them (`crate::prepared`).
+enum Lines {
+    Owned(Vec<Line>),
+    Mapped {
+        map: std::sync::Arc<memmap2::Mmap>,
+        offset: usize,
+        len: usize,
+    },
+}
+
+impl Lines {
+    fn get(&self) -> &[Line] {
+        match self {
+            Lines::Owned(v) => v,
+            // SAFETY: `PackedA::from_mapped` checked that offset..offset + 64 len lies in
+            // the map and that offset is 64-byte aligned (the map is page aligned); the
+            // map is read-only and lives as long as `self`; any bytes are valid `Line`s.
+            Lines::Mapped { map, offset, len } => unsafe {
+                std::slice::from_raw_parts(map.as_ptr().add(*offset) as *const Line, *len)
+            },
+        }
+    }
+
+    fn owned(&mut self) -> &mut Vec<Line> {
+        if let Lines::Mapped { .. } = self {
+            *self = Lines::Owned(Vec::new());
+        }
+        match self {
+            Lines::Owned(v) => v,
+            Lines::Mapped { .. } => unreachable!(),
+        }
+    }
 }
 
 impl PackedA {
@@ -96,7 +131,7 @@ impl PackedA {
             k: 0,
             mp: 0,
             kp: 0,
-            lines: Vec::new(),
+            lines: Lines::Owned(Vec::new()),
         };
         p.pack(a, m, k, lda, true);
         p
@@ -118,7 +153,7 @@ impl PackedA {
         let (mt, kt) = (mp / 16, kp / 32);
         let part = mt * kt * TILE;
         (self.m, self.k, self.mp, self.kp) = (m, k, mp, kp);
-        let lines = &mut self.lines;
+        let lines = self.lines.owned();
         // Every line is written below (zeros beyond m and k), so no clearing.
         lines.resize(3 * part, Line([0; 32]));
         if available() && !parallel {
@@ -171,9 +206,43 @@ impl PackedA {
         self.k
     }
 
-    /// Heap bytes held.
+    /// Bytes of packed lines held (in memory or mapped).
     pub fn bytes(&self) -> usize {
-        self.lines.len() * 64
+        self.lines.get().len() * 64
+    }
+
+    /// Lines a packed m x k operand has.
+    pub fn lines_for(m: usize, k: usize) -> usize {
+        3 * m.div_ceil(16) * (pad32(k) / 32) * TILE
+    }
+
+    /// The packed lines as bytes, for a prepared-weights file.
+    pub fn as_bytes(&self) -> &[u8] {
+        let l = self.lines.get();
+        // SAFETY: `Line` is 64 plain bytes (repr(C), u16s).
+        unsafe { std::slice::from_raw_parts(l.as_ptr() as *const u8, l.len() * 64) }
+    }
+
+    /// An m x k operand whose lines are `map[offset..]`, as [`Self::as_bytes`] gave them
+    /// (same m and k). None if they do not fit in the map or are not 64-byte aligned.
+    pub fn from_mapped(
+        map: std::sync::Arc<memmap2::Mmap>,
+        offset: usize,
+        m: usize,
+        k: usize,
+    ) -> Option<Self> {
+        let len = Self::lines_for(m, k);
+        let end = offset.checked_add(len.checked_mul(64)?)?;
+        if end > map.len() || !offset.is_multiple_of(64) || !(map.as_ptr() as usize).is_multiple_of(64) {
+            return None;
+        }
+        Some(Self {
+            m,
+            k,
+            mp: m.div_ceil(16) * 16,
+            kp: pad32(k),
+            lines: Lines::Mapped { map, offset, len },
+        })
     }
 }
 
@@ -413,7 +482,7 @@ mod imp {
     ) {
         let (mt, kt, nt) = (a.mp / 16, a.kp / 32, np / 16);
         let (apart, bpart) = (mt * kt * TILE, nt * kt * TILE);
-        let ap = a.lines.as_ptr();
+        let ap = a.lines.get().as_ptr();
         let bp = b.as_ptr();
         let at = |p: usize, rt: usize, ks: usize| unsafe { ap.add(p * apart + (rt * kt + ks) * TILE) };
         let bt = |p: usize, ct: usize, ks: usize| unsafe { bp.add(p * bpart + (ct * kt + ks) * TILE) };
@@ -704,7 +773,7 @@ mod tests {
                 let line = ((r / 16) * kt + c / 32) * TILE + r % 16;
                 for (p, &w) in want.iter().enumerate() {
                     assert_eq!(
-                        pa.lines[p * part + line].0[c % 32] as u32,
+                        pa.lines.get()[p * part + line].0[c % 32] as u32,
                         w,
                         "({r}, {c}) part {p}"
                     );

@@ -35,6 +35,7 @@ pub mod config;
 pub mod error;
 pub mod model;
 pub mod ops;
+pub mod prepared;
 pub mod preprocess;
 pub mod profile;
 pub mod weights;
@@ -44,10 +45,11 @@ pub use candle_nn::VarBuilder;
 pub use config::{Backbone, Confidence, P3DepthConfig};
 pub use error::{P3dError, Result};
 pub use model::{ModelOptions, P3Depth, P3DepthOutput, MIN_INPUT_SIZE};
+pub use prepared::PreparedStatus;
 pub use preprocess::{
     map_to_vec, offsets_to_vecs, preprocess_rgb8, preprocess_rgb_f32, IMAGENET_MEAN, IMAGENET_STD,
 };
 pub use weights::{
-    convert_checkpoint, load_model, load_model_auto, model_from_weights_file, read_state_dict,
-    testweights_from_file, testweights_v1, StateDict, WeightsFile,
+    convert_checkpoint, load_model, load_model_auto, load_model_prepared, model_from_weights_file,
+    read_state_dict, testweights_from_file, testweights_v1, StateDict, WeightsFile,
 };

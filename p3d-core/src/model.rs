@@ -53,13 +53,10 @@ impl Conv2d {
     fn new(w: Tensor, b: Option<Tensor>, cfg: Conv2dConfig, kernel: Kernel) -> Self {
         let dims = w.dims().to_vec();
         let cpu_f32 = dims.len() == 4 && w.device().is_cpu() && w.dtype() == DType::F32;
-        // AMX products pay off from 32 output channels (its blocks are 32 rows).
-        let amx = cpu_f32 && dims[0] >= 32 && crate::amx::available();
-        let winograd = kernel != Kernel::Direct
-            && cpu_f32
-            && cfg.stride == 1
-            && dims[2..] == [3, 3]
-            && crate::ops::winograd_enabled();
+        let (amx, winograd) = (
+            Self::amx(&dims, cpu_f32),
+            Self::winograd(&dims, &cfg, kernel, cpu_f32),
+        );
         let w = if winograd {
             match crate::ops::winograd_filter(&w) {
                 Ok(u) if amx => match crate::ops::WinogradAmxFilter::new(&u) {
@@ -69,7 +66,7 @@ impl Conv2d {
                 Ok(u) => ConvWeights::Winograd(u),
                 Err(_) => ConvWeights::Direct(w),
             }
-        } else if amx && dims[2..] == [1, 1] && cfg.stride == 1 && cfg.padding == 0 {
+        } else if amx && Self::one_by_one(&dims, &cfg) {
             match crate::ops::amx_1x1_weights(&w) {
                 Ok(packed) => ConvWeights::Amx1x1(packed),
                 Err(_) => ConvWeights::Direct(w),
@@ -82,6 +79,67 @@ impl Conv2d {
             ConvWeights::Direct(w)
         };
         Self { w, b, cfg }
+    }
+
+    /// Whether the products run on AMX: they pay off from 32 output channels (its blocks
+    /// are 32 rows).
+    fn amx(dims: &[usize], cpu_f32: bool) -> bool {
+        cpu_f32 && dims[0] >= 32 && crate::amx::available()
+    }
+
+    /// Whether the convolution runs as Winograd F(2x2,3x3).
+    fn winograd(dims: &[usize], cfg: &Conv2dConfig, kernel: Kernel, cpu_f32: bool) -> bool {
+        kernel != Kernel::Direct
+            && cpu_f32
+            && cfg.stride == 1
+            && dims[2..] == [3, 3]
+            && crate::ops::winograd_enabled()
+    }
+
+    /// Whether it is a plain matrix product (1x1, stride 1, no padding).
+    fn one_by_one(dims: &[usize], cfg: &Conv2dConfig) -> bool {
+        dims[2..] == [1, 1] && cfg.stride == 1 && cfg.padding == 0
+    }
+
+    /// [`Self::new`] for the weight `key` of shape `dims`, read (`weight`) only if needed:
+    /// an AMX layer's packed operands come from `build.prepared` when it holds them
+    /// (mapped from a file: the same bits, none of the splitting and packing), and the ones
+    /// made here are recorded there for the next process.
+    #[allow(clippy::too_many_arguments)]
+    fn build(
+        build: Build,
+        key: &str,
+        dims: [usize; 4],
+        cpu_f32: bool,
+        weight: impl FnOnce() -> Result<Tensor>,
+        b: Option<Tensor>,
+        cfg: Conv2dConfig,
+        kernel: Kernel,
+    ) -> Result<Self> {
+        let Some(prepared) = build.prepared.filter(|_| Self::amx(&dims, cpu_f32)) else {
+            return Ok(Self::new(weight()?, b, cfg, kernel));
+        };
+        let (o, c) = (dims[0], dims[1]);
+        let mapped = if Self::winograd(&dims, &cfg, kernel, cpu_f32) {
+            prepared
+                .winograd(key, o, c)
+                .and_then(crate::ops::WinogradAmxFilter::from_parts)
+                .map(ConvWeights::WinogradAmx)
+        } else if Self::one_by_one(&dims, &cfg) {
+            prepared.matrix(key, o, c).map(ConvWeights::Amx1x1)
+        } else {
+            None
+        };
+        if let Some(w) = mapped {
+            return Ok(Self { w, b, cfg });
+        }
+        let conv = Self::new(weight()?, b, cfg, kernel);
+        match &conv.w {
+            ConvWeights::WinogradAmx(f) => prepared.record_winograd(key, f.parts()),
+            ConvWeights::Amx1x1(a) => prepared.record_matrix(key, a),
+            _ => {}
+        }
+        Ok(conv)
     }
 
     /// The convolution alone. (The model's forward casts its input to the model's device
@@ -197,6 +255,7 @@ use crate::error::{P3dError, Result};
 use crate::ops::{
     add_act_owned, grid_sample, repeat_interleave2d, resize_nearest, upsample_bilinear2x, Act, Padding,
 };
+use crate::prepared::Prepared;
 
 /// `EPSILON` of the official `plane_param_layers.py`.
 pub const PLANE_EPS: f64 = 1e-6;
@@ -251,7 +310,7 @@ impl Module for ConvBn {
 
 #[allow(clippy::too_many_arguments)]
 fn conv_bn(
-    fold: bool,
+    build: Build,
     conv: VarBuilder,
     bn: VarBuilder,
     cin: usize,
@@ -262,42 +321,51 @@ fn conv_bn(
     bias: bool,
     kernel: Kernel,
 ) -> Result<ConvBn> {
-    let w = conv.get((cout, cin, k, k), "weight")?;
+    let (key, dims) = (format!("{}.weight", conv.prefix()), [cout, cin, k, k]);
+    let cpu_f32 = conv.device().is_cpu() && conv.dtype() == DType::F32;
+    let dtype = conv.dtype();
     let b = if bias { Some(conv.get(cout, "bias")?) } else { None };
     let gamma = bn.get(cout, "weight")?;
     let beta = bn.get(cout, "bias")?;
     let mean = bn.get(cout, "running_mean")?;
     let var = bn.get(cout, "running_var")?;
-    if !fold {
+    let cfg = conv_cfg(stride, padding);
+    if !build.fold {
         // PyTorch's eval BatchNorm on CPU: invstd = 1/sqrt(var + eps), alpha = invstd * w,
         // beta' = b - mean * alpha, y = x * alpha + beta', all in the tensor dtype.
         let f = |t: &Tensor| t.to_dtype(DType::F32);
         let invstd = (f(&var)? + BN_EPS)?.sqrt()?.recip()?;
         let alpha = invstd.mul(&f(&gamma)?)?;
         let shift = (f(&beta)? - f(&mean)?.mul(&alpha)?)?;
-        let (alpha, shift) = (alpha.to_dtype(w.dtype())?, shift.to_dtype(w.dtype())?);
+        let (alpha, shift) = (alpha.to_dtype(dtype)?, shift.to_dtype(dtype)?);
+        let weight = || Ok(conv.get((cout, cin, k, k), "weight")?);
         return Ok(ConvBn {
-            conv: Conv2d::new(w, b, conv_cfg(stride, padding), kernel),
+            conv: Conv2d::build(build, &key, dims, cpu_f32, weight, b, cfg, kernel)?,
             post: Some((alpha.reshape((1, cout, 1, 1))?, shift.reshape((1, cout, 1, 1))?)),
         });
     }
     let f64v = |t: &Tensor| -> Result<Tensor> { Ok(t.to_dtype(DType::F64)?) };
     let scale = f64v(&gamma)?.div(&(f64v(&var)? + BN_EPS)?.sqrt()?)?;
-    let wf = f64v(&w)?
-        .broadcast_mul(&scale.reshape((cout, 1, 1, 1))?)?
-        .to_dtype(w.dtype())?;
     let b0 = match &b {
         Some(b) => f64v(b)?,
-        None => Tensor::zeros(cout, DType::F64, w.device())?,
+        None => Tensor::zeros(cout, DType::F64, conv.device())?,
     };
-    let bf = ((b0 - f64v(&mean)?)?.mul(&scale)? + f64v(&beta)?)?.to_dtype(w.dtype())?;
+    let bf = ((b0 - f64v(&mean)?)?.mul(&scale)? + f64v(&beta)?)?.to_dtype(dtype)?;
+    let weight = || -> Result<Tensor> {
+        let w = conv.get((cout, cin, k, k), "weight")?;
+        Ok(f64v(&w)?
+            .broadcast_mul(&scale.reshape((cout, 1, 1, 1))?)?
+            .to_dtype(dtype)?)
+    };
     Ok(ConvBn {
-        conv: Conv2d::new(wf, Some(bf), conv_cfg(stride, padding), kernel),
+        conv: Conv2d::build(build, &key, dims, cpu_f32, weight, Some(bf), cfg, kernel)?,
         post: None,
     })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn conv(
+    build: Build,
     vb: VarBuilder,
     cin: usize,
     cout: usize,
@@ -306,9 +374,36 @@ fn conv(
     bias: bool,
     kernel: Kernel,
 ) -> Result<Conv2d> {
-    let w = vb.get((cout, cin, k, k), "weight")?;
+    let (key, dims) = (format!("{}.weight", vb.prefix()), [cout, cin, k, k]);
+    let cpu_f32 = vb.device().is_cpu() && vb.dtype() == DType::F32;
     let b = if bias { Some(vb.get(cout, "bias")?) } else { None };
-    Ok(Conv2d::new(w, b, conv_cfg(1, padding), kernel))
+    let weight = || Ok(vb.get((cout, cin, k, k), "weight")?);
+    Conv2d::build(
+        build,
+        &key,
+        dims,
+        cpu_f32,
+        weight,
+        b,
+        conv_cfg(1, padding),
+        kernel,
+    )
+}
+
+/// What building the network needs besides the weights: whether BatchNorm is folded, and
+/// the prepared AMX operands to map instead of making, or to record ([`Prepared`]).
+#[derive(Clone, Copy)]
+struct Build<'a> {
+    fold: bool,
+    prepared: Option<&'a Prepared>,
+}
+
+impl Build<'_> {
+    /// Unfolded, nothing prepared.
+    const PLAIN: Build<'static> = Build {
+        fold: false,
+        prepared: None,
+    };
 }
 
 // ---------------------------------------------------------------------------------------
@@ -323,7 +418,7 @@ struct Bottleneck {
 
 impl Bottleneck {
     fn new(
-        fold: bool,
+        build: Build,
         vb: VarBuilder,
         inplanes: usize,
         planes: usize,
@@ -332,7 +427,7 @@ impl Bottleneck {
     ) -> Result<Self> {
         let out = planes * 4;
         let conv1 = conv_bn(
-            fold,
+            build,
             vb.pp("conv1"),
             vb.pp("bn1"),
             inplanes,
@@ -347,7 +442,7 @@ impl Bottleneck {
         // through Winograd too (7% of the multiplications, at 1/4 to 1/32 resolution; their
         // filters add ~55 MB to the resident weights, which the decoder's early drops pay for).
         let conv2 = conv_bn(
-            fold,
+            build,
             vb.pp("conv2"),
             vb.pp("bn2"),
             planes,
@@ -359,7 +454,7 @@ impl Bottleneck {
             Kernel::Winograd,
         )?;
         let conv3 = conv_bn(
-            fold,
+            build,
             vb.pp("conv3"),
             vb.pp("bn3"),
             planes,
@@ -373,7 +468,7 @@ impl Bottleneck {
         let downsample = if down {
             let d = vb.pp("downsample");
             Some(conv_bn(
-                fold,
+                build,
                 d.pp("0"),
                 d.pp("1"),
                 inplanes,
@@ -418,8 +513,12 @@ pub struct ResNetEncoder {
 impl ResNetEncoder {
     /// `fold`: fold the BatchNorms into the convolutions (see [`ModelOptions`]).
     pub fn new(vb: VarBuilder, blocks: [usize; 4], fold: bool) -> Result<Self> {
+        Self::build(vb, blocks, Build { fold, ..Build::PLAIN })
+    }
+
+    fn build(vb: VarBuilder, blocks: [usize; 4], build: Build) -> Result<Self> {
         let conv1 = conv_bn(
-            fold,
+            build,
             vb.pp("conv1"),
             vb.pp("bn1"),
             3,
@@ -438,7 +537,7 @@ impl ResNetEncoder {
             let mut layer = Vec::with_capacity(n);
             for i in 0..n {
                 let (s, down) = if i == 0 { (stride, true) } else { (1, false) };
-                layer.push(Bottleneck::new(fold, lvb.pp(i), inplanes, planes, s, down)?);
+                layer.push(Bottleneck::new(build, lvb.pp(i), inplanes, planes, s, down)?);
                 inplanes = planes * 4;
             }
             layers.push(layer);
@@ -476,12 +575,12 @@ struct Ftb {
 
 impl Ftb {
     /// `kernel`: how its 3x3 convolutions are computed (see [`Kernel`]).
-    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, kernel: Kernel) -> Result<Self> {
+    fn new(build: Build, vb: VarBuilder, cin: usize, mid: usize, kernel: Kernel) -> Result<Self> {
         let br = vb.pp("conv_branch");
         Ok(Self {
-            conv1: conv(vb.pp("conv1"), cin, mid, 3, 1, true, kernel)?,
-            conv_a: conv_bn(fold, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true, kernel)?,
-            conv_b: conv(br.pp("4"), mid, mid, 3, 1, true, kernel)?,
+            conv1: conv(build, vb.pp("conv1"), cin, mid, 3, 1, true, kernel)?,
+            conv_a: conv_bn(build, br.pp("1"), br.pp("2"), mid, mid, 3, 1, 1, true, kernel)?,
+            conv_b: conv(build, br.pp("4"), mid, mid, 3, 1, true, kernel)?,
         })
     }
 
@@ -503,10 +602,10 @@ struct Ffm {
 }
 
 impl Ffm {
-    fn new(fold: bool, vb: VarBuilder, cin: usize, mid: usize, out: usize, kernel: Kernel) -> Result<Self> {
+    fn new(build: Build, vb: VarBuilder, cin: usize, mid: usize, out: usize, kernel: Kernel) -> Result<Self> {
         Ok(Self {
-            ftb1: Ftb::new(fold, vb.pp("ftb1"), cin, mid, kernel)?,
-            ftb2: Ftb::new(fold, vb.pp("ftb2"), mid, out, kernel)?,
+            ftb1: Ftb::new(build, vb.pp("ftb1"), cin, mid, kernel)?,
+            ftb2: Ftb::new(build, vb.pp("ftb2"), mid, out, kernel)?,
         })
     }
 
@@ -532,11 +631,11 @@ struct Ao {
 }
 
 impl Ao {
-    fn new(fold: bool, vb: VarBuilder, cin: usize, out: usize) -> Result<Self> {
+    fn new(build: Build, vb: VarBuilder, cin: usize, out: usize) -> Result<Self> {
         let ac = vb.pp("adapt_conv");
         Ok(Self {
             conv0: conv_bn(
-                fold,
+                build,
                 ac.pp("0"),
                 ac.pp("1"),
                 cin,
@@ -547,7 +646,7 @@ impl Ao {
                 true,
                 Kernel::Winograd,
             )?,
-            conv3: conv(ac.pp("3"), cin / 2, out, 3, 1, true, Kernel::Winograd)?,
+            conv3: conv(build, ac.pp("3"), cin / 2, out, 3, 1, true, Kernel::Winograd)?,
         })
     }
 
@@ -571,7 +670,16 @@ struct Lpg {
 impl Lpg {
     fn new(vb: VarBuilder, cin: usize, ratio: usize, max_depth: f64) -> Result<Self> {
         Ok(Self {
-            reduce: conv(vb.pp("reduce_feat"), cin, 4, 1, 0, false, Kernel::Direct)?,
+            reduce: conv(
+                Build::PLAIN,
+                vb.pp("reduce_feat"),
+                cin,
+                4,
+                1,
+                0,
+                false,
+                Kernel::Direct,
+            )?,
             ratio,
             max_depth,
         })
@@ -661,7 +769,7 @@ struct DecoderOut {
 }
 
 impl Decoder {
-    fn new(vb: VarBuilder, cfg: &P3DepthConfig, fold: bool) -> Result<Self> {
+    fn new(vb: VarBuilder, cfg: &P3DepthConfig, build: Build) -> Result<Self> {
         let inch = [256, 512, 1024, 2048];
         let mid = [256, 256, 256, 512];
         let ms = cfg.multiscale_adjustment;
@@ -675,10 +783,10 @@ impl Decoder {
         Ok(Self {
             // The bottleneck's convolutions (at 1/32 resolution, 2% of the multiplications,
             // 61 MB of weights) stay direct: Winograd on AMX would add ~100 MB.
-            conv: Ftb::new(fold, vb.pp("conv"), inch[3], mid[3], Kernel::Direct)?,
-            conv1: conv(vb.pp("conv1"), mid[3], mid[2], 3, 1, true, Kernel::Direct)?,
+            conv: Ftb::new(build, vb.pp("conv"), inch[3], mid[3], Kernel::Direct)?,
+            conv1: conv(build, vb.pp("conv1"), mid[3], mid[2], 3, 1, true, Kernel::Direct)?,
             ffm2_depth: Ffm::new(
-                fold,
+                build,
                 vb.pp("ffm2_depth"),
                 inch[2],
                 mid[2],
@@ -686,7 +794,7 @@ impl Decoder {
                 Kernel::Winograd,
             )?,
             ffm1_depth: Ffm::new(
-                fold,
+                build,
                 vb.pp("ffm1_depth"),
                 inch[1],
                 mid[1],
@@ -694,17 +802,17 @@ impl Decoder {
                 Kernel::Winograd,
             )?,
             ffm0_depth: Ffm::new(
-                fold,
+                build,
                 vb.pp("ffm0_depth"),
                 inch[0],
                 mid[0],
                 mid[0],
                 Kernel::Winograd,
             )?,
-            outconv_depth: Ao::new(fold, vb.pp("outconv_depth"), ao_in, 4)?,
+            outconv_depth: Ao::new(build, vb.pp("outconv_depth"), ao_in, 4)?,
             lpg,
             ffm2_offset: Ffm::new(
-                fold,
+                build,
                 vb.pp("ffm2_offset"),
                 inch[2],
                 mid[2],
@@ -712,7 +820,7 @@ impl Decoder {
                 Kernel::Winograd,
             )?,
             ffm1_offset: Ffm::new(
-                fold,
+                build,
                 vb.pp("ffm1_offset"),
                 inch[1],
                 mid[1],
@@ -720,14 +828,14 @@ impl Decoder {
                 Kernel::Winograd,
             )?,
             ffm0_offset: Ffm::new(
-                fold,
+                build,
                 vb.pp("ffm0_offset"),
                 inch[0],
                 mid[0],
                 mid[0],
                 Kernel::Winograd,
             )?,
-            outconv_offset: Ao::new(fold, vb.pp("outconv_offset"), inch[0], 4)?,
+            outconv_offset: Ao::new(build, vb.pp("outconv_offset"), inch[0], 4)?,
         })
     }
 
@@ -927,12 +1035,28 @@ impl P3Depth {
     }
 
     pub fn new_with_options(vb: VarBuilder, cfg: &P3DepthConfig, opts: ModelOptions) -> Result<Self> {
+        Self::new_prepared(vb, cfg, opts, None)
+    }
+
+    /// [`Self::new_with_options`], the AMX layers' packed operands taken from `prepared`
+    /// where it holds them, and recorded into it where it is recording
+    /// ([`crate::prepared`]; [`crate::weights::load_model_prepared`] manages one per
+    /// checkpoint).
+    pub fn new_prepared(
+        vb: VarBuilder,
+        cfg: &P3DepthConfig,
+        opts: ModelOptions,
+        prepared: Option<&Prepared>,
+    ) -> Result<Self> {
         cfg.validate()?;
         tune_allocator();
         crate::profile::enable_from_env();
         let device = vb.device().clone();
         let dtype = vb.dtype();
-        let fold = opts.fold_batchnorm;
+        let build = Build {
+            fold: opts.fold_batchnorm,
+            prepared,
+        };
         // Encoder and decoder built side by side: a layer's build has serial parts (the copy
         // out of the weights file, small layers' packing) that leave the other thread idle.
         // The encoder stays on the calling thread: the memory its build frees (the originals,
@@ -942,8 +1066,8 @@ impl P3Depth {
         // RSS rose by 20-60 MiB at 426x560 (this way: +8-15 MiB over the serial build).
         let mut decoder = None;
         let encoder = rayon::in_place_scope(|s| {
-            s.spawn(|_| decoder = Some(Decoder::new(vb.pp("decoder"), cfg, fold)));
-            ResNetEncoder::new(vb.pp("encoder"), cfg.backbone.blocks(), fold)
+            s.spawn(|_| decoder = Some(Decoder::new(vb.pp("decoder"), cfg, build)));
+            ResNetEncoder::build(vb.pp("encoder"), cfg.backbone.blocks(), build)
         });
         let (encoder, decoder) = (encoder?, decoder.expect("decoder built")?);
         Ok(Self {

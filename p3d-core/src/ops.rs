@@ -719,6 +719,18 @@ impl WinogradAmxFilter {
         self.packed[0].rows()
     }
 
+    /// The 16 packed matrices.
+    pub fn parts(&self) -> &[crate::amx::PackedA] {
+        &self.packed
+    }
+
+    /// A filter from 16 packed O x C matrices ([`Self::parts`]); None if they are not 16
+    /// of the same size.
+    pub fn from_parts(packed: Vec<crate::amx::PackedA>) -> Option<Self> {
+        let same = |p: &crate::amx::PackedA| (p.rows(), p.cols()) == (packed[0].rows(), packed[0].cols());
+        (packed.len() == 16 && packed.iter().all(same)).then_some(Self { packed })
+    }
+
     /// Heap bytes held.
     pub fn bytes(&self) -> usize {
         self.packed.iter().map(|p| p.bytes()).sum()

@@ -12,6 +12,7 @@ use candle_nn::VarBuilder;
 use crate::config::{Backbone, P3DepthConfig};
 use crate::error::{P3dError, Result, ShapeMismatch};
 use crate::model::{ModelOptions, P3Depth};
+use crate::prepared::{Prepared, PreparedStatus};
 
 /// A state dict: tensor name -> tensor.
 pub type StateDict = HashMap<String, Tensor>;
@@ -683,6 +684,18 @@ pub fn model_from_weights_file(
     device: &Device,
     opts: ModelOptions,
 ) -> Result<P3Depth> {
+    model_from_weights_file_prepared(file, cfg, device, opts, None)
+}
+
+/// [`model_from_weights_file`] with the AMX operands from (or recorded into) `prepared`
+/// ([`P3Depth::new_prepared`]).
+pub fn model_from_weights_file_prepared(
+    file: WeightsFile,
+    cfg: &P3DepthConfig,
+    device: &Device,
+    opts: ModelOptions,
+    prepared: Option<&Prepared>,
+) -> Result<P3Depth> {
     cfg.validate()?;
     let file = file.canonicalize();
     check_shapes(&file.shape_index(), cfg)?;
@@ -694,7 +707,7 @@ pub fn model_from_weights_file(
         DType::F32,
         device.clone(),
     );
-    P3Depth::new_with_options(vb, cfg, opts)
+    P3Depth::new_prepared(vb, cfg, opts, prepared)
 }
 
 /// The weights as a [`VarBuilder`] backend that hands each tensor out once and forgets
@@ -764,6 +777,42 @@ pub fn load_model_auto(path: impl AsRef<Path>, base: &P3DepthConfig, device: &De
     let file = WeightsFile::open(path)?.canonicalize();
     let cfg = infer_from_keys(|k| file.shape(k).is_some(), file.keys(), base);
     model_from_weights_file(file, &cfg, device, ModelOptions::default())
+}
+
+/// [`load_model_auto`] with a prepared-weights cache in `cache_dir` ([`crate::prepared`]):
+/// the AMX layers' packed operands are mapped from the file an earlier process made for
+/// this checkpoint, or made as usual and written there for the next one. The same network,
+/// bit for bit. Without AMX, off the CPU, or with `cache_dir` None, this is
+/// `load_model_auto` (status None). A cache that cannot be written is reported in the
+/// status, not an error.
+pub fn load_model_prepared(
+    path: impl AsRef<Path>,
+    base: &P3DepthConfig,
+    device: &Device,
+    cache_dir: Option<&Path>,
+) -> Result<(P3Depth, Option<PreparedStatus>)> {
+    let path = path.as_ref();
+    let file = WeightsFile::open(path)?.canonicalize();
+    let cfg = infer_from_keys(|k| file.shape(k).is_some(), file.keys(), base);
+    let opts = ModelOptions::default();
+    let prepared = match cache_dir {
+        Some(dir) if device.is_cpu() && crate::amx::available() => {
+            Some(Prepared::open(dir, path, opts.fold_batchnorm).map_err(|e| e.to_string()))
+        }
+        _ => None,
+    };
+    let model = model_from_weights_file_prepared(
+        file,
+        &cfg,
+        device,
+        opts,
+        prepared.as_ref().and_then(|p| p.as_ref().ok()),
+    )?;
+    let status = prepared.map(|p| match p {
+        Ok(p) => p.finish(),
+        Err(e) => PreparedStatus::NotWritten(e),
+    });
+    Ok((model, status))
 }
 
 impl P3Depth {

@@ -2,7 +2,9 @@
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use p3d_core::{load_model_auto, map_to_vec, offsets_to_vecs, Device, P3Depth, P3DepthConfig};
+use p3d_core::{
+    load_model_prepared, map_to_vec, offsets_to_vecs, Device, P3Depth, P3DepthConfig, PreparedStatus,
+};
 use p3d_tools::batch::{self, Done, Shard};
 use p3d_tools::infer::{offsets_to_rgb, write_channels_npy, write_unit_png, Framing};
 use p3d_tools::io::{read_rgb, write_atomically, write_depth, write_npy_f32, DepthFormat, DepthScale};
@@ -71,6 +73,14 @@ pub struct InferArgs {
     /// cpu, or cuda (needs a build with --features cuda).
     #[arg(long, default_value = "cpu", value_name = "DEV")]
     device: String,
+    /// Where the weights prepared for AMX (split and packed) are kept for the next run,
+    /// or `off`, e.g. --prepared-cache /scratch/p3d. Default: $P3D_CACHE_DIR, else
+    /// $XDG_CACHE_HOME/p3d-tools, else ~/.cache/p3d-tools (P3D_CACHE=off: none). Used
+    /// on CPUs with AMX only: the first run on a checkpoint writes about twice its size
+    /// there, later runs map that file instead of preparing (0.3 s sooner to the first
+    /// depth map, same results); the newest 2 files are kept.
+    #[arg(long, value_name = "DIR|off")]
+    prepared_cache: Option<PathBuf>,
     /// Process only every N-th item starting at I (0-based), e.g. --shard 1/4.
     #[arg(long, value_name = "I/N")]
     shard: Option<Shard>,
@@ -116,8 +126,23 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
         no_transparent_huge_pages();
     }
     batch::check_outputs(jobs.iter().map(|j| (Some(j.input.as_path()), j.output.as_path())))?;
-    let model = load_model_auto(&args.checkpoint, &cfg, &device)
+    let cache = match &args.prepared_cache {
+        Some(d) if d.as_os_str() == "off" => None,
+        Some(d) => Some(d.clone()),
+        None => p3d_core::prepared::default_dir(),
+    };
+    let (model, prepared) = load_model_prepared(&args.checkpoint, &cfg, &device, cache.as_deref())
         .with_context(|| format!("loading {}", args.checkpoint.display()))?;
+    match prepared {
+        Some(PreparedStatus::Written(p)) if !args.quiet => {
+            eprintln!(
+                "prepared weights written to {} (later runs map them)",
+                p.display()
+            )
+        }
+        Some(PreparedStatus::NotWritten(why)) => eprintln!("warning: prepared weights not kept: {why}"),
+        _ => {}
+    }
     let scale = DepthScale::png(args.depth_scale.unwrap_or(args.dataset.png_scale()));
     let report = batch::run_sequential(
         &jobs,

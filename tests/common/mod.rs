@@ -7,18 +7,23 @@ pub fn fixtures() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures")
 }
 
+/// The binary, without a prepared-weights cache (tests must not fill the user's cache
+/// directory; the cache's own test names one).
+pub fn command() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_p3d-tools"));
+    c.env("P3D_CACHE", "off");
+    c
+}
+
 pub fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_p3d-tools"))
-        .args(args)
-        .output()
-        .expect("the p3d-tools binary runs")
+    command().args(args).output().expect("the p3d-tools binary runs")
 }
 
 /// Runs `args` with `input` on standard input.
 pub fn run_with_stdin(args: &[&str], input: &[u8]) -> Output {
     use std::io::Write;
     use std::process::Stdio;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_p3d-tools"))
+    let mut child = command()
         .args(args)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())

@@ -1,0 +1,343 @@
+//! Prepared weights: a network's split and packed AMX operands, kept in a file so that the
+//! next process loading the same checkpoint maps them instead of making them.
+//!
+//! Building the network splits every AMX layer's weights into three bfloat16 parts and
+//! packs them ([`crate::amx`]; 673 MB for ResNet-101): 0.3 s of two cores, half of it the
+//! kernel zeroing fresh pages. The same operands mapped from a file in the page cache cost a
+//! few milliseconds, which is what a one-image process (`p3d-tools infer` in a shell loop)
+//! waits for before its first depth map.
+//!
+//! One file per checkpoint and build, `<dir>/<id>.p3dprep`, the id a hash of the
+//! checkpoint's canonical path, size and modification time, the BatchNorm folding and this
+//! format's version (the identity is stored in the file too and compared). Written to a
+//! temporary file and renamed, so no process sees half a file; the newest [`KEEP`] files
+//! are kept. A file that does not match, or an entry whose size is not what its layer needs,
+//! is not used: that layer's operands are made from the checkpoint as without a cache.
+//!
+//! Layout: `b"P3DPREP1"`, the index's offset and length (u64 little-endian), then the
+//! packed lines of each layer at 64-byte aligned offsets, then the index (JSON: identity,
+//! and per weight key its kind, m, k and offset).
+
+use std::collections::HashMap;
+use std::io::{Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use crate::amx::PackedA;
+use crate::error::{P3dError, Result};
+
+const MAGIC: &[u8; 8] = b"P3DPREP1";
+/// Files kept in a cache directory (the newest by modification time).
+pub const KEEP: usize = 2;
+const HEADER: u64 = 64;
+
+/// What a layer's prepared operands are.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Kind {
+    /// A Winograd filter's 16 packed O x C matrices, one after the other.
+    Winograd,
+    /// One packed O x C matrix (a 1x1 convolution).
+    Matrix,
+}
+
+impl Kind {
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Winograd => "winograd",
+            Kind::Matrix => "matrix",
+        }
+    }
+
+    fn count(self) -> usize {
+        match self {
+            Kind::Winograd => 16,
+            Kind::Matrix => 1,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    kind: Kind,
+    m: usize,
+    k: usize,
+    offset: u64,
+}
+
+/// The prepared operands of one build: mapped from an existing file, or recorded into a
+/// new one as the layers make them ([`Self::finish`] writes it).
+pub struct Prepared {
+    path: PathBuf,
+    mode: Mode,
+}
+
+enum Mode {
+    Load {
+        map: Arc<memmap2::Mmap>,
+        entries: HashMap<String, Entry>,
+    },
+    Record {
+        identity: String,
+        tmp: PathBuf,
+        writer: Mutex<Writer>,
+    },
+}
+
+struct Writer {
+    file: std::io::BufWriter<std::fs::File>,
+    pos: u64,
+    entries: HashMap<String, Entry>,
+    failed: Option<String>,
+}
+
+/// What [`Prepared::finish`] did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PreparedStatus {
+    /// The operands were mapped from this file.
+    Loaded(PathBuf),
+    /// They were made and written to this file, for the next process.
+    Written(PathBuf),
+    /// They were made; the file could not be written (the reason).
+    NotWritten(String),
+}
+
+impl Prepared {
+    /// The prepared file for `checkpoint` built with `fold` in `dir`: mapped if it exists
+    /// and matches, else a new one to record into. Errors only if neither works (the
+    /// directory cannot be created or written).
+    pub fn open(dir: &Path, checkpoint: &Path, fold: bool) -> Result<Self> {
+        let err = |what: String| {
+            move |source: std::io::Error| P3dError::Io {
+                context: format!("prepared weights: {what}"),
+                source,
+            }
+        };
+        let canonical = std::fs::canonicalize(checkpoint).map_err(err(checkpoint.display().to_string()))?;
+        let meta = std::fs::metadata(&canonical).map_err(err(checkpoint.display().to_string()))?;
+        let mtime = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_nanos());
+        let identity = format!(
+            "p3dprep 1; amx bf16x3 lines; p3d-core {}; checkpoint {}; size {}; mtime_ns {mtime}; fold_batchnorm {fold}",
+            env!("CARGO_PKG_VERSION"),
+            canonical.display(),
+            meta.len()
+        );
+        let path = dir.join(format!(
+            "{:016x}.p3dprep",
+            crate::weights::fnv1a64(identity.as_bytes())
+        ));
+        if let Some((map, entries)) = Self::read(&path, &identity) {
+            return Ok(Self {
+                path,
+                mode: Mode::Load { map, entries },
+            });
+        }
+        std::fs::create_dir_all(dir).map_err(err(dir.display().to_string()))?;
+        let tmp = dir.join(format!(
+            ".{}.{}.tmp",
+            path.file_name().unwrap_or_default().to_string_lossy(),
+            std::process::id()
+        ));
+        let file = std::fs::File::create(&tmp).map_err(err(tmp.display().to_string()))?;
+        let mut file = std::io::BufWriter::with_capacity(1 << 20, file);
+        file.write_all(&[0u8; HEADER as usize])
+            .map_err(err(tmp.display().to_string()))?;
+        Ok(Self {
+            path,
+            mode: Mode::Record {
+                identity,
+                tmp,
+                writer: Mutex::new(Writer {
+                    file,
+                    pos: HEADER,
+                    entries: HashMap::new(),
+                    failed: None,
+                }),
+            },
+        })
+    }
+
+    /// Maps `path` and reads its index, if it is a complete prepared file for `identity`.
+    fn read(path: &Path, identity: &str) -> Option<(Arc<memmap2::Mmap>, HashMap<String, Entry>)> {
+        let file = std::fs::File::open(path).ok()?;
+        // SAFETY: the file is only ever replaced by rename, never written in place.
+        let map = unsafe { memmap2::Mmap::map(&file) }.ok()?;
+        if map.len() < HEADER as usize || &map[..8] != MAGIC {
+            return None;
+        }
+        let u64_at = |i: usize| u64::from_le_bytes(map[i..i + 8].try_into().unwrap()) as usize;
+        let (at, len) = (u64_at(8), u64_at(16));
+        let index: serde_json::Value = serde_json::from_slice(map.get(at..at.checked_add(len)?)?).ok()?;
+        if index.get("identity")?.as_str()? != identity {
+            return None;
+        }
+        let mut entries = HashMap::new();
+        for (key, e) in index.get("entries")?.as_object()? {
+            let kind = match e.get("kind")?.as_str()? {
+                "winograd" => Kind::Winograd,
+                "matrix" => Kind::Matrix,
+                _ => return None,
+            };
+            let field = |f: &str| e.get(f).and_then(|v| v.as_u64());
+            let entry = Entry {
+                kind,
+                m: field("m")? as usize,
+                k: field("k")? as usize,
+                offset: field("offset")?,
+            };
+            entries.insert(key.clone(), entry);
+        }
+        Some((Arc::new(map), entries))
+    }
+
+    /// Whether the operands come from a file (else they are being recorded).
+    pub fn is_loaded(&self) -> bool {
+        matches!(self.mode, Mode::Load { .. })
+    }
+
+    /// The mapped operands of `key` if the file has them as `kind` of an m x k matrix.
+    fn mapped(&self, key: &str, kind: Kind, m: usize, k: usize) -> Option<Vec<PackedA>> {
+        let Mode::Load { map, entries } = &self.mode else {
+            return None;
+        };
+        let e = entries.get(key)?;
+        if e.kind != kind || (e.m, e.k) != (m, k) {
+            return None;
+        }
+        let step = PackedA::lines_for(m, k) * 64;
+        (0..kind.count())
+            .map(|i| PackedA::from_mapped(map.clone(), e.offset as usize + i * step, m, k))
+            .collect()
+    }
+
+    /// A Winograd filter's 16 packed O x C matrices for weight `key`, if the file has them.
+    pub fn winograd(&self, key: &str, o: usize, c: usize) -> Option<Vec<PackedA>> {
+        self.mapped(key, Kind::Winograd, o, c)
+    }
+
+    /// A 1x1 convolution's packed O x C matrix for weight `key`, if the file has it.
+    pub fn matrix(&self, key: &str, o: usize, c: usize) -> Option<PackedA> {
+        self.mapped(key, Kind::Matrix, o, c)?.pop()
+    }
+
+    /// Records the 16 matrices of a Winograd filter made for `key` (recording mode only).
+    pub fn record_winograd(&self, key: &str, parts: &[PackedA]) {
+        self.record(key, Kind::Winograd, parts)
+    }
+
+    /// Records a 1x1 convolution's packed matrix made for `key` (recording mode only).
+    pub fn record_matrix(&self, key: &str, a: &PackedA) {
+        self.record(key, Kind::Matrix, std::slice::from_ref(a))
+    }
+
+    fn record(&self, key: &str, kind: Kind, parts: &[PackedA]) {
+        let Mode::Record { writer, .. } = &self.mode else {
+            return;
+        };
+        let Some(first) = parts.first() else { return };
+        let (m, k) = (first.rows(), first.cols());
+        if parts.len() != kind.count() || parts.iter().any(|p| (p.rows(), p.cols()) != (m, k)) {
+            return;
+        }
+        let mut w = writer.lock().unwrap_or_else(|e| e.into_inner());
+        if w.failed.is_some() {
+            return;
+        }
+        let offset = w.pos;
+        // Lines are 64 bytes, so the next entry starts 64-byte aligned too.
+        let written = parts.iter().try_fold(0u64, |n, p| {
+            w.file
+                .write_all(p.as_bytes())
+                .map(|()| n + p.as_bytes().len() as u64)
+        });
+        match written {
+            Ok(n) => {
+                w.pos += n;
+                w.entries.insert(key.to_string(), Entry { kind, m, k, offset });
+            }
+            Err(e) => w.failed = Some(e.to_string()),
+        }
+    }
+
+    /// Completes a recording (the index, then the rename; older files beyond [`KEEP`] are
+    /// removed), or reports the file that was mapped.
+    pub fn finish(self) -> PreparedStatus {
+        let Mode::Record {
+            identity,
+            tmp,
+            writer,
+        } = self.mode
+        else {
+            return PreparedStatus::Loaded(self.path);
+        };
+        let w = writer.into_inner().unwrap_or_else(|e| e.into_inner());
+        let result = (|| -> std::io::Result<()> {
+            if let Some(e) = w.failed {
+                return Err(std::io::Error::other(e));
+            }
+            let entries: serde_json::Map<String, serde_json::Value> = w
+                .entries
+                .iter()
+                .map(|(key, e)| {
+                    let v =
+                        serde_json::json!({"kind": e.kind.name(), "m": e.m, "k": e.k, "offset": e.offset});
+                    (key.clone(), v)
+                })
+                .collect();
+            let index = serde_json::to_vec(&serde_json::json!({"identity": identity, "entries": entries}))?;
+            let mut file = w.file.into_inner().map_err(|e| e.into_error())?;
+            file.write_all(&index)?;
+            file.seek(SeekFrom::Start(0))?;
+            let mut head = Vec::with_capacity(24);
+            head.extend_from_slice(MAGIC);
+            head.extend_from_slice(&w.pos.to_le_bytes());
+            head.extend_from_slice(&(index.len() as u64).to_le_bytes());
+            file.write_all(&head)?;
+            drop(file);
+            std::fs::rename(&tmp, &self.path)
+        })();
+        match result {
+            Ok(()) => {
+                if let Some(dir) = self.path.parent() {
+                    evict(dir, &self.path);
+                }
+                PreparedStatus::Written(self.path)
+            }
+            Err(e) => {
+                let _ = std::fs::remove_file(&tmp);
+                PreparedStatus::NotWritten(format!("{}: {e}", self.path.display()))
+            }
+        }
+    }
+}
+
+/// Removes all but the newest [`KEEP`] prepared files of `dir` (`keep` is never removed).
+fn evict(dir: &Path, keep: &Path) {
+    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    let mut files: Vec<(std::time::SystemTime, PathBuf)> = rd
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "p3dprep") && p != keep)
+        .filter_map(|p| Some((std::fs::metadata(&p).ok()?.modified().ok()?, p)))
+        .collect();
+    files.sort();
+    let excess = (files.len() + 1).saturating_sub(KEEP);
+    for (_, p) in files.into_iter().take(excess) {
+        let _ = std::fs::remove_file(p);
+    }
+}
+
+/// The default directory: `$P3D_CACHE_DIR`, else `$XDG_CACHE_HOME/p3d-tools`, else
+/// `$HOME/.cache/p3d-tools`; none when `P3D_CACHE=off` or no home is known.
+pub fn default_dir() -> Option<PathBuf> {
+    if std::env::var("P3D_CACHE").is_ok_and(|v| v == "off") {
+        return None;
+    }
+    let var = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
+    var("P3D_CACHE_DIR")
+        .or_else(|| var("XDG_CACHE_HOME").map(|d| d.join("p3d-tools")))
+        .or_else(|| var("HOME").map(|d| d.join(".cache").join("p3d-tools")))
+}
