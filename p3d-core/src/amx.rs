@@ -29,6 +29,10 @@
 //!   `[part][n/16][k/32]` tiles of 16 k-pairs x 16 columns x 2 (AMX's "VNNI" pairs).
 //!
 //! m is padded to a multiple of 16, n and k to multiples of 32, with zeros.
+//!
+//! Prepared-weights files (`crate::prepared`) hold [`PackedA`] lines as they are: a change
+//! to this layout or to the split must change the identity string there, so that old
+//! files are not used.
 
 /// One 64-byte tile row: 32 bfloat16 values.
 #[repr(C, align(64))]

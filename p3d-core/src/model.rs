@@ -38,6 +38,10 @@ enum Kernel {
     Direct,
     /// Stride-1 3x3 by Winograd F(2x2,3x3).
     Winograd,
+    /// Winograd with float32 products; with AMX, `Direct` (the encoder's layer3 and layer4
+    /// at 1/16 and 1/32: there the packed Winograd filters, 210 MiB, and making them at
+    /// load time cost more than the 2.25x multiplications, +15 ms per 426x560 forward).
+    WinogradWithoutAmx,
 }
 
 /// A 2-D convolution with an optional per-channel bias (added after the convolution).
@@ -89,11 +93,12 @@ impl Conv2d {
 
     /// Whether the convolution runs as Winograd F(2x2,3x3).
     fn winograd(dims: &[usize], cfg: &Conv2dConfig, kernel: Kernel, cpu_f32: bool) -> bool {
-        kernel != Kernel::Direct
-            && cpu_f32
-            && cfg.stride == 1
-            && dims[2..] == [3, 3]
-            && crate::ops::winograd_enabled()
+        let wanted = match kernel {
+            Kernel::Direct => false,
+            Kernel::Winograd => true,
+            Kernel::WinogradWithoutAmx => !Self::amx(dims, cpu_f32),
+        };
+        wanted && cpu_f32 && cfg.stride == 1 && dims[2..] == [3, 3] && crate::ops::winograd_enabled()
     }
 
     /// Whether it is a plain matrix product (1x1, stride 1, no padding).
@@ -439,8 +444,13 @@ impl Bottleneck {
             Kernel::Direct,
         )?;
         // torchvision "v1.5": the stride sits on the 3x3 convolution. The stride-1 ones go
-        // through Winograd too (7% of the multiplications, at 1/4 to 1/32 resolution; their
-        // filters add ~55 MB to the resident weights, which the decoder's early drops pay for).
+        // through Winograd too (7% of the multiplications, at 1/4 to 1/32 resolution), but
+        // on AMX only in layer1 and layer2 (see `Kernel::WinogradWithoutAmx`).
+        let kernel = if planes >= 256 {
+            Kernel::WinogradWithoutAmx
+        } else {
+            Kernel::Winograd
+        };
         let conv2 = conv_bn(
             build,
             vb.pp("conv2"),
@@ -451,7 +461,7 @@ impl Bottleneck {
             stride,
             1,
             false,
-            Kernel::Winograd,
+            kernel,
         )?;
         let conv3 = conv_bn(
             build,

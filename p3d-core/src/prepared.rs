@@ -2,16 +2,16 @@
 //! next process loading the same checkpoint maps them instead of making them.
 //!
 //! Building the network splits every AMX layer's weights into three bfloat16 parts and
-//! packs them ([`crate::amx`]; 673 MB for ResNet-101): 0.3 s of two cores, half of it the
-//! kernel zeroing fresh pages. The same operands mapped from a file in the page cache cost a
+//! packs them ([`crate::amx`]; 400 MB for ResNet-101): 0.25 s of two cores, more than half
+//! of it the kernel zeroing fresh pages. The same operands mapped from a file in the page cache cost a
 //! few milliseconds, which is what a one-image process (`p3d-tools infer` in a shell loop)
 //! waits for before its first depth map.
 //!
 //! One file per checkpoint and build, `<dir>/<id>.p3dprep`, the id a hash of the
 //! checkpoint's canonical path, size and modification time, the BatchNorm folding and this
 //! format's version (the identity is stored in the file too and compared). Written to a
-//! temporary file and renamed, so no process sees half a file; the newest [`KEEP`] files
-//! are kept. A file that does not match, or an entry whose size is not what its layer needs,
+//! temporary file and renamed, so no process sees half a file; the [`KEEP`] most recently
+//! used files are kept. A file that does not match, or an entry whose size is not what its layer needs,
 //! is not used: that layer's operands are made from the checkpoint as without a cache.
 //!
 //! Layout: `b"P3DPREP1"`, the index's offset and length (u64 little-endian), then the
@@ -27,7 +27,7 @@ use crate::amx::PackedA;
 use crate::error::{P3dError, Result};
 
 const MAGIC: &[u8; 8] = b"P3DPREP1";
-/// Files kept in a cache directory (the newest by modification time).
+/// Files kept in a cache directory (the most recently written or mapped).
 pub const KEEP: usize = 2;
 const HEADER: u64 = 64;
 
@@ -130,6 +130,10 @@ impl Prepared {
             crate::weights::fnv1a64(identity.as_bytes())
         ));
         if let Some((map, entries)) = Self::read(&path, &identity) {
+            // Marked as used, for the eviction of the least recently used files.
+            if let Ok(f) = std::fs::File::options().append(true).open(&path) {
+                let _ = f.set_modified(std::time::SystemTime::now());
+            }
             return Ok(Self {
                 path,
                 mode: Mode::Load { map, entries },
@@ -340,4 +344,37 @@ pub fn default_dir() -> Option<PathBuf> {
     var("P3D_CACHE_DIR")
         .or_else(|| var("XDG_CACHE_HOME").map(|d| d.join("p3d-tools")))
         .or_else(|| var("HOME").map(|d| d.join(".cache").join("p3d-tools")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Eviction keeps the file just written and the most recently used others, up to KEEP,
+    /// and leaves files that are not prepared weights alone.
+    #[test]
+    fn eviction_keeps_the_most_recently_used() {
+        let dir = std::env::temp_dir().join(format!("p3dprep-evict-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let t0 = std::time::SystemTime::now() - std::time::Duration::from_secs(100);
+        let names = ["a.p3dprep", "b.p3dprep", "c.p3dprep", "d.p3dprep", "notes.txt"];
+        for (i, name) in names.iter().enumerate() {
+            let f = std::fs::File::create(dir.join(name)).unwrap();
+            // a is the oldest, d the newest.
+            f.set_modified(t0 + std::time::Duration::from_secs(10 * i as u64))
+                .unwrap();
+        }
+        // "a" was just written (it is kept whatever its time).
+        evict(&dir, &dir.join("a.p3dprep"));
+        let mut left: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        std::fs::remove_dir_all(&dir).unwrap();
+        let mut want = vec!["a.p3dprep", "notes.txt"];
+        want.extend(["d.p3dprep"].iter().take(KEEP - 1));
+        want.sort();
+        assert_eq!(left, want);
+    }
 }

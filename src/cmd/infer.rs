@@ -76,9 +76,9 @@ pub struct InferArgs {
     /// Where the weights prepared for AMX (split and packed) are kept for the next run,
     /// or `off`, e.g. --prepared-cache /scratch/p3d. Default: $P3D_CACHE_DIR, else
     /// $XDG_CACHE_HOME/p3d-tools, else ~/.cache/p3d-tools (P3D_CACHE=off: none). Used
-    /// on CPUs with AMX only: the first run on a checkpoint writes about twice its size
-    /// there, later runs map that file instead of preparing (0.3 s sooner to the first
-    /// depth map, same results); the newest 2 files are kept.
+    /// on CPUs with AMX only: the first run on a checkpoint writes about 1.2x its size
+    /// there, later runs map that file instead of preparing (0.25 s sooner to the first
+    /// depth map, same results); the 2 most recently used files are kept.
     #[arg(long, value_name = "DIR|off")]
     prepared_cache: Option<PathBuf>,
     /// Process only every N-th item starting at I (0-based), e.g. --shard 1/4.
@@ -140,7 +140,9 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
                 p.display()
             )
         }
-        Some(PreparedStatus::NotWritten(why)) => eprintln!("warning: prepared weights not kept: {why}"),
+        Some(PreparedStatus::NotWritten(why)) => {
+            eprintln!("warning: prepared weights not kept ({why}); --prepared-cache DIR or off to choose")
+        }
         _ => {}
     }
     let scale = DepthScale::png(args.depth_scale.unwrap_or(args.dataset.png_scale()));
