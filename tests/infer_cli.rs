@@ -338,9 +338,12 @@ fn prepared_weights_give_the_same_depth_and_are_kept_once() {
     assert_eq!(kept.len(), 1, "one file, no temporary left: {kept:?}");
     assert!(kept[0].extension().is_some_and(|x| x == "p3dprep"));
     let size = std::fs::metadata(&kept[0]).unwrap().len();
+    // The packed Winograd and 1x1 operands of the test ResNet-101 (400 MB): bf16x3 is 6
+    // bytes per element, so more than the checkpoint's 338 MB.
+    let checkpoint = std::fs::metadata(weights()).unwrap().len();
     assert!(
-        size > 500 << 20,
-        "the packed operands of ResNet-101: {size} bytes"
+        size > checkpoint,
+        "prepared file {size} bytes, checkpoint {checkpoint}"
     );
     let (second, log) = infer(&dir.path().join("second.npy"), p(&cache));
     assert_eq!(second, plain, "mapped");
