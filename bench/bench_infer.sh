@@ -37,12 +37,12 @@
 #   352x1216  candle 3.62 / 3.90 s (1068-1123 MiB) torch 5.44 / 6.20 s  -> 1.50x / 1.59x
 #   cold start, median of 3: infer 3.06 s (.safetensors), 3.40 s (.ckpt); torch 8.75 / 6.97 s
 #   (runs A and B of the same session: 1.14-1.33x at 426x560, 1.24-1.52x at 352x1216)
-# Session 19, the same VM in a quieter window, after the AVX-512 transforms, the streamed
-# 1/2-resolution inputs, AMX im2col for the bottleneck and stride-2 layers (min / median):
-#   426x560   candle 1.15 / 1.21 s (845-860 MiB)   torch 1.89 / 2.16 s (1280-1410 MiB) -> 1.65x / 1.78x
-#   352x1216  candle 1.87 / 1.93 s (912-928 MiB)   torch 3.53 / 3.78 s (1535-1599 MiB) -> 1.89x / 1.96x
-#   cold start, median of 3: infer 1.32 s (.safetensors), 1.41 s (.ckpt) with the prepared
-#   weights mapped; 1.64 / 1.77 s with --prepared-cache off; torch 6.70 / 4.71 s
+# Session 19, the same VM, after the AVX-512 transforms, the streamed 1/2-resolution inputs,
+# AMX im2col for the bottleneck, stride-2 and layer3/layer4 layers (cedda47; min / median):
+#   426x560   candle 1.10 / 1.14 s (733-736 MiB)   torch 1.84 / 1.91 s (1290-1302 MiB) -> 1.67x / 1.67x
+#   352x1216  candle 1.84 / 1.90 s (793-800 MiB)   torch 3.34 / 3.44 s (1535-1568 MiB) -> 1.81x / 1.81x
+#   cold start, median of 3: infer 1.29 s (.safetensors), 1.35 s (.ckpt) with the prepared
+#   weights mapped; 1.51 / 1.52 s with --prepared-cache off; torch 4.47 / 4.19 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
