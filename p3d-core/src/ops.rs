@@ -566,54 +566,93 @@ pub fn winograd_filter(w: &Tensor) -> Result<Tensor> {
         candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "winograd_filter")?,
         _ => candle_core::bail!("winograd_filter: CPU weights expected"),
     };
+    let oc = o * c;
+    let mut u = vec![0f32; 16 * oc];
+    let dst = SharedMut(u.as_mut_ptr());
+    // One output channel per task, the input channels as the inner loop of every step
+    // (contiguous, vectorised; 8 lanes on AVX-512): the 9 taps split into 9 rows first, then
+    // `t = G g` and `U = t G^T` row by row. Same f64 expressions as per-pair code, so the
+    // same bits.
+    let wide = avx512();
+    g.par_chunks(9 * c).enumerate().for_each_init(
+        || (vec![0f64; 9 * c], vec![0f64; 12 * c]),
+        |(k, t), (oi, row)| {
+            #[cfg(target_arch = "x86_64")]
+            if wide {
+                // SAFETY: the CPU has AVX-512F (`avx512`); each task writes its own channel.
+                return unsafe { winograd_filter_channel_avx512(row, c, k, t, dst, oc, oi) };
+            }
+            winograd_filter_channel(row, c, k, t, dst, oc, oi)
+        },
+    );
+    Tensor::from_vec(u, (16, o, c), w.device())
+}
+
+/// [`winograd_filter`] of output channel `oi` (`row`: its C x 9 weights) into
+/// `u[xi * oc + oi * c ..][..c]` for the 16 positions xi; `k` and `t` are scratch.
+#[inline(always)]
+fn winograd_filter_channel(
+    row: &[f32],
+    c: usize,
+    k: &mut [f64],
+    t: &mut [f64],
+    dst: SharedMut,
+    oc: usize,
+    oi: usize,
+) {
     const G: [[f64; 3]; 4] = [
         [1.0, 0.0, 0.0],
         [0.5, 0.5, 0.5],
         [0.5, -0.5, 0.5],
         [0.0, 0.0, 1.0],
     ];
-    let oc = o * c;
-    let mut u = vec![0f32; 16 * oc];
-    let dst = SharedMut(u.as_mut_ptr());
-    // One output channel per task, the input channels as the inner loop of every step
-    // (contiguous, vectorised): the 9 taps split into 9 rows first, then `t = G g` and
-    // `U = t G^T` row by row. Same f64 expressions as per-pair code, so the same bits.
-    g.par_chunks(9 * c).enumerate().for_each_init(
-        || (vec![0f64; 9 * c], vec![0f64; 12 * c]),
-        |(k, t), (oi, row)| {
-            for (tap, ks) in k.chunks_exact_mut(c).enumerate() {
-                for (ci, v) in ks.iter_mut().enumerate() {
-                    *v = row[ci * 9 + tap] as f64;
-                }
+    for (tap, ks) in k.chunks_exact_mut(c).enumerate() {
+        for (ci, v) in ks.iter_mut().enumerate() {
+            *v = row[ci * 9 + tap] as f64;
+        }
+    }
+    for (i, gi) in G.iter().enumerate() {
+        for j in 0..3 {
+            let (k0, k1, k2) = (&k[j * c..][..c], &k[(3 + j) * c..][..c], &k[(6 + j) * c..][..c]);
+            for (ci, v) in t[(i * 3 + j) * c..][..c].iter_mut().enumerate() {
+                *v = gi[0] * k0[ci] + gi[1] * k1[ci] + gi[2] * k2[ci];
             }
-            for (i, gi) in G.iter().enumerate() {
-                for j in 0..3 {
-                    let (k0, k1, k2) = (&k[j * c..][..c], &k[(3 + j) * c..][..c], &k[(6 + j) * c..][..c]);
-                    for (ci, v) in t[(i * 3 + j) * c..][..c].iter_mut().enumerate() {
-                        *v = gi[0] * k0[ci] + gi[1] * k1[ci] + gi[2] * k2[ci];
-                    }
-                }
+        }
+    }
+    for i in 0..4 {
+        let (t0, t1, t2) = (
+            &t[i * 3 * c..][..c],
+            &t[(i * 3 + 1) * c..][..c],
+            &t[(i * 3 + 2) * c..][..c],
+        );
+        for (j, gj) in G.iter().enumerate() {
+            // SAFETY: u[(i*4+j)*oc + oi*c ..][..c] lies in the buffer (oi < o) and only this
+            // output channel's task writes it.
+            let out = unsafe { std::slice::from_raw_parts_mut(dst.ptr().add((i * 4 + j) * oc + oi * c), c) };
+            for (ci, v) in out.iter_mut().enumerate() {
+                *v = (t0[ci] * gj[0] + t1[ci] * gj[1] + t2[ci] * gj[2]) as f32;
             }
-            for i in 0..4 {
-                let (t0, t1, t2) = (
-                    &t[i * 3 * c..][..c],
-                    &t[(i * 3 + 1) * c..][..c],
-                    &t[(i * 3 + 2) * c..][..c],
-                );
-                for (j, gj) in G.iter().enumerate() {
-                    // SAFETY: u[(i*4+j)*oc + oi*c ..][..c] lies in the buffer (oi < o) and
-                    // only this output channel's task writes it.
-                    let out = unsafe {
-                        std::slice::from_raw_parts_mut(dst.ptr().add((i * 4 + j) * oc + oi * c), c)
-                    };
-                    for (ci, v) in out.iter_mut().enumerate() {
-                        *v = (t0[ci] * gj[0] + t1[ci] * gj[1] + t2[ci] * gj[2]) as f32;
-                    }
-                }
-            }
-        },
-    );
-    Tensor::from_vec(u, (16, o, c), w.device())
+        }
+    }
+}
+
+/// [`winograd_filter_channel`] compiled for AVX-512 (the same operations, no FMA
+/// contraction: the same bits).
+///
+/// # Safety
+/// The CPU must have AVX-512F ([`avx512`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn winograd_filter_channel_avx512(
+    row: &[f32],
+    c: usize,
+    k: &mut [f64],
+    t: &mut [f64],
+    dst: SharedMut,
+    oc: usize,
+    oi: usize,
+) {
+    winograd_filter_channel(row, c, k, t, dst, oc, oi)
 }
 
 /// A pointer that rayon tasks may share; each task writes a disjoint set of elements.
