@@ -786,6 +786,25 @@ mod tests {
         }
     }
 
+    /// The worst error of `c` (m x n at row stride `ldc`) against the float64 product of `a`
+    /// (m x k) and `b` (k x n), relative to each element's sum of |terms|; asserts that the
+    /// columns beyond n (NaN when `c` was made) were not written.
+    fn worst_error(a: &[f32], b: &[f32], c: &[f32], (m, n, k): (usize, usize, usize), ldc: usize) -> f64 {
+        let mut worst = 0f64;
+        for i in 0..m {
+            for j in 0..n {
+                let terms = (0..k).map(|t| a[i * k + t] as f64 * b[t * n + j] as f64);
+                let (r, abs) = terms.fold((0f64, 0f64), |(r, abs), v| (r + v, abs + v.abs()));
+                worst = worst.max((c[i * ldc + j] as f64 - r).abs() / abs.max(1e-30));
+            }
+            assert!(
+                c[i * ldc + n..(i + 1) * ldc].iter().all(|v| v.is_nan()),
+                "row {i}: wrote outside the block"
+            );
+        }
+        worst
+    }
+
     /// A product over k in two chunks, the second accumulated onto the first (`gemm_acc`,
     /// weights repacked into one buffer), is as close to the float64 product as one call;
     /// nothing outside the block is read or written.
@@ -816,20 +835,7 @@ mod tests {
                 pb.pack(b[k1 * n..].as_ptr(), n);
                 gemm_acc(&pa, &pb, c.as_mut_ptr(), ldc);
             }
-            let mut worst = 0f64;
-            for i in 0..m {
-                for j in 0..n {
-                    let r: f64 = (0..k).map(|t| a[i * k + t] as f64 * b[t * n + j] as f64).sum();
-                    let abs: f64 = (0..k)
-                        .map(|t| (a[i * k + t] as f64 * b[t * n + j] as f64).abs())
-                        .sum();
-                    worst = worst.max((c[i * ldc + j] as f64 - r).abs() / abs);
-                }
-                assert!(
-                    c[i * ldc + n..(i + 1) * ldc].iter().all(|v| v.is_nan()),
-                    "row {i}: wrote outside the block"
-                );
-            }
+            let worst = worst_error(&a, &b, &c, (m, n, k), ldc);
             eprintln!("amx::gemm_acc {m}x{n}x{k} in chunks of {k1}: worst error {worst:.2e} of sum |terms|");
             assert!(worst <= 4.0 * 2f64.powi(-24), "{m}x{n}x{k}: {worst:e}");
         }
@@ -865,22 +871,7 @@ mod tests {
                 pb.pack(b.as_ptr(), n);
                 gemm(&pa, &pb, c.as_mut_ptr(), ldc);
             }
-            let mut worst = 0f64;
-            let mut scale = 0f64;
-            for i in 0..m {
-                for j in 0..n {
-                    let r: f64 = (0..k).map(|t| a[i * k + t] as f64 * b[t * n + j] as f64).sum();
-                    let abs: f64 = (0..k)
-                        .map(|t| (a[i * k + t] as f64 * b[t * n + j] as f64).abs())
-                        .sum();
-                    worst = worst.max((c[i * ldc + j] as f64 - r).abs() / abs.max(1e-30));
-                    scale = scale.max(abs);
-                }
-                // Columns beyond n are not touched.
-                for j in n..ldc {
-                    assert!(c[i * ldc + j].is_nan(), "wrote outside the block at ({i}, {j})");
-                }
-            }
+            let worst = worst_error(&a, &b, &c, (m, n, k), ldc);
             // Relative to the sum of |terms|: measured 0.6-1.3e-7 at these sizes (a float32
             // dot product's rounding); one of the six part products left out gives 1e-6.
             let bound = 4.0 * 2f64.powi(-24);
