@@ -355,6 +355,10 @@ fn prepared_weights_give_the_same_depth_and_are_kept_once() {
     let (third, log) = infer(&dir.path().join("third.npy"), p(&cache));
     assert_eq!(third, plain, "after truncation");
     assert!(log.contains("prepared weights written to"), "{log}");
+    // A cache that cannot be written is a warning, not a failure (/proc takes no folders).
+    let (unwritable, log) = infer(&dir.path().join("unwritable.npy"), "/proc/p3d-no-cache");
+    assert_eq!(unwritable, plain, "without a writable cache");
+    assert!(log.contains("warning: prepared weights not kept"), "{log}");
     // The same operands, written in another order (the layers are built in parallel): the
     // index's offsets, and so its length, may differ by a few bytes.
     assert!(std::fs::metadata(&kept[0]).unwrap().len().abs_diff(size) < 4096);

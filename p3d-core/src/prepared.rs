@@ -108,7 +108,7 @@ impl Prepared {
     pub fn open(dir: &Path, checkpoint: &Path, fold: bool) -> Result<Self> {
         let err = |what: String| {
             move |source: std::io::Error| P3dError::Io {
-                context: format!("prepared weights: {what}"),
+                context: what,
                 source,
             }
         };

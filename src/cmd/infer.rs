@@ -141,7 +141,7 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
             )
         }
         Some(PreparedStatus::NotWritten(why)) => {
-            eprintln!("warning: prepared weights not kept ({why}); --prepared-cache DIR or off to choose")
+            eprintln!("warning: prepared weights not kept: {why} (--prepared-cache DIR or off to choose)")
         }
         _ => {}
     }
