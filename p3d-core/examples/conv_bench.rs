@@ -77,8 +77,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let flat: Vec<f32> = w1.flatten_all()?.to_vec1()?;
     let pa = p3d_core::amx::PackedA::new(&flat, o, c, c);
     let (tamx, yamx) = best(reps, || conv3x3_winograd_amx(&x, &fa, 1, None).unwrap());
-    let (t1_amx, zamx) = best(reps, || conv1x1_amx(&x, &pa).unwrap());
-    let (tim2col, yim2col) = best(reps, || conv2d_amx(&x, &w3, 1, 1).unwrap());
+    let (t1_amx, zamx) = best(reps, || conv1x1_amx(&x, &pa, None).unwrap());
+    let (tim2col, yim2col) = best(reps, || conv2d_amx(&x, &w3, 1, 1, None).unwrap());
     let rel = |a: &Tensor, b: &Tensor| -> f32 {
         let d = (a - b)
             .unwrap()

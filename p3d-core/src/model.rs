@@ -172,8 +172,10 @@ impl Conv2d {
         crate::profile::time(kind, || match &self.w {
             ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding),
             ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, None),
-            ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w),
-            ConvWeights::AmxIm2col(w) => crate::ops::conv2d_amx(x, w, self.cfg.stride, self.cfg.padding),
+            ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w, None),
+            ConvWeights::AmxIm2col(w) => {
+                crate::ops::conv2d_amx(x, w, self.cfg.stride, self.cfg.padding, None)
+            }
             ConvWeights::Direct(w) => crate::ops::conv2d(x, w, self.cfg.stride, self.cfg.padding),
         })
     }
@@ -187,8 +189,8 @@ impl Conv2d {
     }
 
     /// The convolution, then its bias, `x * scale + shift` (an unfolded BatchNorm) and
-    /// `act`: applied as the output is written where the algorithm allows (Winograd on
-    /// AMX), else in one pass over the fresh output. The same arithmetic either way.
+    /// `act`: applied as the output is written where the algorithm allows (the AMX ones),
+    /// else in one pass over the fresh output. The same arithmetic either way.
     fn conv_affine(
         &self,
         x: &Tensor,
@@ -196,15 +198,36 @@ impl Conv2d {
         shift: Option<&Tensor>,
         act: Act,
     ) -> candle_core::Result<Tensor> {
-        if let ConvWeights::WinogradAmx(f) = &self.w {
-            let epi = crate::ops::Epilogue::new(self.b.as_ref(), scale, shift, act)?;
-            let st = crate::profile::stage_name();
-            return crate::profile::time(
-                || format!("{st} conv 3x3 stride 1 (Winograd, AMX) + bias/BatchNorm/activation"),
-                || crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, Some(&epi)),
-            );
+        let st = crate::profile::stage_name();
+        let (stride, pad) = (self.cfg.stride, self.cfg.padding);
+        let epi = || crate::ops::Epilogue::new(self.b.as_ref(), scale, shift, act);
+        match &self.w {
+            ConvWeights::WinogradAmx(f) => {
+                let epi = epi()?;
+                crate::profile::time(
+                    || format!("{st} conv 3x3 stride 1 (Winograd, AMX) + bias/BatchNorm/activation"),
+                    || crate::ops::conv3x3_winograd_amx(x, f, pad, Some(&epi)),
+                )
+            }
+            ConvWeights::Amx1x1(w) => {
+                let epi = epi()?;
+                crate::profile::time(
+                    || format!("{st} conv 1x1 stride 1 (AMX) + bias/BatchNorm/activation"),
+                    || crate::ops::conv1x1_amx(x, w, Some(&epi)),
+                )
+            }
+            ConvWeights::AmxIm2col(w) => {
+                let epi = epi()?;
+                let k = w.dims().get(3).copied().unwrap_or(0);
+                crate::profile::time(
+                    || {
+                        format!("{st} conv {k}x{k} stride {stride} (AMX, im2col by blocks) + bias/BatchNorm/activation")
+                    },
+                    || crate::ops::conv2d_amx(x, w, stride, pad, Some(&epi)),
+                )
+            }
+            _ => crate::ops::channel_affine_owned(self.conv(x)?, self.b.as_ref(), scale, shift, act),
         }
-        crate::ops::channel_affine_owned(self.conv(x)?, self.b.as_ref(), scale, shift, act)
     }
 
     /// [`Self::conv_affine`] of `cat([upsample_bilinear2x(low), extra], 1)`. The Winograd

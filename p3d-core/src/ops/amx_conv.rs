@@ -24,6 +24,7 @@ pub fn amx_1x1_weights(w: &Tensor) -> Result<crate::amx::PackedA> {
 /// (C x HW), in column blocks that run in parallel.
 struct Conv1x1Amx<'a> {
     w: &'a crate::amx::PackedA,
+    epi: Option<&'a Epilogue>,
 }
 
 impl CustomOp1 for Conv1x1Amx<'_> {
@@ -56,6 +57,7 @@ impl CustomOp1 for Conv1x1Amx<'_> {
                     packed.reshape(c, cols);
                     packed.pack(x.as_ptr().add(j0), n);
                     crate::amx::gemm(self.w, packed, dst.ptr().add(j0), n);
+                    apply_epilogue(self.epi, dst, (o, n), j0, cols);
                 }
             })
         });
@@ -78,6 +80,7 @@ struct ConvAmx<'a> {
     k: usize,
     stride: usize,
     pad: usize,
+    epi: Option<&'a Epilogue>,
 }
 
 /// Per-thread buffers of [`ConvAmx`].
@@ -207,6 +210,8 @@ impl CustomOp1 for ConvAmx<'_> {
                         }
                     }
                 }
+                // SAFETY: the block's columns of all o rows, written above.
+                unsafe { apply_epilogue(self.epi, dst, (o, n), j0, cols) };
             })
         });
         // SAFETY: the blocks cover all n columns of all o rows.
@@ -215,10 +220,38 @@ impl CustomOp1 for ConvAmx<'_> {
     }
 }
 
+/// `epi` (bias, BatchNorm, activation) on columns `j0..j0 + cols` of each of the o rows of
+/// the (o, n) output at `dst`, while they are in cache: the arithmetic of
+/// [`channel_affine`] after the convolution, without a second pass over the output.
+///
+/// # Safety
+/// Those elements must be written, and touched by no other thread meanwhile.
+unsafe fn apply_epilogue(
+    epi: Option<&Epilogue>,
+    dst: SharedMut,
+    (o, n): (usize, usize),
+    j0: usize,
+    cols: usize,
+) {
+    let Some(e) = epi else { return };
+    for oi in 0..o {
+        // SAFETY: forwarded from the caller.
+        let row = unsafe { std::slice::from_raw_parts_mut(dst.ptr().add(oi * n + j0), cols) };
+        e.0.plane(oi, row, None);
+    }
+}
+
 /// Square-kernel convolution `(N, C, H, W) * (O, C, k, k)` (no bias), any stride and
-/// padding, with its matrix products on AMX ([`ConvAmx`]). CPU, f32; requires
+/// padding, with its matrix products on AMX ([`ConvAmx`]), then `epi` (bias, BatchNorm,
+/// activation: [`Epilogue`]) as each block is done. CPU, f32; requires
 /// [`crate::amx::available`].
-pub fn conv2d_amx(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<Tensor> {
+pub fn conv2d_amx(
+    x: &Tensor,
+    w: &Tensor,
+    stride: usize,
+    padding: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
     let (o, c, kh, kw) = w.dims4()?;
     if kh != kw || x.dim(1)? != c {
         candle_core::bail!("conv2d_amx: weights {:?} for input {:?}", w.dims(), x.dims());
@@ -238,6 +271,7 @@ pub fn conv2d_amx(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Resu
         k: kh,
         stride,
         pad: padding,
+        epi,
     };
     let outs = (0..x.dim(0)?)
         .map(|b| x.get(b)?.contiguous()?.apply_op1_no_bwd(&op))
@@ -246,11 +280,11 @@ pub fn conv2d_amx(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Resu
 }
 
 /// 1x1 stride-1 convolution `(N, C, H, W) * (O, C, 1, 1)` (no bias) on AMX, `w` the packed
-/// (O x C) weights.
-pub fn conv1x1_amx(x: &Tensor, w: &crate::amx::PackedA) -> Result<Tensor> {
+/// (O x C) weights, then `epi` as in [`conv2d_amx`].
+pub fn conv1x1_amx(x: &Tensor, w: &crate::amx::PackedA, epi: Option<&Epilogue>) -> Result<Tensor> {
     let n = x.dim(0)?;
     let outs = (0..n)
-        .map(|b| x.get(b)?.contiguous()?.apply_op1_no_bwd(&Conv1x1Amx { w }))
+        .map(|b| x.get(b)?.contiguous()?.apply_op1_no_bwd(&Conv1x1Amx { w, epi }))
         .collect::<Result<Vec<_>>>()?;
     stack_batch(outs)
 }

@@ -1247,7 +1247,7 @@ mod tests {
                 .unwrap();
             let flat: Vec<f32> = w1.flatten_all().unwrap().to_vec1().unwrap();
             let packed = crate::amx::PackedA::new(&flat, o, c, c);
-            let amx_err = rel_err(&conv1x1_amx(&x, &packed).unwrap(), &reference);
+            let amx_err = rel_err(&conv1x1_amx(&x, &packed, None).unwrap(), &reference);
             let f32_err = rel_err(&conv2d(&x, &w1, 1, 0).unwrap(), &reference);
             eprintln!("1x1 {c}->{o} {h}x{w}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
             assert!(
@@ -1294,7 +1294,7 @@ mod tests {
                     .fold(0f64, |m, (&x, &y)| m.max((x as f64 - y).abs()))
                     / scale
             };
-            let amx = conv2d_amx(&x, &wt, st, pad).unwrap();
+            let amx = conv2d_amx(&x, &wt, st, pad, None).unwrap();
             assert_eq!(amx.dims(), reference.dims());
             let (amx_err, f32_err) = (rel_err(&amx), rel_err(&conv2d(&x, &wt, st, pad).unwrap()));
             eprintln!("AMX conv {c}->{o} {k}x{k}/{st} at {h}x{w}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
@@ -1309,8 +1309,8 @@ mod tests {
         }
     }
 
-    /// The bias/BatchNorm/activation applied as the AMX Winograd output is written gives
-    /// the same bits as the separate pass after it.
+    /// The bias/BatchNorm/activation applied as the AMX convolutions' output is written
+    /// (Winograd, 1x1, im2col) gives the same bits as the separate pass after it.
     #[test]
     fn amx_epilogue_matches_the_separate_pass() {
         if !crate::amx::available() {
@@ -1320,32 +1320,38 @@ mod tests {
         let (c, o, h, w) = (40, 48, 13, 11);
         let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
         let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / 20.0).unwrap();
+        let w1 = (Tensor::randn(0f32, 1., (o, c, 1, 1), &Device::Cpu).unwrap() / 6.0).unwrap();
         let f = WinogradAmxFilter::new(&winograd_filter(&wt).unwrap()).unwrap();
+        let flat: Vec<f32> = w1.flatten_all().unwrap().to_vec1().unwrap();
+        let packed = crate::amx::PackedA::new(&flat, o, c, c);
         let v = |seed: f64| Tensor::randn(seed as f32, 1f32, o, &Device::Cpu).unwrap();
         let (b, a, t) = (
             v(0.0),
             v(1.0).reshape((1, o, 1, 1)).unwrap(),
             v(-1.0).reshape((1, o, 1, 1)).unwrap(),
         );
-        for act in [Act::None, Act::Relu, Act::Elu] {
-            let epi = Epilogue::new(Some(&b), Some(&a), Some(&t), act).unwrap();
-            let fused: Vec<f32> = conv3x3_winograd_amx(&x, &f, 1, Some(&epi))
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
-            let plain = conv3x3_winograd_amx(&x, &f, 1, None).unwrap();
-            let apart: Vec<f32> = channel_affine(&plain, Some(&b), Some(&a), Some(&t), act)
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
-            assert!(
-                fused.iter().zip(&apart).all(|(p, q)| p.to_bits() == q.to_bits()),
-                "{act:?}"
-            );
+        let bits = |t: Tensor| -> Vec<u32> {
+            let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+            v.into_iter().map(f32::to_bits).collect()
+        };
+        type Conv<'a> = Box<dyn Fn(Option<&Epilogue>) -> Tensor + 'a>;
+        let convs: [(&str, Conv); 3] = [
+            (
+                "Winograd",
+                Box::new(|e| conv3x3_winograd_amx(&x, &f, 1, e).unwrap()),
+            ),
+            ("1x1", Box::new(|e| conv1x1_amx(&x, &packed, e).unwrap())),
+            (
+                "im2col 3x3/2",
+                Box::new(|e| conv2d_amx(&x, &wt, 2, 1, e).unwrap()),
+            ),
+        ];
+        for (name, conv) in &convs {
+            for act in [Act::None, Act::Relu, Act::Elu] {
+                let epi = Epilogue::new(Some(&b), Some(&a), Some(&t), act).unwrap();
+                let apart = channel_affine(&conv(None), Some(&b), Some(&a), Some(&t), act).unwrap();
+                assert!(bits(conv(Some(&epi))) == bits(apart), "{name} {act:?}");
+            }
         }
     }
 
