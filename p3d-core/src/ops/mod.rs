@@ -1192,6 +1192,17 @@ mod tests {
         }
     }
 
+    /// The largest |a - b| (a float32, b the float64 reference) relative to max |b|.
+    fn rel_err(a: &Tensor, b: &Tensor) -> f64 {
+        let a: Vec<f32> = a.flatten_all().unwrap().to_vec1().unwrap();
+        let b: Vec<f64> = b.flatten_all().unwrap().to_vec1().unwrap();
+        let scale = b.iter().fold(0f64, |m, v| m.max(v.abs()));
+        a.iter()
+            .zip(&b)
+            .fold(0f64, |m, (&x, &y)| m.max((x as f64 - y).abs()))
+            / scale
+    }
+
     /// The AMX paths against float64 direct convolutions, as close as the float32 ones:
     /// Winograd (edge tiles, channel counts off the 16/32 blocks, one and several blocks)
     /// and 1x1 (column blocks with a tail).
@@ -1200,15 +1211,6 @@ mod tests {
         if !crate::amx::available() {
             eprintln!("AMX convolutions not exercised: {}", crate::amx::describe());
             return;
-        }
-        fn rel_err(a: &Tensor, b: &Tensor) -> f64 {
-            let a: Vec<f32> = a.flatten_all().unwrap().to_vec1().unwrap();
-            let b: Vec<f64> = b.flatten_all().unwrap().to_vec1().unwrap();
-            let scale = b.iter().fold(0f64, |m, v| m.max(v.abs()));
-            a.iter()
-                .zip(&b)
-                .fold(0f64, |m, (&x, &y)| m.max((x as f64 - y).abs()))
-                / scale
         }
         for (c, h, w, o, pad) in [
             (37, 9, 8, 40, 1),
@@ -1285,18 +1287,10 @@ mod tests {
                 .unwrap()
                 .conv2d(&wt.to_dtype(DType::F64).unwrap(), pad, st, 1, 1)
                 .unwrap();
-            let rel_err = |a: &Tensor| -> f64 {
-                let a: Vec<f32> = a.flatten_all().unwrap().to_vec1().unwrap();
-                let b: Vec<f64> = reference.flatten_all().unwrap().to_vec1().unwrap();
-                let scale = b.iter().fold(0f64, |m, v| m.max(v.abs()));
-                a.iter()
-                    .zip(&b)
-                    .fold(0f64, |m, (&x, &y)| m.max((x as f64 - y).abs()))
-                    / scale
-            };
             let amx = conv2d_amx(&x, &wt, st, pad, None).unwrap();
             assert_eq!(amx.dims(), reference.dims());
-            let (amx_err, f32_err) = (rel_err(&amx), rel_err(&conv2d(&x, &wt, st, pad).unwrap()));
+            let f32_err = rel_err(&conv2d(&x, &wt, st, pad).unwrap(), &reference);
+            let amx_err = rel_err(&amx, &reference);
             eprintln!("AMX conv {c}->{o} {k}x{k}/{st} at {h}x{w}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
             // The six part products of a k step round into one float32 accumulator, so over
             // long K the error grows about sqrt(6) times a float32 dot product's: measured
