@@ -90,26 +90,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .unwrap();
         d / b.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
     };
-    println!(
-        "  3x3 Winograd AMX : {:8.2} ms ({:.0} GFLOP/s), {:.2}x, max diff {:.1e} rel",
-        tamx * 1e3,
-        2.0 * macs3 / tamx / 1e9,
-        t32 / tamx,
-        rel(&yamx, &y32)
+    let report = |name: &str, t: f64, macs: f64, t_f32: f64, y: &Tensor, y_f32: &Tensor, more: &str| {
+        println!(
+            "  {name:<16} : {:8.2} ms ({:.0} GFLOP/s), {:.2}x, max diff {:.1e} rel{more}",
+            t * 1e3,
+            2.0 * macs / t / 1e9,
+            t_f32 / t,
+            rel(y, y_f32)
+        )
+    };
+    report("3x3 Winograd AMX", tamx, macs3, t32, &yamx, &y32, "");
+    report(
+        "3x3 im2col AMX",
+        tim2col,
+        macs3,
+        t32,
+        &yim2col,
+        &y32,
+        " (weights split per block)",
     );
-    println!(
-        "  3x3 im2col AMX   : {:8.2} ms ({:.0} GFLOP/s), {:.2}x, max diff {:.1e} rel (weights split per block)",
-        tim2col * 1e3,
-        2.0 * macs3 / tim2col / 1e9,
-        t32 / tim2col,
-        rel(&yim2col, &y32)
-    );
-    println!(
-        "  1x1 AMX          : {:8.2} ms ({:.0} GFLOP/s), {:.2}x, max diff {:.1e} rel",
-        t1_amx * 1e3,
-        2.0 * macs1 / t1_amx / 1e9,
-        t1_32 / t1_amx,
-        rel(&zamx, &z32)
-    );
+    report("1x1 AMX", t1_amx, macs1, t1_32, &zamx, &z32, "");
     Ok(())
 }

@@ -197,11 +197,6 @@ impl Prepared {
         Some((Arc::new(map), entries))
     }
 
-    /// Whether the operands come from a file (else they are being recorded).
-    pub fn is_loaded(&self) -> bool {
-        matches!(self.mode, Mode::Load { .. })
-    }
-
     /// The mapped operands of `key` if the file has them as `kind` of an m x k matrix.
     fn mapped(&self, key: &str, kind: Kind, m: usize, k: usize) -> Option<Vec<PackedA>> {
         let Mode::Load { map, entries } = &self.mode else {

@@ -1203,6 +1203,30 @@ mod tests {
             / scale
     }
 
+    /// Asserts that the AMX result lies within `factor` times the float32 one's distance
+    /// from the float64 `reference` (at least 1e-7 of it), printing both distances.
+    fn assert_amx_as_close(what: &str, amx: &Tensor, f32: &Tensor, reference: &Tensor, factor: f64) {
+        assert_eq!(amx.dims(), reference.dims(), "{what}");
+        let (amx_err, f32_err) = (rel_err(amx, reference), rel_err(f32, reference));
+        eprintln!("{what}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
+        assert!(
+            amx_err <= factor * f32_err.max(1e-7),
+            "{what}: AMX {amx_err:e}, f32 {f32_err:e}"
+        );
+    }
+
+    /// The float64 direct convolution of `x` by `w` (both float32), the reference.
+    fn f64_conv(x: &Tensor, w: &Tensor, pad: usize, stride: usize) -> Tensor {
+        let f64 = |t: &Tensor| t.to_dtype(DType::F64).unwrap();
+        f64(x).conv2d(&f64(w), pad, stride, 1, 1).unwrap()
+    }
+
+    /// A tensor's values as bits, for bit-exact comparisons.
+    fn bits(t: Tensor) -> Vec<u32> {
+        let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+        v.into_iter().map(f32::to_bits).collect()
+    }
+
     /// The AMX paths against float64 direct convolutions, as close as the float32 ones:
     /// Winograd (edge tiles, channel counts off the 16/32 blocks, one and several blocks)
     /// and 1x1 (column blocks with a tail).
@@ -1224,37 +1248,27 @@ mod tests {
                 .unwrap();
             let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / (9.0 * c as f64).sqrt())
                 .unwrap();
-            let reference = x
-                .to_dtype(DType::F64)
-                .unwrap()
-                .conv2d(&wt.to_dtype(DType::F64).unwrap(), pad, 1, 1, 1)
-                .unwrap();
+            let reference = f64_conv(&x, &wt, pad, 1);
             let u = winograd_filter(&wt).unwrap();
-            let f32_err = rel_err(&conv3x3_winograd(&x, &u, pad).unwrap(), &reference);
-            let amx = conv3x3_winograd_amx(&x, &WinogradAmxFilter::new(&u).unwrap(), pad, None).unwrap();
-            assert_eq!(amx.dims(), reference.dims());
-            let amx_err = rel_err(&amx, &reference);
-            eprintln!("winograd {c}->{o} {h}x{w} pad {pad}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
-            assert!(
-                amx_err <= 2.0 * f32_err.max(1e-7),
-                "{c} {h} {w} {o} {pad}: AMX {amx_err:e}, f32 {f32_err:e}"
+            assert_amx_as_close(
+                &format!("winograd {c}->{o} {h}x{w} pad {pad}"),
+                &conv3x3_winograd_amx(&x, &WinogradAmxFilter::new(&u).unwrap(), pad, None).unwrap(),
+                &conv3x3_winograd(&x, &u, pad).unwrap(),
+                &reference,
+                2.0,
             );
 
             let w1 =
                 (Tensor::randn(0f32, 1., (o, c, 1, 1), &Device::Cpu).unwrap() / (c as f64).sqrt()).unwrap();
-            let reference = x
-                .to_dtype(DType::F64)
-                .unwrap()
-                .conv2d(&w1.to_dtype(DType::F64).unwrap(), 0, 1, 1, 1)
-                .unwrap();
+            let reference = f64_conv(&x, &w1, 0, 1);
             let flat: Vec<f32> = w1.flatten_all().unwrap().to_vec1().unwrap();
             let packed = crate::amx::PackedA::new(&flat, o, c, c);
-            let amx_err = rel_err(&conv1x1_amx(&x, &packed, None).unwrap(), &reference);
-            let f32_err = rel_err(&conv2d(&x, &w1, 1, 0).unwrap(), &reference);
-            eprintln!("1x1 {c}->{o} {h}x{w}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
-            assert!(
-                amx_err <= 2.0 * f32_err.max(1e-7),
-                "1x1 {c} {h} {w} {o}: AMX {amx_err:e}, f32 {f32_err:e}"
+            assert_amx_as_close(
+                &format!("1x1 {c}->{o} {h}x{w}"),
+                &conv1x1_amx(&x, &packed, None).unwrap(),
+                &conv2d(&x, &w1, 1, 0).unwrap(),
+                &reference,
+                2.0,
             );
         }
     }
@@ -1282,23 +1296,17 @@ mod tests {
             let wt = (Tensor::randn(0f32, 1., (o, c, k, k), &Device::Cpu).unwrap()
                 / ((k * k * c) as f64).sqrt())
             .unwrap();
-            let reference = x
-                .to_dtype(DType::F64)
-                .unwrap()
-                .conv2d(&wt.to_dtype(DType::F64).unwrap(), pad, st, 1, 1)
-                .unwrap();
-            let amx = conv2d_amx(&x, &wt, st, pad, None).unwrap();
-            assert_eq!(amx.dims(), reference.dims());
-            let f32_err = rel_err(&conv2d(&x, &wt, st, pad).unwrap(), &reference);
-            let amx_err = rel_err(&amx, &reference);
-            eprintln!("AMX conv {c}->{o} {k}x{k}/{st} at {h}x{w}: AMX {amx_err:.1e}, float32 {f32_err:.1e}");
+            let reference = f64_conv(&x, &wt, pad, st);
             // The six part products of a k step round into one float32 accumulator, so over
             // long K the error grows about sqrt(6) times a float32 dot product's: measured
             // 0.6-3x the float32 path here (K = 147 to 2700). A wrong index or a lost chunk
             // gives errors of order 1.
-            assert!(
-                amx_err <= 4.0 * f32_err.max(1e-7),
-                "{c} {h} {w} {o} {k} {st} {pad}: AMX {amx_err:e}, f32 {f32_err:e}"
+            assert_amx_as_close(
+                &format!("im2col {c}->{o} {k}x{k}/{st} pad {pad} at {h}x{w}"),
+                &conv2d_amx(&x, &wt, st, pad, None).unwrap(),
+                &conv2d(&x, &wt, st, pad).unwrap(),
+                &reference,
+                4.0,
             );
         }
     }
@@ -1324,10 +1332,6 @@ mod tests {
             v(1.0).reshape((1, o, 1, 1)).unwrap(),
             v(-1.0).reshape((1, o, 1, 1)).unwrap(),
         );
-        let bits = |t: Tensor| -> Vec<u32> {
-            let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
-            v.into_iter().map(f32::to_bits).collect()
-        };
         type Conv<'a> = Box<dyn Fn(Option<&Epilogue>) -> Tensor + 'a>;
         let convs: [(&str, Conv); 3] = [
             (
@@ -1370,10 +1374,6 @@ mod tests {
             };
             let wt = (Tensor::randn(0f32, 1., (o, cl + ce, 3, 3), &Device::Cpu).unwrap() / 30.0).unwrap();
             let u = winograd_filter(&wt).unwrap();
-            let bits = |t: Tensor| -> Vec<u32> {
-                let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
-                v.into_iter().map(f32::to_bits).collect()
-            };
             let case = format!("{cl}+{ce} channels at {hl}x{wl} -> {o}, pad {pad}");
             let want = conv3x3_winograd(&formed, &u, pad).unwrap();
             let got = conv3x3_winograd_up2x(&low, extra, &u, pad).unwrap();
