@@ -7,8 +7,8 @@
 use std::time::Instant;
 
 use p3d_core::ops::{
-    conv1x1_amx, conv2d, conv2d_amx, conv3x3_winograd, conv3x3_winograd_amx, winograd_filter,
-    WinogradAmxFilter,
+    channel_affine_owned, conv1x1_amx, conv2d, conv2d_amx, conv3x3_winograd, conv3x3_winograd_amx,
+    winograd_filter, Act, Epilogue, WinogradAmxFilter,
 };
 use p3d_core::{Device, Tensor};
 
@@ -51,8 +51,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     } else {
         reps
     };
-    let (t32, y32) = best(reps32, || conv3x3_winograd(&x, &u, 1).unwrap());
+    let (t32, y32) = best(reps32, || conv3x3_winograd(&x, &u, 1, None).unwrap());
     let (t1_32, z32) = best(reps32, || conv2d(&x, &w1, 1, 0).unwrap());
+    // Bias + BatchNorm + ELU: applied as the rows are written, and as a second pass.
+    let ch = |seed: f32| Tensor::randn(seed, 1f32, (1, o, 1, 1), &dev);
+    let (bias, scale, shift) = (ch(0.0)?.flatten_all()?, ch(1.0)?, ch(-1.0)?);
+    let epi = Epilogue::new(Some(&bias), Some(&scale), Some(&shift), Act::Elu)?;
+    let (t_fused, _) = best(reps32, || conv3x3_winograd(&x, &u, 1, Some(&epi)).unwrap());
+    let (t_apart, _) = best(reps32, || {
+        let y = conv3x3_winograd(&x, &u, 1, None).unwrap();
+        channel_affine_owned(y, Some(&bias), Some(&scale), Some(&shift), Act::Elu).unwrap()
+    });
     let macs3 = (o * c * 9 * h * w) as f64;
     let macs1 = (o * c * h * w) as f64;
     println!(
@@ -63,6 +72,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "  3x3 Winograd f32 : {:8.2} ms ({:.0} direct-equivalent GFLOP/s)",
         t32 * 1e3,
         2.0 * macs3 / t32 / 1e9
+    );
+    println!(
+        "  3x3 Winograd f32 + bias/BN/ELU: {:8.2} ms as rows are written, {:8.2} ms as a second pass",
+        t_fused * 1e3,
+        t_apart * 1e3
     );
     println!(
         "  1x1 f32 (gemm)   : {:8.2} ms ({:.0} GFLOP/s)",

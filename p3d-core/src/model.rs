@@ -170,7 +170,7 @@ impl Conv2d {
             }
         };
         crate::profile::time(kind, || match &self.w {
-            ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding),
+            ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding, None),
             ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, None),
             ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w, None),
             ConvWeights::AmxIm2col(w) => {
@@ -189,7 +189,8 @@ impl Conv2d {
     }
 
     /// The convolution, then its bias, `x * scale + shift` (an unfolded BatchNorm) and
-    /// `act`: applied as the output is written where the algorithm allows (the AMX ones),
+    /// `act`: applied as the output is written where the algorithm allows (Winograd and the
+    /// AMX ones),
     /// else in one pass over the fresh output. The same arithmetic either way.
     fn conv_affine(
         &self,
@@ -202,6 +203,13 @@ impl Conv2d {
         let (stride, pad) = (self.cfg.stride, self.cfg.padding);
         let epi = || crate::ops::Epilogue::new(self.b.as_ref(), scale, shift, act);
         match &self.w {
+            ConvWeights::Winograd(u) => {
+                let epi = epi()?;
+                crate::profile::time(
+                    || format!("{st} conv 3x3 stride 1 (Winograd) + bias/BatchNorm/activation"),
+                    || crate::ops::conv3x3_winograd(x, u, pad, Some(&epi)),
+                )
+            }
             ConvWeights::WinogradAmx(f) => {
                 let epi = epi()?;
                 crate::profile::time(
@@ -254,11 +262,13 @@ impl Conv2d {
                 )
             }
             ConvWeights::Winograd(u) => {
-                let y = crate::profile::time(
-                    || format!("{st} conv 3x3 stride 1 (Winograd, input upsampled as read)"),
-                    || crate::ops::conv3x3_winograd_up2x(low, extra, u, pad),
-                )?;
-                crate::ops::channel_affine_owned(y, self.b.as_ref(), scale, shift, act)
+                let epi = crate::ops::Epilogue::new(self.b.as_ref(), scale, shift, act)?;
+                crate::profile::time(
+                    || {
+                        format!("{st} conv 3x3 stride 1 (Winograd, input upsampled as read) + bias/BatchNorm/activation")
+                    },
+                    || crate::ops::conv3x3_winograd_up2x(low, extra, u, pad, Some(&epi)),
+                )
             }
             _ => {
                 let up = upsample_bilinear2x(low)?;

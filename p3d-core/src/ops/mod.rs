@@ -14,6 +14,7 @@
 use candle_core::{
     CpuStorage, CustomOp1, CustomOp2, DType, Device, InplaceOp1, InplaceOp2, Layout, Result, Shape, Tensor,
 };
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 mod amx_conv;
@@ -571,6 +572,17 @@ impl SharedMut {
     }
 }
 
+/// Whether the CPU has AVX2 (checked once).
+fn avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *ON.get_or_init(|| std::arch::is_x86_feature_detected!("avx2"))
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
 /// Whether the CPU has AVX-512F and AVX-512BW (checked once).
 fn avx512() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -694,20 +706,13 @@ pub fn elu1(y: f32) -> f32 {
     }
 }
 
-/// [`elu1`] over a slice, compiled for AVX-512 when the CPU has it (same results: no
-/// FMA contraction, the same operations in the same order, 16 lanes at a time).
+/// [`elu1`] over a slice, compiled for the widest vectors the CPU has: AVX-512, else AVX2,
+/// else the baseline (`multiversion` picks once, at the first call). Every such function in
+/// this crate runs the same operations in the same order on each target, and Rust never
+/// contracts a multiply and an add into an FMA, so the results are the same bits on every
+/// CPU; only the lane count changes.
+#[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma"))]
 fn elu_slice(v: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn wide(v: &mut [f32]) {
-            v.iter_mut().for_each(|y| *y = elu1(*y));
-        }
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked above).
-            return unsafe { wide(v) };
-        }
-    }
     v.iter_mut().for_each(|y| *y = elu1(*y));
 }
 
@@ -1163,6 +1168,19 @@ mod tests {
         assert!(worst <= 2, "worst error {worst} ulp");
     }
 
+    /// The vectorised ELU (the widest clone this CPU runs) gives the scalar `elu1`'s bits,
+    /// over a slice whose length leaves a remainder after every vector width.
+    #[test]
+    fn elu_slice_gives_the_scalar_bits() {
+        let mut v: Vec<f32> = (0..100_003).map(|i| -90.0 + i as f32 * 9.3e-4).collect();
+        let want: Vec<u32> = v.iter().map(|&x| elu1(x).to_bits()).collect();
+        elu_slice(&mut v);
+        assert!(
+            v.iter().map(|x| x.to_bits()).eq(want),
+            "elu_slice differs from elu1"
+        );
+    }
+
     #[test]
     fn winograd_matches_direct_convolution() {
         // Odd and even sizes (partial edge tiles), pad 0 and 1, one and several blocks.
@@ -1175,7 +1193,7 @@ mod tests {
             let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
             let wt = Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap();
             let u = winograd_filter(&wt).unwrap();
-            let a = conv3x3_winograd(&x, &u, pad).unwrap();
+            let a = conv3x3_winograd(&x, &u, pad, None).unwrap();
             let b = x.conv2d(&wt, pad, 1, 1, 1).unwrap();
             assert_eq!(a.dims(), b.dims());
             let d: f32 = (a - b)
@@ -1253,7 +1271,7 @@ mod tests {
             assert_amx_as_close(
                 &format!("winograd {c}->{o} {h}x{w} pad {pad}"),
                 &conv3x3_winograd_amx(&x, &WinogradAmxFilter::new(&u).unwrap(), pad, None).unwrap(),
-                &conv3x3_winograd(&x, &u, pad).unwrap(),
+                &conv3x3_winograd(&x, &u, pad, None).unwrap(),
                 &reference,
                 2.0,
             );
@@ -1353,6 +1371,41 @@ mod tests {
         }
     }
 
+    /// The float32 Winograd convolution's epilogue, applied as each output row is written
+    /// (plain and upsampled-as-read input), gives the bits of the separate pass.
+    #[test]
+    fn winograd_epilogue_matches_the_separate_pass() {
+        let (c, o, h, w) = (40, 48, 13, 11);
+        let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
+        let low = Tensor::randn(0f32, 1., (2, c - 4, 7, 6), &Device::Cpu).unwrap();
+        let extra = Tensor::randn(0f32, 1., (2, 4, 14, 12), &Device::Cpu).unwrap();
+        let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / 20.0).unwrap();
+        let u = winograd_filter(&wt).unwrap();
+        let v = |seed: f64| Tensor::randn(seed as f32, 1f32, o, &Device::Cpu).unwrap();
+        let (b, a, t) = (
+            v(0.0),
+            v(1.0).reshape((1, o, 1, 1)).unwrap(),
+            v(-1.0).reshape((1, o, 1, 1)).unwrap(),
+        );
+        type Conv<'a> = Box<dyn Fn(Option<&Epilogue>) -> Tensor + 'a>;
+        let convs: [(&str, Conv); 2] = [
+            ("plain", Box::new(|e| conv3x3_winograd(&x, &u, 1, e).unwrap())),
+            (
+                "upsampled as read",
+                Box::new(|e| conv3x3_winograd_up2x(&low, Some(&extra), &u, 1, e).unwrap()),
+            ),
+        ];
+        for (name, conv) in &convs {
+            for act in [Act::None, Act::Relu, Act::Elu] {
+                for (bias, scale, shift) in [(Some(&b), Some(&a), Some(&t)), (Some(&b), None, None)] {
+                    let epi = Epilogue::new(bias, scale, shift, act).unwrap();
+                    let apart = channel_affine(&conv(None), bias, scale, shift, act).unwrap();
+                    assert!(bits(conv(Some(&epi))) == bits(apart), "{name} {act:?}");
+                }
+            }
+        }
+    }
+
     /// The Winograd convolutions of an upsampled input with channels appended, read as
     /// they go, give the same bits as the convolution of the formed input, on both paths:
     /// odd sizes (the taps' edges), pad 0 and 1, one and many blocks, no appended channels.
@@ -1375,8 +1428,8 @@ mod tests {
             let wt = (Tensor::randn(0f32, 1., (o, cl + ce, 3, 3), &Device::Cpu).unwrap() / 30.0).unwrap();
             let u = winograd_filter(&wt).unwrap();
             let case = format!("{cl}+{ce} channels at {hl}x{wl} -> {o}, pad {pad}");
-            let want = conv3x3_winograd(&formed, &u, pad).unwrap();
-            let got = conv3x3_winograd_up2x(&low, extra, &u, pad).unwrap();
+            let want = conv3x3_winograd(&formed, &u, pad, None).unwrap();
+            let got = conv3x3_winograd_up2x(&low, extra, &u, pad, None).unwrap();
             assert_eq!(got.dims(), want.dims(), "{case}");
             assert!(bits(got) == bits(want), "float32 path, {case}");
             if crate::amx::available() {
@@ -1390,7 +1443,7 @@ mod tests {
         let low = Tensor::zeros((1, 4, 5, 6), DType::F32, &Device::Cpu).unwrap();
         let bad = Tensor::zeros((1, 2, 10, 11), DType::F32, &Device::Cpu).unwrap();
         let u = winograd_filter(&Tensor::zeros((3, 6, 3, 3), DType::F32, &Device::Cpu).unwrap()).unwrap();
-        let err = conv3x3_winograd_up2x(&low, Some(&bad), &u, 1)
+        let err = conv3x3_winograd_up2x(&low, Some(&bad), &u, 1, None)
             .unwrap_err()
             .to_string();
         assert!(err.contains("appended channels"), "{err}");

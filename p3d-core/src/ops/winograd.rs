@@ -34,24 +34,17 @@ pub fn winograd_filter(w: &Tensor) -> Result<Tensor> {
     // (contiguous, vectorised; 8 lanes on AVX-512): the 9 taps split into 9 rows first, then
     // `t = G g` and `U = t G^T` row by row. Same f64 expressions as per-pair code, so the
     // same bits.
-    let wide = avx512();
     g.par_chunks(9 * c).enumerate().for_each_init(
         || (vec![0f64; 9 * c], vec![0f64; 12 * c]),
-        |(k, t), (oi, row)| {
-            #[cfg(target_arch = "x86_64")]
-            if wide {
-                // SAFETY: the CPU has AVX-512F (`avx512`); each task writes its own channel.
-                return unsafe { winograd_filter_channel_avx512(row, c, k, t, dst, oc, oi) };
-            }
-            winograd_filter_channel(row, c, k, t, dst, oc, oi)
-        },
+        |(k, t), (oi, row)| winograd_filter_channel(row, c, k, t, dst, oc, oi),
     );
     Tensor::from_vec(u, (16, o, c), w.device())
 }
 
 /// [`winograd_filter`] of output channel `oi` (`row`: its C x 9 weights) into
-/// `u[xi * oc + oi * c ..][..c]` for the 16 positions xi; `k` and `t` are scratch.
-#[inline(always)]
+/// `u[xi * oc + oi * c ..][..c]` for the 16 positions xi; `k` and `t` are scratch. Compiled
+/// for the widest vectors the CPU has (see [`elu_slice`]: the same bits on every CPU).
+#[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma"))]
 fn winograd_filter_channel(
     row: &[f32],
     c: usize,
@@ -97,25 +90,6 @@ fn winograd_filter_channel(
     }
 }
 
-/// [`winograd_filter_channel`] compiled for AVX-512 (the same operations, no FMA
-/// contraction: the same bits).
-///
-/// # Safety
-/// The CPU must have AVX-512F ([`avx512`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn winograd_filter_channel_avx512(
-    row: &[f32],
-    c: usize,
-    k: &mut [f64],
-    t: &mut [f64],
-    dst: SharedMut,
-    oc: usize,
-    oi: usize,
-) {
-    winograd_filter_channel(row, c, k, t, dst, oc, oi)
-}
-
 /// Stride-1 3x3 convolution of one (C, H, W) image by Winograd F(2x2,3x3): the output is
 /// cut into 2x2 tiles; blocks of tile rows run in parallel, each cache-sized: transform the
 /// 4x4 input patches (`B^T d B`), multiply per transformed position (16 matrix products,
@@ -123,6 +97,7 @@ unsafe fn winograd_filter_channel_avx512(
 /// instead of 9. Second operand: [`winograd_filter`]'s (16, O, C).
 struct WinogradConv<'a> {
     pad: usize,
+    epi: Option<&'a Epilogue>,
     up: Option<Up2x<'a>>,
 }
 
@@ -251,7 +226,7 @@ impl CustomOp2 for WinogradConv<'_> {
                 &[16, o, c2] if c2 == c => o,
                 d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
             };
-            winograd_forward(x, c, h, w, self.pad, o, Products::F32(u), None)
+            winograd_forward(x, c, h, w, self.pad, o, Products::F32(u), self.epi)
         })
     }
 }
@@ -576,7 +551,8 @@ fn amx_products(x: ConvInput, g: &WinogradBlock, f: &WinogradAmxFilter, s: &mut 
 }
 
 /// `out[2i] = a[i]`, `out[2i + 1] = b[i]` (`a` and `b` of the same length, `out` twice
-/// that). Compilers leave this loop scalar; on AVX-512, 16 pairs per two permutes.
+/// that). Compilers leave this loop scalar; on AVX-512, 16 pairs per two permutes, on AVX2 8
+/// pairs per two unpacks and two lane permutes.
 #[inline(always)]
 fn interleave(a: &[f32], b: &[f32], out: &mut [f32]) {
     assert!(b.len() == a.len() && out.len() == 2 * a.len());
@@ -606,6 +582,31 @@ fn interleave(a: &[f32], b: &[f32], out: &mut [f32]) {
             n
         }
         // SAFETY: the CPU has AVX-512F (`avx512`).
+        done = unsafe { wide(a, b, out) };
+    } else if avx2() {
+        #[target_feature(enable = "avx2")]
+        fn wide(a: &[f32], b: &[f32], out: &mut [f32]) -> usize {
+            use std::arch::x86_64::*;
+            let n = a.len() / 8 * 8;
+            for i in (0..n).step_by(8) {
+                // SAFETY: i + 8 <= n <= a.len() = b.len(); 2i + 16 <= out.len().
+                unsafe {
+                    let (va, vb) = (
+                        _mm256_loadu_ps(a.as_ptr().add(i)),
+                        _mm256_loadu_ps(b.as_ptr().add(i)),
+                    );
+                    // Per 128-bit lane: (a0 b0 a1 b1), (a2 b2 a3 b3); then the lanes dealt.
+                    let (lo, hi) = (_mm256_unpacklo_ps(va, vb), _mm256_unpackhi_ps(va, vb));
+                    _mm256_storeu_ps(out.as_mut_ptr().add(2 * i), _mm256_permute2f128_ps(lo, hi, 0x20));
+                    _mm256_storeu_ps(
+                        out.as_mut_ptr().add(2 * i + 8),
+                        _mm256_permute2f128_ps(lo, hi, 0x31),
+                    );
+                }
+            }
+            n
+        }
+        // SAFETY: the CPU has AVX2 (`avx2`).
         done = unsafe { wide(a, b, out) };
     }
     for i in done..a.len() {
@@ -732,7 +733,6 @@ fn winograd_forward(
         // Kept from call to call: no fresh, zeroed pages per convolution.
         static SCRATCH: std::cell::RefCell<WinogradScratch> = std::cell::RefCell::default();
     }
-    let wide = avx512();
     (0..nblocks).into_par_iter().for_each(|b| {
         SCRATCH.with_borrow_mut(|s| {
             let ty0 = b * rows_b;
@@ -748,11 +748,6 @@ fn winograd_forward(
                 ty0,
                 ty1: (ty0 + rows_b).min(th),
             };
-            #[cfg(target_arch = "x86_64")]
-            if wide {
-                // SAFETY: the CPU has AVX-512F and BW (`avx512`).
-                return unsafe { winograd_block_avx512(x, &g, products, epi, dst, s) };
-            }
             winograd_block(x, &g, products, epi, dst, s)
         })
     });
@@ -763,7 +758,10 @@ fn winograd_forward(
 }
 
 /// One block of a Winograd convolution: transform, multiply, transform back into `dst`.
-#[inline(always)]
+/// Compiled for the widest vectors the CPU has (see [`elu_slice`]: the same bits on every
+/// CPU): the transforms are plain loops over contiguous rows, vectorised 16 lanes wide on
+/// AVX-512 and 8 on AVX2 instead of the baseline's 4.
+#[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma"))]
 fn winograd_block(
     x: ConvInput,
     g: &WinogradBlock,
@@ -815,25 +813,6 @@ fn winograd_block(
     output_transform(g, &s.m, &mut s.rows, epi, dst);
 }
 
-/// [`winograd_block`] compiled for AVX-512: its transforms are plain loops over contiguous
-/// rows, which the compiler vectorises 16 lanes wide here instead of the baseline's 4. The
-/// same operations in the same order (no FMA contraction), so the same results.
-///
-/// # Safety
-/// The CPU must have AVX-512F and AVX-512BW ([`avx512`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw")]
-unsafe fn winograd_block_avx512(
-    x: ConvInput,
-    g: &WinogradBlock,
-    products: Products,
-    epi: Option<&Epilogue>,
-    dst: SharedMut,
-    s: &mut WinogradScratch,
-) {
-    winograd_block(x, g, products, epi, dst, s)
-}
-
 /// [`conv3x3_winograd`] with the products on AMX, and `epi` (bias, BatchNorm, activation:
 /// [`Epilogue`]) applied to each output row as it is written, with the same arithmetic as
 /// [`channel_affine`] after the convolution but without a second pass over the output.
@@ -873,11 +852,19 @@ pub fn conv3x3_winograd_amx_up2x(
     })
 }
 
-/// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` (no bias) by Winograd F(2x2,3x3),
-/// `u` being [`winograd_filter`] of the weights. CPU, f32.
-pub fn conv3x3_winograd(x: &Tensor, u: &Tensor, padding: usize) -> Result<Tensor> {
+/// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` by Winograd F(2x2,3x3), `u`
+/// being [`winograd_filter`] of the weights, and `epi` (bias, BatchNorm, activation)
+/// applied to each output row as it is written, as [`conv3x3_winograd_amx`]. CPU, f32.
+pub fn conv3x3_winograd(x: &Tensor, u: &Tensor, padding: usize, epi: Option<&Epilogue>) -> Result<Tensor> {
     per_image(x, None, |x, up| {
-        x.apply_op2_no_bwd(u, &WinogradConv { pad: padding, up })
+        x.apply_op2_no_bwd(
+            u,
+            &WinogradConv {
+                pad: padding,
+                epi,
+                up,
+            },
+        )
     })
 }
 
@@ -888,9 +875,17 @@ pub fn conv3x3_winograd_up2x(
     extra: Option<&Tensor>,
     u: &Tensor,
     padding: usize,
+    epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
     per_image(low, Some(extra), |x, up| {
-        x.apply_op2_no_bwd(u, &WinogradConv { pad: padding, up })
+        x.apply_op2_no_bwd(
+            u,
+            &WinogradConv {
+                pad: padding,
+                epi,
+                up,
+            },
+        )
     })
 }
 
@@ -935,4 +930,21 @@ fn per_image(
         })
         .collect::<Result<Vec<_>>>()?;
     stack_batch(outs)
+}
+
+#[cfg(test)]
+mod tests {
+    /// `interleave`'s vector paths (AVX-512 or AVX2, whichever this CPU has) pair the
+    /// values as the scalar loop does, remainders included.
+    #[test]
+    fn interleave_pairs_every_value() {
+        for n in [0, 1, 7, 8, 9, 16, 17, 33, 70] {
+            let a: Vec<f32> = (0..n).map(|i| i as f32).collect();
+            let b: Vec<f32> = (0..n).map(|i| -(i as f32) - 0.5).collect();
+            let mut out = vec![f32::NAN; 2 * n];
+            super::interleave(&a, &b, &mut out);
+            let want: Vec<f32> = a.iter().zip(&b).flat_map(|(&x, &y)| [x, y]).collect();
+            assert_eq!(out, want, "n = {n}");
+        }
+    }
 }
