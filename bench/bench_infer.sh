@@ -83,10 +83,14 @@ RES="$OUT/infer.jsonl"
 echo "== load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 for round in $(seq "$ROUNDS"); do
     for size in $SIZES; do
-        "$BIN" --weights "$WEIGHTS" --size "$size" --iters "$ITERS" --warmup "$WARMUP" | tee -a "$RES"
-        # The float32 matrix products of the same binary (where the CPU has AMX).
-        P3D_AMX=off "$BIN" --weights "$WEIGHTS" --size "$size" --iters "$ITERS" --warmup "$WARMUP" \
-            | grep -v '"impl":"candle"' | tee -a "$RES" || true
+        first=$("$BIN" --weights "$WEIGHTS" --size "$size" --iters "$ITERS" --warmup "$WARMUP")
+        echo "$first" | tee -a "$RES"
+        # The float32 matrix products of the same binary, where the CPU has AMX (without
+        # AMX the run above was that already: "candle-f32").
+        case "$first" in *'"impl":"candle"'*)
+            P3D_AMX=off "$BIN" --weights "$WEIGHTS" --size "$size" --iters "$ITERS" --warmup "$WARMUP" \
+                | tee -a "$RES" ;;
+        esac
         "$PY" bench/p3depth_torch.py bench "$WEIGHTS" --size "$size" --iters "$ITERS" \
             --warmup "$WARMUP" --threads "$THREADS" | tee -a "$RES"
     done
