@@ -53,6 +53,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let (t32, y32) = best(reps32, || conv3x3_winograd(&x, &u, 1, None).unwrap());
     let (t1_32, z32) = best(reps32, || conv2d(&x, &w1, 1, 0).unwrap());
+    let (t3_direct, _) = best(reps32, || conv2d(&x, &w3, 1, 1).unwrap());
     // Bias + BatchNorm + ELU: applied as the rows are written, and as a second pass.
     let ch = |seed: f32| Tensor::randn(seed, 1f32, (1, o, 1, 1), &dev);
     let (bias, scale, shift) = (ch(0.0)?.flatten_all()?, ch(1.0)?, ch(-1.0)?);
@@ -72,6 +73,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "  3x3 Winograd f32 : {:8.2} ms ({:.0} direct-equivalent GFLOP/s)",
         t32 * 1e3,
         2.0 * macs3 / t32 / 1e9
+    );
+    println!(
+        "  3x3 direct f32   : {:8.2} ms ({:.0} GFLOP/s; im2col by row chunks + gemm)",
+        t3_direct * 1e3,
+        2.0 * macs3 / t3_direct / 1e9
     );
     println!(
         "  3x3 Winograd f32 + bias/BN/ELU: {:8.2} ms as rows are written, {:8.2} ms as a second pass",
