@@ -296,8 +296,8 @@ fn a_list_on_stdin_is_read() {
 }
 
 /// The prepared-weights cache: the first run writes it, the next maps it, and a damaged
-/// file is not used; every run gives the same bits as a run without it. (Without AMX
-/// nothing is prepared and no file appears.)
+/// file is not used; every run gives the same bits as a run without it. (With AMX it holds
+/// the packed AMX operands, without AMX the float32 Winograd filters.)
 #[test]
 fn prepared_weights_give_the_same_depth_and_are_kept_once() {
     let dir = tempfile::tempdir().unwrap();
@@ -329,20 +329,22 @@ fn prepared_weights_give_the_same_depth_and_are_kept_once() {
     assert!(files().is_empty(), "--prepared-cache off writes nothing");
     let (first, log) = infer(&dir.path().join("first.npy"), p(&cache));
     assert_eq!(first, plain, "written while building");
-    if !p3d_core::amx::available() {
-        assert!(files().is_empty(), "no AMX, nothing prepared: {:?}", files());
-        return;
-    }
     assert!(log.contains("prepared weights written to"), "{log}");
     let kept = files();
     assert_eq!(kept.len(), 1, "one file, no temporary left: {kept:?}");
     assert!(kept[0].extension().is_some_and(|x| x == "p3dprep"));
     let size = std::fs::metadata(&kept[0]).unwrap().len();
-    // The packed Winograd and 1x1 operands of the test ResNet-101 (400 MB): bf16x3 is 6
-    // bytes per element, so more than the checkpoint's 338 MB.
+    // With AMX, the packed Winograd and 1x1 operands of the test ResNet-101 (400 MB):
+    // bf16x3 is 6 bytes per element, so more than the checkpoint's 338 MB. Without, the
+    // float32 Winograd filters of its stride-1 3x3 layers (319 MB: 16/9 of those weights).
     let checkpoint = std::fs::metadata(weights()).unwrap().len();
+    let least = if p3d_core::amx::available() {
+        checkpoint
+    } else {
+        checkpoint * 4 / 5
+    };
     assert!(
-        size > checkpoint,
+        size > least,
         "prepared file {size} bytes, checkpoint {checkpoint}"
     );
     let (second, log) = infer(&dir.path().join("second.npy"), p(&cache));

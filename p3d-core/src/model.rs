@@ -15,7 +15,7 @@ enum ConvWeights {
     Direct(Tensor),
     /// Stride-1 3x3 on CPU/f32: the Winograd-transformed filter (16, O, C) of
     /// [`crate::ops::winograd_filter`]; the original weights are not kept.
-    Winograd(Tensor),
+    Winograd(WinogradF32),
     /// The same, split and packed for AMX products ([`crate::amx`]).
     WinogradAmx(crate::ops::WinogradAmxFilter),
     /// 1x1 stride 1 on CPU/f32 with AMX: the (O x C) weights, split and packed.
@@ -23,6 +23,31 @@ enum ConvWeights {
     /// Any other convolution on CPU/f32 with AMX, by [`crate::ops::conv2d_amx`]: the
     /// (O, C, k, k) float32 weights, split as they are used.
     AmxIm2col(Tensor),
+}
+
+/// A float32 Winograd filter (16, O, C): made at load time, or mapped from a prepared file.
+enum WinogradF32 {
+    Made(Tensor),
+    Mapped(crate::prepared::MappedF32, usize),
+}
+
+impl WinogradF32 {
+    /// `f(filter, O)`.
+    fn with<R>(&self, f: impl FnOnce(&[f32], usize) -> candle_core::Result<R>) -> candle_core::Result<R> {
+        match self {
+            WinogradF32::Made(u) => {
+                let o = u.dim(1)?;
+                let (storage, layout) = u.storage_and_layout();
+                match (&*storage, layout.contiguous_offsets()) {
+                    (candle_core::Storage::Cpu(candle_core::CpuStorage::F32(v)), Some((a, z))) => {
+                        f(&v[a..z], o)
+                    }
+                    _ => candle_core::bail!("winograd filter: contiguous CPU f32 expected"),
+                }
+            }
+            WinogradF32::Mapped(m, o) => f(m.as_slice(), *o),
+        }
+    }
 }
 
 /// How a convolution is computed. Both keep float32 accuracy; the matrix products run on
@@ -65,9 +90,9 @@ impl Conv2d {
             match crate::ops::winograd_filter(&w) {
                 Ok(u) if amx => match crate::ops::WinogradAmxFilter::new(&u) {
                     Ok(f) => ConvWeights::WinogradAmx(f),
-                    Err(_) => ConvWeights::Winograd(u),
+                    Err(_) => ConvWeights::Winograd(WinogradF32::Made(u)),
                 },
-                Ok(u) => ConvWeights::Winograd(u),
+                Ok(u) => ConvWeights::Winograd(WinogradF32::Made(u)),
                 Err(_) => ConvWeights::Direct(w),
             }
         } else if amx && Self::one_by_one(&dims, &cfg) {
@@ -107,9 +132,10 @@ impl Conv2d {
     }
 
     /// [`Self::new`] for the weight `key` of shape `dims`, read (`weight`) only if needed:
-    /// an AMX layer's packed operands come from `build.prepared` when it holds them
-    /// (mapped from a file: the same bits, none of the splitting and packing), and the ones
-    /// made here are recorded there for the next process.
+    /// an AMX layer's packed operands, or without AMX a Winograd layer's float32 filter,
+    /// come from `build.prepared` when it holds them (mapped from a file: the same bits,
+    /// none of the splitting, packing or transforming), and the ones made here are recorded
+    /// there for the next process.
     #[allow(clippy::too_many_arguments)]
     fn build(
         build: Build,
@@ -121,10 +147,31 @@ impl Conv2d {
         cfg: Conv2dConfig,
         kernel: Kernel,
     ) -> Result<Self> {
-        let Some(prepared) = build.prepared.filter(|_| Self::amx(&dims, cpu_f32)) else {
+        let (o, c) = (dims[0], dims[1]);
+        let Some(prepared) = build.prepared else {
             return Ok(Self::new(weight()?, b, cfg, kernel));
         };
-        let (o, c) = (dims[0], dims[1]);
+        if !Self::amx(&dims, cpu_f32) {
+            // Without AMX only the float32 Winograd filters are prepared.
+            if !Self::winograd(&dims, &cfg, kernel, cpu_f32) {
+                return Ok(Self::new(weight()?, b, cfg, kernel));
+            }
+            if let Some(u) = prepared.winograd_f32(key, o, c) {
+                return Ok(Self {
+                    w: ConvWeights::Winograd(WinogradF32::Mapped(u, o)),
+                    b,
+                    cfg,
+                });
+            }
+            let conv = Self::new(weight()?, b, cfg, kernel);
+            if let ConvWeights::Winograd(u) = &conv.w {
+                let _ = u.with(|u, o| {
+                    prepared.record_winograd_f32(key, o, c, u);
+                    Ok(())
+                });
+            }
+            return Ok(conv);
+        }
         let mapped = if Self::winograd(&dims, &cfg, kernel, cpu_f32) {
             prepared
                 .winograd(key, o, c)
@@ -170,7 +217,9 @@ impl Conv2d {
             }
         };
         crate::profile::time(kind, || match &self.w {
-            ConvWeights::Winograd(u) => crate::ops::conv3x3_winograd(x, u, self.cfg.padding, None),
+            ConvWeights::Winograd(u) => {
+                u.with(|u, o| crate::ops::conv3x3_winograd_f32(x, u, o, self.cfg.padding, None))
+            }
             ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, None),
             ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w, None),
             ConvWeights::AmxIm2col(w) => {
@@ -207,7 +256,7 @@ impl Conv2d {
                 let epi = epi()?;
                 crate::profile::time(
                     || format!("{st} conv 3x3 stride 1 (Winograd) + bias/BatchNorm/activation"),
-                    || crate::ops::conv3x3_winograd(x, u, pad, Some(&epi)),
+                    || u.with(|u, o| crate::ops::conv3x3_winograd_f32(x, u, o, pad, Some(&epi))),
                 )
             }
             ConvWeights::WinogradAmx(f) => {
@@ -267,7 +316,11 @@ impl Conv2d {
                     || {
                         format!("{st} conv 3x3 stride 1 (Winograd, input upsampled as read) + bias/BatchNorm/activation")
                     },
-                    || crate::ops::conv3x3_winograd_up2x(low, extra, u, pad, Some(&epi)),
+                    || {
+                        u.with(|u, o| {
+                            crate::ops::conv3x3_winograd_up2x_f32(low, extra, u, o, pad, Some(&epi))
+                        })
+                    },
                 )
             }
             _ => {

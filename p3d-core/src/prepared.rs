@@ -1,9 +1,12 @@
-//! Prepared weights: a network's split and packed AMX operands, kept in a file so that the
-//! next process loading the same checkpoint maps them instead of making them.
+//! Prepared weights: a network's split and packed AMX operands, or on CPUs without AMX its
+//! float32 Winograd filters, kept in a file so that the next process loading the same
+//! checkpoint maps them instead of making them.
 //!
 //! Building the network splits every AMX layer's weights into three bfloat16 parts and
 //! packs them ([`crate::amx`]; 400 MB for ResNet-101): 0.25 s of two cores, more than half
-//! of it the kernel zeroing fresh pages. The same operands mapped from a file in the page cache cost a
+//! of it the kernel zeroing fresh pages. Without AMX it transforms every stride-1 3x3
+//! weight into Winograd filters, in float64 (0.35-0.58 s on the AVX2 machine of
+//! BENCHMARKS.md). The same operands mapped from a file in the page cache cost a
 //! few milliseconds, which is what a one-image process (`p3d-tools infer` in a shell loop)
 //! waits for before its first depth map.
 //!
@@ -38,6 +41,9 @@ enum Kind {
     Winograd,
     /// One packed O x C matrix (a 1x1 convolution).
     Matrix,
+    /// A float32 Winograd filter (`ops::winograd_filter`'s (16, O, C), little-endian), for
+    /// CPUs without AMX: making it is a float64 transform of every 3x3 weight.
+    WinogradF32,
 }
 
 impl Kind {
@@ -45,13 +51,16 @@ impl Kind {
         match self {
             Kind::Winograd => "winograd",
             Kind::Matrix => "matrix",
+            Kind::WinogradF32 => "winograd-f32",
         }
     }
 
-    fn count(self) -> usize {
+    /// Bytes of an entry of this kind for an m x k matrix (64-byte lines for AMX operands).
+    fn bytes(self, m: usize, k: usize) -> usize {
         match self {
-            Kind::Winograd => 16,
-            Kind::Matrix => 1,
+            Kind::Winograd => 16 * PackedA::lines_for(m, k) * 64,
+            Kind::Matrix => PackedA::lines_for(m, k) * 64,
+            Kind::WinogradF32 => 16 * m * k * 4,
         }
     }
 }
@@ -90,6 +99,22 @@ struct Writer {
     failed: Option<String>,
 }
 
+/// Float32 values inside a prepared file's mapping, which this keeps alive.
+pub struct MappedF32 {
+    map: Arc<memmap2::Mmap>,
+    offset: usize,
+    len: usize,
+}
+
+impl MappedF32 {
+    pub fn as_slice(&self) -> &[f32] {
+        // SAFETY: `Prepared::winograd_f32` checked that offset..offset + 4 * len lies in the
+        // mapping and is f32-aligned; any bits are a valid f32; the file is only ever
+        // replaced by rename, never written in place, so the mapping does not change.
+        unsafe { std::slice::from_raw_parts(self.map.as_ptr().add(self.offset).cast::<f32>(), self.len) }
+    }
+}
+
 /// What [`Prepared::finish`] did.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum PreparedStatus {
@@ -120,7 +145,7 @@ impl Prepared {
             .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
             .map_or(0, |d| d.as_nanos());
         let identity = format!(
-            "p3dprep 1; amx bf16x3 lines; p3d-core {}; checkpoint {}; size {}; mtime_ns {mtime}; fold_batchnorm {fold}",
+            "p3dprep 2; amx bf16x3 lines, float32 winograd filters; p3d-core {}; checkpoint {}; size {}; mtime_ns {mtime}; fold_batchnorm {fold}",
             env!("CARGO_PKG_VERSION"),
             canonical.display(),
             meta.len()
@@ -183,6 +208,7 @@ impl Prepared {
             let kind = match e.get("kind")?.as_str()? {
                 "winograd" => Kind::Winograd,
                 "matrix" => Kind::Matrix,
+                "winograd-f32" => Kind::WinogradF32,
                 _ => return None,
             };
             let field = |f: &str| e.get(f).and_then(|v| v.as_u64());
@@ -207,7 +233,8 @@ impl Prepared {
             return None;
         }
         let step = PackedA::lines_for(m, k) * 64;
-        (0..kind.count())
+        let count = if kind == Kind::Winograd { 16 } else { 1 };
+        (0..count)
             .map(|i| PackedA::from_mapped(map.clone(), e.offset as usize + i * step, m, k))
             .collect()
     }
@@ -222,23 +249,68 @@ impl Prepared {
         self.mapped(key, Kind::Matrix, o, c)?.pop()
     }
 
+    /// The float32 Winograd filter (16, O, C) for weight `key`, if the file has it: a view
+    /// of the mapping, not a copy.
+    pub fn winograd_f32(&self, key: &str, o: usize, c: usize) -> Option<MappedF32> {
+        let Mode::Load { map, entries } = &self.mode else {
+            return None;
+        };
+        let e = entries.get(key)?;
+        if e.kind != Kind::WinogradF32 || (e.m, e.k) != (o, c) {
+            return None;
+        }
+        let offset = usize::try_from(e.offset).ok()?;
+        let end = offset.checked_add(Kind::WinogradF32.bytes(o, c))?;
+        // Entries start 64-byte aligned in a page-aligned mapping, so the floats are aligned.
+        let aligned = (map.as_ptr() as usize + offset).is_multiple_of(std::mem::align_of::<f32>());
+        (end <= map.len() && aligned && cfg!(target_endian = "little")).then(|| MappedF32 {
+            map: map.clone(),
+            offset,
+            len: 16 * o * c,
+        })
+    }
+
     /// Records the 16 matrices of a Winograd filter made for `key` (recording mode only).
     pub fn record_winograd(&self, key: &str, parts: &[PackedA]) {
-        self.record(key, Kind::Winograd, parts)
+        if parts.len() == 16 {
+            self.record_parts(key, Kind::Winograd, parts)
+        }
     }
 
     /// Records a 1x1 convolution's packed matrix made for `key` (recording mode only).
     pub fn record_matrix(&self, key: &str, a: &PackedA) {
-        self.record(key, Kind::Matrix, std::slice::from_ref(a))
+        self.record_parts(key, Kind::Matrix, std::slice::from_ref(a))
     }
 
-    fn record(&self, key: &str, kind: Kind, parts: &[PackedA]) {
+    /// Records the float32 Winograd filter `u` (16, O, C) made for `key` (recording mode
+    /// only).
+    pub fn record_winograd_f32(&self, key: &str, o: usize, c: usize, u: &[f32]) {
+        if u.len() != 16 * o * c || !cfg!(target_endian = "little") {
+            return;
+        }
+        // SAFETY: f32 has no padding; its bytes are read as they are in memory.
+        let bytes = unsafe { std::slice::from_raw_parts(u.as_ptr().cast::<u8>(), 4 * u.len()) };
+        self.record(key, Kind::WinogradF32, (o, c), &[bytes]);
+    }
+
+    fn record_parts(&self, key: &str, kind: Kind, parts: &[PackedA]) {
+        let Some(first) = parts.first() else { return };
+        let (m, k) = (first.rows(), first.cols());
+        if parts.iter().any(|p| (p.rows(), p.cols()) != (m, k)) {
+            return;
+        }
+        let bytes: Vec<&[u8]> = parts.iter().map(|p| p.as_bytes()).collect();
+        self.record(key, kind, (m, k), &bytes);
+    }
+
+    /// Appends one entry (`chunks`, `kind.bytes(m, k)` in all), padded to 64 bytes so the
+    /// next entry starts aligned.
+    fn record(&self, key: &str, kind: Kind, (m, k): (usize, usize), chunks: &[&[u8]]) {
         let Mode::Record { writer, .. } = &self.mode else {
             return;
         };
-        let Some(first) = parts.first() else { return };
-        let (m, k) = (first.rows(), first.cols());
-        if parts.len() != kind.count() || parts.iter().any(|p| (p.rows(), p.cols()) != (m, k)) {
+        let len: usize = chunks.iter().map(|c| c.len()).sum();
+        if len != kind.bytes(m, k) {
             return;
         }
         let mut w = writer.lock().unwrap_or_else(|e| e.into_inner());
@@ -246,12 +318,11 @@ impl Prepared {
             return;
         }
         let offset = w.pos;
-        // Lines are 64 bytes, so the next entry starts 64-byte aligned too.
-        let written = parts.iter().try_fold(0u64, |n, p| {
-            w.file
-                .write_all(p.as_bytes())
-                .map(|()| n + p.as_bytes().len() as u64)
-        });
+        let pad = len.next_multiple_of(64) - len;
+        let written = chunks
+            .iter()
+            .chain(std::iter::once(&&[0u8; 64][..pad]))
+            .try_fold(0u64, |n, c| w.file.write_all(c).map(|()| n + c.len() as u64));
         match written {
             Ok(n) => {
                 w.pos += n;

@@ -780,9 +780,9 @@ pub fn load_model_auto(path: impl AsRef<Path>, base: &P3DepthConfig, device: &De
 }
 
 /// [`load_model_auto`] with a prepared-weights cache in `cache_dir` ([`crate::prepared`]):
-/// the AMX layers' packed operands are mapped from the file an earlier process made for
-/// this checkpoint, or made as usual and written there for the next one. The same network,
-/// bit for bit. Without AMX, off the CPU, or with `cache_dir` None, this is
+/// the AMX layers' packed operands (without AMX, the float32 Winograd filters) are mapped
+/// from the file an earlier process made for this checkpoint, or made as usual and written
+/// there for the next one. The same network, bit for bit. Off the CPU, or with `cache_dir` None, this is
 /// `load_model_auto` (status None). A cache that cannot be written is reported in the
 /// status, not an error.
 pub fn load_model_prepared(
@@ -796,7 +796,7 @@ pub fn load_model_prepared(
     let cfg = infer_from_keys(|k| file.shape(k).is_some(), file.keys(), base);
     let opts = ModelOptions::default();
     let prepared = match cache_dir {
-        Some(dir) if device.is_cpu() && crate::amx::available() => {
+        Some(dir) if device.is_cpu() => {
             Some(Prepared::open(dir, path, opts.fold_batchnorm).map_err(|e| e.to_string()))
         }
         _ => None,

@@ -73,12 +73,13 @@ pub struct InferArgs {
     /// cpu, or cuda (needs a build with --features cuda).
     #[arg(long, default_value = "cpu", value_name = "DEV")]
     device: String,
-    /// Where the weights prepared for AMX (split and packed) are kept for the next run,
-    /// or `off`, e.g. --prepared-cache /scratch/p3d. Default: $P3D_CACHE_DIR, else
-    /// $XDG_CACHE_HOME/p3d-tools, else ~/.cache/p3d-tools (P3D_CACHE=off: none). Used
-    /// on CPUs with AMX only: the first run on a checkpoint writes about 1.2x its size
-    /// there, later runs map that file instead of preparing (0.25 s sooner to the first
-    /// depth map, same results); the 2 most recently used files are kept.
+    /// Where the prepared weights (split and packed for AMX, or without AMX the float32
+    /// Winograd filters) are kept for the next run, or `off`, e.g. --prepared-cache
+    /// /scratch/p3d. Default: $P3D_CACHE_DIR, else $XDG_CACHE_HOME/p3d-tools, else
+    /// ~/.cache/p3d-tools (P3D_CACHE=off: none). The first run on a checkpoint writes
+    /// about its size there (1.2x with AMX, 0.95x without), later runs map that file
+    /// instead of preparing (0.25-0.3 s sooner to the first depth map, same results); the
+    /// 2 most recently used files are kept.
     #[arg(long, value_name = "DIR|off")]
     prepared_cache: Option<PathBuf>,
     /// Process only every N-th item starting at I (0-based), e.g. --shard 1/4.

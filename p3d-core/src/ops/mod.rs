@@ -22,8 +22,8 @@ mod winograd;
 
 pub use amx_conv::{amx_1x1_weights, conv1x1_amx, conv2d_amx};
 pub use winograd::{
-    conv3x3_winograd, conv3x3_winograd_amx, conv3x3_winograd_amx_up2x, conv3x3_winograd_up2x,
-    winograd_enabled, winograd_filter, WinogradAmxFilter,
+    conv3x3_winograd, conv3x3_winograd_amx, conv3x3_winograd_amx_up2x, conv3x3_winograd_f32,
+    conv3x3_winograd_up2x, conv3x3_winograd_up2x_f32, winograd_enabled, winograd_filter, WinogradAmxFilter,
 };
 
 /// What `grid_sample` returns for sample points outside the input.

@@ -96,6 +96,9 @@ fn winograd_filter_channel(
 /// (O x C) x (C x tiles)), transform back (`A^T M A`). 4 multiplications per output
 /// instead of 9. Second operand: [`winograd_filter`]'s (16, O, C).
 struct WinogradConv<'a> {
+    /// The (16, O, C) filter.
+    u: &'a [f32],
+    o: usize,
     pad: usize,
     epi: Option<&'a Epilogue>,
     up: Option<Up2x<'a>>,
@@ -207,26 +210,22 @@ enum Products<'a> {
     Amx(&'a WinogradAmxFilter),
 }
 
-impl CustomOp2 for WinogradConv<'_> {
+impl CustomOp1 for WinogradConv<'_> {
     fn name(&self) -> &'static str {
         "p3d-winograd-f2x2-3x3"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
         let (x, c, h, w) = chw_input(s1, l1, "winograd conv")?;
-        let u = f32_slice(s2, l2, "winograd filter")?;
         with_conv_input(x, (c, h, w), self.up, |x, c, h, w| {
-            let o = match l2.dims() {
-                &[16, o, c2] if c2 == c => o,
-                d => candle_core::bail!("winograd conv: filter {d:?} for {c} channels"),
-            };
-            winograd_forward(x, c, h, w, self.pad, o, Products::F32(u), self.epi)
+            let o = self.o;
+            if self.u.len() != 16 * o * c {
+                candle_core::bail!(
+                    "winograd conv: a filter of {} values for {o} outputs and {c} channels",
+                    self.u.len()
+                );
+            }
+            winograd_forward(x, c, h, w, self.pad, o, Products::F32(self.u), self.epi)
         })
     }
 }
@@ -856,16 +855,40 @@ pub fn conv3x3_winograd_amx_up2x(
 /// being [`winograd_filter`] of the weights, and `epi` (bias, BatchNorm, activation)
 /// applied to each output row as it is written, as [`conv3x3_winograd_amx`]. CPU, f32.
 pub fn conv3x3_winograd(x: &Tensor, u: &Tensor, padding: usize, epi: Option<&Epilogue>) -> Result<Tensor> {
+    with_filter(u, |u, o| conv3x3_winograd_f32(x, u, o, padding, epi))
+}
+
+/// [`conv3x3_winograd`] with the filter as a slice, (16, O, C) row-major (e.g. mapped from
+/// a prepared-weights file).
+pub fn conv3x3_winograd_f32(
+    x: &Tensor,
+    u: &[f32],
+    o: usize,
+    padding: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
     per_image(x, None, |x, up| {
-        x.apply_op2_no_bwd(
+        x.apply_op1_no_bwd(&WinogradConv {
             u,
-            &WinogradConv {
-                pad: padding,
-                epi,
-                up,
-            },
-        )
+            o,
+            pad: padding,
+            epi,
+            up,
+        })
     })
+}
+
+/// `f(data, O)` for a (16, O, C) float32 filter tensor on the CPU.
+fn with_filter<R>(u: &Tensor, f: impl FnOnce(&[f32], usize) -> Result<R>) -> Result<R> {
+    let o = match u.dims() {
+        &[16, o, _] => o,
+        d => candle_core::bail!("winograd conv: filter {d:?}, expected (16, O, C)"),
+    };
+    let (storage, layout) = u.storage_and_layout();
+    match &*storage {
+        candle_core::Storage::Cpu(cpu) => f(f32_slice(cpu, layout, "winograd filter")?, o),
+        _ => candle_core::bail!("winograd conv: CPU filter expected"),
+    }
 }
 
 /// [`conv3x3_winograd`] of `cat([upsample_bilinear2x(low), extra], 1)`, as
@@ -877,15 +900,28 @@ pub fn conv3x3_winograd_up2x(
     padding: usize,
     epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
+    with_filter(u, |u, o| {
+        conv3x3_winograd_up2x_f32(low, extra, u, o, padding, epi)
+    })
+}
+
+/// [`conv3x3_winograd_up2x`] with the filter as a slice, as [`conv3x3_winograd_f32`].
+pub fn conv3x3_winograd_up2x_f32(
+    low: &Tensor,
+    extra: Option<&Tensor>,
+    u: &[f32],
+    o: usize,
+    padding: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
     per_image(low, Some(extra), |x, up| {
-        x.apply_op2_no_bwd(
+        x.apply_op1_no_bwd(&WinogradConv {
             u,
-            &WinogradConv {
-                pad: padding,
-                epi,
-                up,
-            },
-        )
+            o,
+            pad: padding,
+            epi,
+            up,
+        })
     })
 }
 
