@@ -43,6 +43,10 @@
 #   352x1216  candle 1.84 / 1.90 s (793-800 MiB)   torch 3.34 / 3.44 s (1535-1568 MiB) -> 1.81x / 1.81x
 #   cold start, median of 3: infer 1.29 s (.safetensors), 1.35 s (.ckpt) with the prepared
 #   weights mapped; 1.51 / 1.52 s with --prepared-cache off; torch 4.47 / 4.19 s
+# Session 20, an AVX2-only AMD EPYC VM (no AVX-512, no AMX: float32 products; 9bf7f01):
+#   426x560   candle-f32 7.13 / 8.16 s (647-655 MiB)   torch 10.84 / 12.04 s (1277-1293 MiB) -> 1.52x / 1.48x
+#   352x1216  candle-f32 13.09 / 14.02 s (732-742 MiB) torch 20.31 / 21.02 s (1557-1585 MiB) -> 1.55x / 1.50x
+#   cold start, median: infer 9.14 s (.safetensors), 9.52 s (.ckpt); torch 20.50 / 19.97 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
