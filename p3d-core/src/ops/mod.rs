@@ -1344,14 +1344,7 @@ mod tests {
         let f = WinogradAmxFilter::new(&winograd_filter(&wt).unwrap()).unwrap();
         let flat: Vec<f32> = w1.flatten_all().unwrap().to_vec1().unwrap();
         let packed = crate::amx::PackedA::new(&flat, o, c, c);
-        let v = |seed: f64| Tensor::randn(seed as f32, 1f32, o, &Device::Cpu).unwrap();
-        let (b, a, t) = (
-            v(0.0),
-            v(1.0).reshape((1, o, 1, 1)).unwrap(),
-            v(-1.0).reshape((1, o, 1, 1)).unwrap(),
-        );
-        type Conv<'a> = Box<dyn Fn(Option<&Epilogue>) -> Tensor + 'a>;
-        let convs: [(&str, Conv); 3] = [
+        let convs: [(&str, EpiConv); 3] = [
             (
                 "Winograd",
                 Box::new(|e| conv3x3_winograd_amx(&x, &f, 1, e).unwrap()),
@@ -1362,11 +1355,28 @@ mod tests {
                 Box::new(|e| conv2d_amx(&x, &wt, 2, 1, e).unwrap()),
             ),
         ];
-        for (name, conv) in &convs {
+        assert_epilogue_matches_the_separate_pass(o, &convs);
+    }
+
+    /// A convolution that applies `Some(epilogue)` as it writes its output.
+    type EpiConv<'a> = Box<dyn Fn(Option<&Epilogue>) -> Tensor + 'a>;
+
+    /// Each of `convs` (O outputs) with the epilogue applied as it writes gives the bits of
+    /// the separate [`channel_affine`] pass: bias + BatchNorm and bias alone, each activation.
+    fn assert_epilogue_matches_the_separate_pass(o: usize, convs: &[(&str, EpiConv)]) {
+        let v = |seed: f64| Tensor::randn(seed as f32, 1f32, o, &Device::Cpu).unwrap();
+        let (b, a, t) = (
+            v(0.0),
+            v(1.0).reshape((1, o, 1, 1)).unwrap(),
+            v(-1.0).reshape((1, o, 1, 1)).unwrap(),
+        );
+        for (name, conv) in convs {
             for act in [Act::None, Act::Relu, Act::Elu] {
-                let epi = Epilogue::new(Some(&b), Some(&a), Some(&t), act).unwrap();
-                let apart = channel_affine(&conv(None), Some(&b), Some(&a), Some(&t), act).unwrap();
-                assert!(bits(conv(Some(&epi))) == bits(apart), "{name} {act:?}");
+                for (bias, scale, shift) in [(Some(&b), Some(&a), Some(&t)), (Some(&b), None, None)] {
+                    let epi = Epilogue::new(bias, scale, shift, act).unwrap();
+                    let apart = channel_affine(&conv(None), bias, scale, shift, act).unwrap();
+                    assert!(bits(conv(Some(&epi))) == bits(apart), "{name} {act:?}");
+                }
             }
         }
     }
@@ -1381,29 +1391,14 @@ mod tests {
         let extra = Tensor::randn(0f32, 1., (2, 4, 14, 12), &Device::Cpu).unwrap();
         let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / 20.0).unwrap();
         let u = winograd_filter(&wt).unwrap();
-        let v = |seed: f64| Tensor::randn(seed as f32, 1f32, o, &Device::Cpu).unwrap();
-        let (b, a, t) = (
-            v(0.0),
-            v(1.0).reshape((1, o, 1, 1)).unwrap(),
-            v(-1.0).reshape((1, o, 1, 1)).unwrap(),
-        );
-        type Conv<'a> = Box<dyn Fn(Option<&Epilogue>) -> Tensor + 'a>;
-        let convs: [(&str, Conv); 2] = [
+        let convs: [(&str, EpiConv); 2] = [
             ("plain", Box::new(|e| conv3x3_winograd(&x, &u, 1, e).unwrap())),
             (
                 "upsampled as read",
                 Box::new(|e| conv3x3_winograd_up2x(&low, Some(&extra), &u, 1, e).unwrap()),
             ),
         ];
-        for (name, conv) in &convs {
-            for act in [Act::None, Act::Relu, Act::Elu] {
-                for (bias, scale, shift) in [(Some(&b), Some(&a), Some(&t)), (Some(&b), None, None)] {
-                    let epi = Epilogue::new(bias, scale, shift, act).unwrap();
-                    let apart = channel_affine(&conv(None), bias, scale, shift, act).unwrap();
-                    assert!(bits(conv(Some(&epi))) == bits(apart), "{name} {act:?}");
-                }
-            }
-        }
+        assert_epilogue_matches_the_separate_pass(o, &convs);
     }
 
     /// The Winograd convolutions of an upsampled input with channels appended, read as
