@@ -152,7 +152,7 @@ impl Conv2d {
             return Ok(Self::new(weight()?, b, cfg, kernel));
         };
         if !Self::amx(&dims, cpu_f32) {
-            // Without AMX only the float32 Winograd filters are prepared.
+            // Off AMX (no AMX, or under 32 outputs) only float32 Winograd filters are prepared.
             if !Self::winograd(&dims, &cfg, kernel, cpu_f32) {
                 return Ok(Self::new(weight()?, b, cfg, kernel));
             }
