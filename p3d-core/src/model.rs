@@ -35,16 +35,7 @@ impl WinogradF32 {
     /// `f(filter, O)`.
     fn with<R>(&self, f: impl FnOnce(&[f32], usize) -> candle_core::Result<R>) -> candle_core::Result<R> {
         match self {
-            WinogradF32::Made(u) => {
-                let o = u.dim(1)?;
-                let (storage, layout) = u.storage_and_layout();
-                match (&*storage, layout.contiguous_offsets()) {
-                    (candle_core::Storage::Cpu(candle_core::CpuStorage::F32(v)), Some((a, z))) => {
-                        f(&v[a..z], o)
-                    }
-                    _ => candle_core::bail!("winograd filter: contiguous CPU f32 expected"),
-                }
-            }
+            WinogradF32::Made(u) => crate::ops::with_filter(u, f),
             WinogradF32::Mapped(m, o) => f(m.as_slice(), *o),
         }
     }

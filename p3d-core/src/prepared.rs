@@ -233,8 +233,7 @@ impl Prepared {
             return None;
         }
         let step = PackedA::lines_for(m, k) * 64;
-        let count = if kind == Kind::Winograd { 16 } else { 1 };
-        (0..count)
+        (0..kind.bytes(m, k) / step)
             .map(|i| PackedA::from_mapped(map.clone(), e.offset as usize + i * step, m, k))
             .collect()
     }

@@ -21,6 +21,7 @@ mod amx_conv;
 mod winograd;
 
 pub use amx_conv::{amx_1x1_weights, conv1x1_amx, conv2d_amx};
+pub(crate) use winograd::with_filter;
 pub use winograd::{
     conv3x3_winograd, conv3x3_winograd_amx, conv3x3_winograd_amx_up2x, conv3x3_winograd_f32,
     conv3x3_winograd_up2x, conv3x3_winograd_up2x_f32, winograd_enabled, winograd_filter, WinogradAmxFilter,

@@ -879,7 +879,7 @@ pub fn conv3x3_winograd_f32(
 }
 
 /// `f(data, O)` for a (16, O, C) float32 filter tensor on the CPU.
-fn with_filter<R>(u: &Tensor, f: impl FnOnce(&[f32], usize) -> Result<R>) -> Result<R> {
+pub(crate) fn with_filter<R>(u: &Tensor, f: impl FnOnce(&[f32], usize) -> Result<R>) -> Result<R> {
     let o = match u.dims() {
         &[16, o, _] => o,
         d => candle_core::bail!("winograd conv: filter {d:?}, expected (16, O, C)"),
