@@ -14,9 +14,10 @@ Usage:
   p3depth_torch.py bench WEIGHTS.safetensors --size 426x560 [--iters 3] [--warmup 1] [--threads 2]
   p3depth_torch.py first WEIGHTS.{safetensors,ckpt} --size 426x560 [--threads 2]
       time to the first depth map: import, load (a .ckpt with torch.load(mmap=True)), one forward
-  p3depth_torch.py write-ckpt WEIGHTS.safetensors OUT.ckpt
+  p3depth_torch.py write-ckpt WEIGHTS.safetensors OUT.ckpt [--optimizer adam]
       the same weights as a Lightning-style checkpoint (state_dict with `net.` keys and the
-      usual bookkeeping entries)
+      usual bookkeeping entries); with --optimizer adam also the Adam state of every
+      parameter, as the official trainer's checkpoints hold it (~3x the file)
 
 WEIGHTS is a full state dict in safetensors (keys with or without `net.`/`module.`),
 e.g. the p3d-testweights-v1 file that `cargo run --release -p p3d-core --example
@@ -302,15 +303,37 @@ def main():
     ap.add_argument("--iters", type=int, default=3)
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--optimizer", choices=["none", "adam"], default="none",
+                    help="write-ckpt: also store an Adam state, as a training checkpoint does")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
 
     if a.mode == "write-ckpt":
         sd = load_safetensors(a.weights)
         sd = {(k if k.startswith("net.") else "net." + k): v for k, v in sd.items()}
+        optimizer_states, lr_schedulers = [], []
+        if a.optimizer == "adam":
+            # What the official trainer's ModelCheckpoint saves (save_weights_only is off):
+            # the Adam state of every parameter (buffers have none), about twice the weights.
+            g = torch.Generator().manual_seed(0)
+            params = [k for k in sd if not k.endswith(("running_mean", "running_var",
+                                                       "num_batches_tracked", ".coords"))]
+            state = {}
+            for i, k in enumerate(params):
+                m = torch.randn(sd[k].shape, generator=g) * 1e-4
+                state[i] = {"step": torch.tensor(60000.0), "exp_avg": m, "exp_avg_sq": m * m}
+            optimizer_states = [{"state": state, "param_groups": [{
+                "lr": 1e-4, "betas": (0.9, 0.999), "eps": 1e-8, "weight_decay": 0.0,
+                "amsgrad": False, "maximize": False, "foreach": None, "capturable": False,
+                "differentiable": False, "fused": None, "initial_lr": 1e-4,
+                "params": list(range(len(params)))}]}]
+            lr_schedulers = [{"step_size": 15, "gamma": 0.1, "base_lrs": [1e-4], "last_epoch": 24,
+                              "_step_count": 25, "_get_lr_called_within_step": False,
+                              "_last_lr": [1e-5]}]
         torch.save({"epoch": 24, "global_step": 60000, "pytorch-lightning_version": "1.9.5",
-                    "state_dict": sd, "loops": {}, "callbacks": {}, "optimizer_states": [],
-                    "lr_schedulers": [], "hparams_name": "kwargs",
+                    "state_dict": sd, "loops": {}, "callbacks": {},
+                    "optimizer_states": optimizer_states, "lr_schedulers": lr_schedulers,
+                    "hparams_name": "kwargs",
                     "hyper_parameters": {"MODEL": {"NAME": "StructRankNetPQRS"}}}, a.golden)
         return 0
 

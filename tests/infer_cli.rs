@@ -228,35 +228,49 @@ fn bad_inputs_are_reported() {
     assert!(stderr(&o).contains("cuda"), "{}", stderr(&o));
 }
 
+/// Both Lightning-style files: `lightning_like` (OmegaConf hyper-parameters, transposed
+/// strides) and `trained_with_adam_e24` (Adam state, a 21-character name: see
+/// p3d-core/tests/weights.rs).
 #[test]
 fn convert_checkpoint_writes_what_the_ckpt_holds() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("w.safetensors");
-    let o = run(&[
-        "convert-checkpoint",
-        p(&fixtures().join("model/lightning_like.ckpt")),
-        p(&out),
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let got = p3d_core::read_state_dict(&out).unwrap();
-    let want =
-        p3d_core::read_state_dict(fixtures().join("model/lightning_like.expected.safetensors")).unwrap();
-    // The converter drops the buffers a model does not load (net.coords, num_batches_tracked).
-    let loadable = |k: &str| !k.ends_with("num_batches_tracked") && !k.ends_with("coords");
-    let want: Vec<_> = want.iter().filter(|(k, _)| loadable(k)).collect();
-    assert_eq!(got.len(), want.len(), "{:?}", got.keys().collect::<Vec<_>>());
-    for (k, v) in want {
-        let key = k.strip_prefix("net.").unwrap_or(k);
-        let g = got
-            .get(key)
-            .or_else(|| got.get(k))
-            .unwrap_or_else(|| panic!("{k} missing"));
-        assert_eq!(g.dims(), v.dims(), "{k}");
-        let (a, b) = (
-            g.flatten_all().unwrap().to_dtype(p3d_core::DType::F64).unwrap(),
-            v.flatten_all().unwrap().to_dtype(p3d_core::DType::F64).unwrap(),
+    for name in ["lightning_like", "trained_with_adam_e24"] {
+        let out = dir.path().join(format!("{name}.safetensors"));
+        let o = run(&[
+            "convert-checkpoint",
+            p(&fixtures().join(format!("model/{name}.ckpt"))),
+            p(&out),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{name}: {}", stderr(&o));
+        let got = p3d_core::read_state_dict(&out).unwrap();
+        let want =
+            p3d_core::read_state_dict(fixtures().join(format!("model/{name}.expected.safetensors"))).unwrap();
+        // The converter drops the buffers a model does not load (net.coords, num_batches_tracked).
+        let loadable = |k: &str| !k.ends_with("num_batches_tracked") && !k.ends_with("coords");
+        let want: Vec<_> = want.iter().filter(|(k, _)| loadable(k)).collect();
+        assert_eq!(
+            got.len(),
+            want.len(),
+            "{name}: {:?}",
+            got.keys().collect::<Vec<_>>()
         );
-        assert_eq!(a.to_vec1::<f64>().unwrap(), b.to_vec1::<f64>().unwrap(), "{k}");
+        for (k, v) in want {
+            let key = k.strip_prefix("net.").unwrap_or(k);
+            let g = got
+                .get(key)
+                .or_else(|| got.get(k))
+                .unwrap_or_else(|| panic!("{name}: {k} missing"));
+            assert_eq!(g.dims(), v.dims(), "{name}: {k}");
+            let (a, b) = (
+                g.flatten_all().unwrap().to_dtype(p3d_core::DType::F64).unwrap(),
+                v.flatten_all().unwrap().to_dtype(p3d_core::DType::F64).unwrap(),
+            );
+            assert_eq!(
+                a.to_vec1::<f64>().unwrap(),
+                b.to_vec1::<f64>().unwrap(),
+                "{name}: {k}"
+            );
+        }
     }
     let o = run(&[
         "convert-checkpoint",

@@ -258,15 +258,13 @@ fn map_file(path: &Path) -> Result<memmap2::Mmap> {
     // SAFETY: the mapping is only read. If another process truncates the file meanwhile,
     // reading the lost pages faults (SIGBUS), as with any memory-mapped reader; weights files
     // are not written while being loaded.
-    let map = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| file_err(path, format!("cannot map: {e}")))?;
-    // Start the kernel's read-ahead of the whole file (a no-op when it is cached).
-    let _ = map.advise(memmap2::Advice::WillNeed);
-    Ok(map)
+    unsafe { memmap2::Mmap::map(&f) }.map_err(|e| file_err(path, format!("cannot map: {e}")))
 }
 
 /// The place of every tensor in a mapped safetensors file (the header checked: every
 /// tensor lies inside the file).
-fn index_safetensors(path: &Path, bytes: &[u8]) -> Result<HashMap<String, Stored>> {
+fn index_safetensors(path: &Path, map: &memmap2::Mmap) -> Result<HashMap<String, Stored>> {
+    let bytes: &[u8] = map;
     if bytes.len() < 8 {
         return Err(file_err(path, "truncated safetensors file (no header)"));
     }
@@ -282,6 +280,9 @@ fn index_safetensors(path: &Path, bytes: &[u8]) -> Result<HashMap<String, Stored
     }
     let st = safetensors::SafeTensors::deserialize(bytes)
         .map_err(|e| file_err(path, format!("invalid safetensors file (truncated?): {e}")))?;
+    // Every tensor is read: start the kernel's read-ahead of the whole file (a no-op when it
+    // is cached).
+    let _ = map.advise(memmap2::Advice::WillNeed);
     Ok(st
         .tensors()
         .into_iter()
@@ -301,27 +302,48 @@ fn index_safetensors(path: &Path, bytes: &[u8]) -> Result<HashMap<String, Stored
 /// Keys that may hold the state dict inside a checkpoint dict, in order of preference.
 const NESTED_KEYS: [&str; 4] = ["state_dict", "model_state_dict", "model", "net"];
 
-/// Where an entry's bytes lie in a mapped zip file.
+/// Where a stored (not compressed) zip entry's bytes lie in the mapped file.
 struct ZipEntry {
     start: usize,
     len: usize,
-    /// Stored (not compressed): the bytes are the entry's data, readable in place.
+}
+
+type TorchZip<'a> = zip::ZipArchive<std::io::Cursor<&'a [u8]>>;
+
+/// Opens a mapped torch zip (`torch.save`: `.pth`, `.pt`, `.ckpt`).
+///
+/// Quirk of the zip crate (9.x), copied around here only: its archive-offset detection
+/// takes the central directory to start at the end record minus the directory's size, but
+/// torch writes a zip64 end record and locator (76 bytes) between the two, so when the first
+/// directory header is itself 76 bytes long (`<stem>/data.pkl` with a 21-character file
+/// stem, e.g. `model_epoch_24_nyu_v2.pth`) it lands on the second header and rejects the
+/// archive. torch.save writes nothing before the archive, so offset 0 is tried first; the
+/// detection remains the fallback for archives behind a prefix.
+fn open_torch_zip<'a>(path: &Path, bytes: &'a [u8]) -> Result<TorchZip<'a>> {
+    use zip::read::{ArchiveOffset, Config};
+    let at_start = Config {
+        archive_offset: ArchiveOffset::Known(0),
+    };
+    zip::ZipArchive::with_config(at_start, std::io::Cursor::new(bytes))
+        .or_else(|_| zip::ZipArchive::new(std::io::Cursor::new(bytes)))
+        .map_err(|e| {
+            file_err(
+                path,
+                format!("not a complete PyTorch zip archive (truncated?): {e}"),
+            )
+        })
+}
+
+/// One entry of a torch zip as its directory describes it (bounds checked).
+struct RawEntry {
+    start: usize,
+    len: usize,
+    crc: u32,
     stored: bool,
 }
 
-/// The entries of a mapped torch zip, checked: every entry lies inside the file and the
-/// CRC-32 of every stored entry matches (checked on all threads); compressed entries
-/// (rare in `torch.save` files) are decompressed once to check them.
-fn zip_entries(path: &Path, bytes: &[u8]) -> Result<HashMap<String, ZipEntry>> {
-    use rayon::prelude::*;
-    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| {
-        file_err(
-            path,
-            format!("not a complete PyTorch zip archive (truncated?): {e}"),
-        )
-    })?;
-    let mut entries = HashMap::new();
-    let mut to_check = Vec::new();
+fn zip_directory(path: &Path, zip: &mut TorchZip, file_len: usize) -> Result<HashMap<String, RawEntry>> {
+    let mut entries = HashMap::with_capacity(zip.len());
     for i in 0..zip.len() {
         let entry = zip
             .by_index_raw(i)
@@ -331,41 +353,109 @@ fn zip_entries(path: &Path, bytes: &[u8]) -> Result<HashMap<String, ZipEntry>> {
             .data_start()
             .ok_or_else(|| file_err(path, format!("damaged zip entry {name}")))? as usize;
         let len = entry.compressed_size() as usize;
-        if start.checked_add(len).is_none_or(|end| end > bytes.len()) {
+        if start.checked_add(len).is_none_or(|end| end > file_len) {
             return Err(file_err(path, format!("cannot read {name} (truncated?)")));
         }
-        let stored = entry.compression() == zip::CompressionMethod::Stored;
-        to_check.push((name.clone(), start, len, entry.crc32(), stored));
-        entries.insert(name, ZipEntry { start, len, stored });
-    }
-    to_check
-        .par_iter()
-        .try_for_each(|(name, start, len, crc, stored)| {
-            if *stored && crc32fast::hash(&bytes[*start..*start + *len]) != *crc {
-                return Err(file_err(
-                    path,
-                    format!("cannot read {name}: CRC mismatch (damaged or truncated?)"),
-                ));
-            }
-            Ok(())
-        })?;
-    for (name, _, _, _, stored) in &to_check {
-        if !stored {
-            let mut entry = zip
-                .by_name(name)
-                .map_err(|e| file_err(path, format!("damaged zip entry {name}: {e}")))?;
-            std::io::copy(&mut entry, &mut std::io::sink())
-                .map_err(|e| file_err(path, format!("cannot read {name} (truncated?): {e}")))?;
-        }
+        let raw = RawEntry {
+            start,
+            len,
+            crc: entry.crc32(),
+            stored: entry.compression() == zip::CompressionMethod::Stored,
+        };
+        entries.insert(name, raw);
     }
     Ok(entries)
 }
 
-/// The byte range (inside its zip entry) of one tensor of a torch zip, and whether it is
-/// column-major; errors name what does not fit.
+/// Reads a whole zip entry through the zip crate (decompressed, CRC-checked at its end).
+fn read_zip_entry(path: &Path, zip: &mut TorchZip, name: &str) -> Result<Vec<u8>> {
+    let mut entry = zip
+        .by_name(name)
+        .map_err(|e| file_err(path, format!("damaged zip entry {name}: {e}")))?;
+    let mut out = Vec::with_capacity(entry.size() as usize);
+    entry
+        .read_to_end(&mut out)
+        .map_err(|e| file_err(path, format!("cannot read {name} (damaged or truncated?): {e}")))?;
+    Ok(out)
+}
+
+/// Every pickle of a torch zip (`<dir>/data.pkl`, normally one), parsed, with its folder
+/// (storage entries are named `<dir>/data/<key>`). A scripted module's pickle gives its
+/// attribute dict, as candle's reader does.
+fn torch_pickles(
+    path: &Path,
+    zip: &mut TorchZip,
+) -> Result<Vec<(std::path::PathBuf, candle_core::pickle::Object)>> {
+    use candle_core::pickle::{Object, Stack};
+    let names: Vec<String> = zip
+        .file_names()
+        .filter_map(|n| n.ok())
+        .filter(|n| n.ends_with("data.pkl"))
+        .map(|n| n.into_owned())
+        .collect();
+    let mut out = Vec::new();
+    for name in names {
+        let data = read_zip_entry(path, zip, &name)?;
+        let mut stack = Stack::empty();
+        stack
+            .read_loop(&mut std::io::Cursor::new(&data))
+            .and_then(|()| stack.finalize())
+            .map_err(|e| file_err(path, format!("cannot read the pickle {name}: {e}")))
+            .map(|obj| {
+                let obj = match obj {
+                    Object::Build { callable, args } => match *callable {
+                        Object::Reduce { callable, .. }
+                            if matches!(&*callable, Object::Class { module_name, class_name }
+                                if module_name == "__torch__" && class_name == "Module") =>
+                        {
+                            *args
+                        }
+                        callable => Object::Build {
+                            callable: Box::new(callable),
+                            args,
+                        },
+                    },
+                    obj => obj,
+                };
+                let dir = std::path::PathBuf::from(name.strip_suffix(".pkl").unwrap_or(&name));
+                out.push((dir, obj));
+            })?;
+    }
+    Ok(out)
+}
+
+/// The tensors of a pickled dict (other values skipped), or none if `obj` is no dict.
+fn pickled_tensors(obj: &candle_core::pickle::Object, dir: &Path) -> Vec<candle_core::pickle::TensorInfo> {
+    use candle_core::pickle::Object;
+    let Object::Dict(items) = obj else {
+        return Vec::new();
+    };
+    items
+        .iter()
+        .filter_map(|(k, v)| v.clone().into_tensor_info(k.clone(), dir).ok().flatten())
+        .collect()
+}
+
+/// `obj[key]` for a pickled dict with string keys.
+fn pickled_get<'a>(
+    obj: &'a candle_core::pickle::Object,
+    key: &str,
+) -> Option<&'a candle_core::pickle::Object> {
+    use candle_core::pickle::Object;
+    match obj {
+        Object::Dict(items) => items
+            .iter()
+            .find(|(k, _)| matches!(k, Object::Unicode(s) if s == key))
+            .map(|(_, v)| v),
+        _ => None,
+    }
+}
+
+/// The byte range (inside its zip entry of `entry_len` bytes) of one tensor of a torch zip,
+/// and whether it is column-major; errors name what does not fit.
 fn zip_tensor_range(
     info: &candle_core::pickle::TensorInfo,
-    entry: &ZipEntry,
+    entry_len: usize,
 ) -> std::result::Result<(usize, usize, bool), String> {
     let layout = &info.layout;
     let fortran = layout.is_fortran_contiguous();
@@ -376,23 +466,19 @@ fn zip_tensor_range(
     // candle's pickle reader stores the storage offset in bytes.
     let first = layout.start_offset();
     let end = first + numel * info.dtype.size_in_bytes();
-    if end > entry.len {
+    if end > entry_len {
         return Err(format!(
-            "storage {} has {} bytes, the tensor needs {end}",
-            info.path, entry.len
+            "storage {} has {entry_len} bytes, the tensor needs {end}",
+            info.path
         ));
     }
     Ok((first, end, fortran && layout.dims().len() > 1))
 }
 
-/// One tensor of a torch zip, read in place from its stored storage entry.
-fn zip_tensor(
-    info: &candle_core::pickle::TensorInfo,
-    entry: &ZipEntry,
-    bytes: &[u8],
-) -> std::result::Result<Tensor, String> {
-    let (first, end, fortran) = zip_tensor_range(info, entry)?;
-    let raw = &bytes[entry.start + first..entry.start + end];
+/// One tensor of a torch zip, read from its storage entry's bytes.
+fn zip_tensor(info: &candle_core::pickle::TensorInfo, entry: &[u8]) -> std::result::Result<Tensor, String> {
+    let (first, end, fortran) = zip_tensor_range(info, entry.len())?;
+    let raw = &entry[first..end];
     let dims = info.layout.dims();
     let rank = dims.len();
     let t = if fortran {
@@ -407,57 +493,82 @@ fn zip_tensor(
     t.map_err(|e| e.to_string())
 }
 
-/// The tensors of a mapped torch zip: where each lies (stored storages, read in place when
-/// taken), or the tensor itself for the rare compressed storage (read now, by candle).
-fn index_torch_zip(path: &Path, entries: &HashMap<String, ZipEntry>) -> Result<HashMap<String, Stored>> {
-    let mut last_err = None;
-    for key in std::iter::once(None).chain(NESTED_KEYS.iter().map(|k| Some(*k))) {
-        let pth = match candle_core::pickle::PthTensors::new(path, key) {
-            Ok(p) => p,
-            Err(e) => {
-                last_err = Some(e.to_string());
-                continue;
+/// The tensors of a mapped torch zip: its pickle is read and its state dict found (the top
+/// level, or under one of [`NESTED_KEYS`]). Only the storages that state dict uses are
+/// checked (in the file, CRC-32 on all threads) and read ahead; the rest of a training
+/// checkpoint, e.g. its optimizer state (twice the weights for Adam), is never read. Stored
+/// storages are read in place when taken; a compressed one (rare) is decompressed now.
+fn index_torch_zip(
+    path: &Path,
+    map: &memmap2::Mmap,
+) -> Result<(HashMap<String, ZipEntry>, HashMap<String, Stored>)> {
+    use rayon::prelude::*;
+    let bytes: &[u8] = map;
+    let mut zip = open_torch_zip(path, bytes)?;
+    let directory = zip_directory(path, &mut zip, bytes.len())?;
+    let pickles = torch_pickles(path, &mut zip)?;
+    let infos = std::iter::once(None)
+        .chain(NESTED_KEYS.iter().map(|k| Some(*k)))
+        .map(|key| {
+            pickles
+                .iter()
+                .flat_map(|(dir, obj)| match key {
+                    None => pickled_tensors(obj, dir),
+                    Some(k) => pickled_get(obj, k)
+                        .map(|o| pickled_tensors(o, dir))
+                        .unwrap_or_default(),
+                })
+                .collect::<Vec<_>>()
+        })
+        .find(|infos| !infos.is_empty())
+        .ok_or_else(|| {
+            file_err(
+                path,
+                "no tensors found in the checkpoint (neither a state dict nor a dict with \
+                 'state_dict')",
+            )
+        })?;
+
+    let mut entries = HashMap::new();
+    let mut decompressed: HashMap<String, Vec<u8>> = HashMap::new();
+    let mut tensors = HashMap::with_capacity(infos.len());
+    for info in infos {
+        let name = info.name.clone();
+        let tensor_err = |e: String| file_err(path, format!("tensor {name}: {e}"));
+        let raw = directory
+            .get(&info.path)
+            .ok_or_else(|| tensor_err(format!("storage {} missing from the archive", info.path)))?;
+        let stored = if raw.stored {
+            // Checked now, so that taking it later cannot fail on the layout.
+            zip_tensor_range(&info, raw.len).map_err(tensor_err)?;
+            entries.entry(info.path.clone()).or_insert(ZipEntry {
+                start: raw.start,
+                len: raw.len,
+            });
+            Stored::Zip(info)
+        } else {
+            if !decompressed.contains_key(&info.path) {
+                let data = read_zip_entry(path, &mut zip, &info.path)?;
+                decompressed.insert(info.path.clone(), data);
             }
+            Stored::Tensor(zip_tensor(&info, &decompressed[&info.path]).map_err(tensor_err)?)
         };
-        if pth.tensor_infos().is_empty() {
-            continue;
-        }
-        return pth
-            .tensor_infos()
-            .iter()
-            .map(|(name, info)| {
-                let entry = entries.get(&info.path).ok_or_else(|| {
-                    file_err(
-                        path,
-                        format!("tensor {name}: storage {} missing from the archive", info.path),
-                    )
-                })?;
-                let stored = if entry.stored {
-                    // Checked now, so that taking it later cannot fail on the layout.
-                    zip_tensor_range(info, entry)
-                        .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?;
-                    Stored::Zip(info.clone())
-                } else {
-                    let t = pth
-                        .get(name)
-                        .map_err(|e| file_err(path, format!("tensor {name}: {e}")))?
-                        .ok_or_else(|| file_err(path, format!("tensor {name} vanished")))?
-                        .contiguous()?;
-                    Stored::Tensor(t)
-                };
-                Ok((name.clone(), stored))
-            })
-            .collect();
+        tensors.insert(name, stored);
     }
-    Err(file_err(
-        path,
-        match last_err {
-            Some(e) => format!("no tensors found in the checkpoint's pickle: {e}"),
-            None => "no tensors found in the checkpoint (neither a state dict nor a dict with \
-                     'state_dict')"
-                .to_string(),
-        },
-    ))
+    for e in entries.values() {
+        let _ = map.advise_range(memmap2::Advice::WillNeed, e.start, e.len);
+    }
+    let crcs: HashMap<&str, u32> = directory.iter().map(|(n, r)| (n.as_str(), r.crc)).collect();
+    entries.par_iter().try_for_each(|(name, e)| {
+        if crc32fast::hash(&bytes[e.start..e.start + e.len]) != crcs[name.as_str()] {
+            return Err(file_err(
+                path,
+                format!("cannot read {name}: CRC mismatch (damaged or truncated?)"),
+            ));
+        }
+        Ok(())
+    })?;
+    Ok((entries, tensors))
 }
 
 /// Reads every tensor of a weights file as stored (keys untouched, `net.coords` and
@@ -524,7 +635,7 @@ impl Mapped {
                     .zip
                     .get(&info.path)
                     .ok_or_else(|| err(format!("storage {} missing from the archive", info.path)))?;
-                zip_tensor(&info, entry, bytes).map_err(err)
+                zip_tensor(&info, &bytes[entry.start..entry.start + entry.len]).map_err(err)
             }
         }
     }
@@ -571,9 +682,7 @@ impl WeightsFile {
         }
         let map = map_file(path)?;
         let (zip, tensors) = if head.starts_with(b"PK") {
-            let zip = zip_entries(path, &map)?;
-            let tensors = index_torch_zip(path, &zip)?;
-            (zip, tensors)
+            index_torch_zip(path, &map)?
         } else {
             (HashMap::new(), index_safetensors(path, &map)?)
         };

@@ -47,6 +47,94 @@ fn lightning_checkpoint_loads_as_expected() {
         .any(|k| k == "coords" || k.contains("num_batches_tracked")));
 }
 
+/// Loads `path` and compares it with `expected` (keys, shapes, dtypes, values).
+fn assert_loads_as(path: &std::path::Path, expected: &std::collections::HashMap<String, Tensor>) {
+    let sd = weights::read_state_dict(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut got: Vec<&String> = sd.keys().collect();
+    let mut want: Vec<&String> = expected.keys().collect();
+    got.sort();
+    want.sort();
+    assert_eq!(got, want, "{}", path.display());
+    for (k, v) in expected {
+        assert_same(&sd[k], v, k);
+    }
+}
+
+#[test]
+fn a_training_checkpoint_with_a_21_character_name_loads() {
+    // torch.save names the archive folder after the file stem; with 21 characters the first
+    // directory header is as long as the zip64 records before the end record (76 bytes),
+    // which the zip crate's offset detection mistakes for the directory's start.
+    let expected = candle_core::safetensors::load(
+        fixture("trained_with_adam_e24.expected.safetensors"),
+        &Device::Cpu,
+    )
+    .unwrap();
+    assert_loads_as(&fixture("trained_with_adam_e24.ckpt"), &expected);
+    let file = weights::WeightsFile::open(fixture("trained_with_adam_e24.ckpt")).unwrap();
+    assert_eq!(file.keys().count(), expected.len());
+}
+
+/// The storage entries (`<stem>/data/<key>`) of a torch zip: name, data offset, length.
+fn zip_storages(bytes: &[u8]) -> Vec<(String, usize, usize)> {
+    let offset_0 = zip::read::Config {
+        archive_offset: zip::read::ArchiveOffset::Known(0),
+    };
+    let mut zip = zip::ZipArchive::with_config(offset_0, std::io::Cursor::new(bytes)).unwrap();
+    (0..zip.len())
+        .filter_map(|i| {
+            let e = zip.by_index_raw(i).unwrap();
+            let name = e.name().unwrap().into_owned();
+            name.contains("/data/").then(|| {
+                (
+                    name,
+                    e.data_start().unwrap() as usize,
+                    e.compressed_size() as usize,
+                )
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn only_the_state_dicts_storages_are_read() {
+    // A training checkpoint also holds the optimizer state (Adam: twice the weights), which
+    // inference never needs. Damage each storage in turn: the state dict's are reported
+    // (CRC), the optimizer state's leave the load unchanged.
+    let bytes = std::fs::read(fixture("trained_with_adam_e24.ckpt")).unwrap();
+    let expected = candle_core::safetensors::load(
+        fixture("trained_with_adam_e24.expected.safetensors"),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("p3d-core-adam-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("trained_with_adam_e24.ckpt");
+    let (mut reported, mut ignored) = (0, 0);
+    for (name, start, len) in zip_storages(&bytes) {
+        let mut damaged = bytes.clone();
+        damaged[start + len / 2] ^= 0x40;
+        std::fs::write(&p, &damaged).unwrap();
+        match weights::read_state_dict(&p) {
+            Ok(_) => {
+                assert_loads_as(&p, &expected);
+                ignored += 1;
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                assert!(matches!(e, P3dError::WeightsFile { .. }), "{msg}");
+                assert!(msg.contains("CRC mismatch") && msg.contains(&name), "{msg}");
+                assert!(msg.contains(&p.display().to_string()), "{msg}");
+                reported += 1;
+            }
+        }
+    }
+    // One storage per state-dict tensor; 5 parameters x (step, exp_avg, exp_avg_sq).
+    assert_eq!(reported, expected.len());
+    assert_eq!(ignored, 15);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn a_mapped_weights_file_gives_the_same_tensors() {
     // Shapes come from the index, before anything is read; the tensors, copied out of the

@@ -10,8 +10,8 @@ Examples:
   p3d-tools convert-checkpoint model.pth model.safetensors
 
 Reads a PyTorch Lightning .ckpt (the state_dict entry; hyper-parameters and optimizer
-state are ignored), a .pth state dict (plain or under state_dict/model, prefixes
-net./module. or none) or a .safetensors file, drops net.coords and
+state are ignored and not read), a .pth state dict (plain or under state_dict/model,
+prefixes net./module. or none) or a .safetensors file, drops net.coords and
 num_batches_tracked, and writes the tensors under the canonical key names (no
 prefix). The result loads without PyTorch or pickle, and is faster to open.";
 
