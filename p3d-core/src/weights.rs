@@ -334,7 +334,7 @@ fn open_torch_zip<'a>(path: &Path, bytes: &'a [u8]) -> Result<TorchZip<'a>> {
         })
 }
 
-/// One entry of a torch zip as its directory describes it (bounds checked).
+/// One entry of a torch zip, where its data lies (bounds checked) and its CRC-32.
 struct RawEntry {
     start: usize,
     len: usize,
@@ -342,29 +342,29 @@ struct RawEntry {
     stored: bool,
 }
 
-fn zip_directory(path: &Path, zip: &mut TorchZip, file_len: usize) -> Result<HashMap<String, RawEntry>> {
-    let mut entries = HashMap::with_capacity(zip.len());
-    for i in 0..zip.len() {
-        let entry = zip
-            .by_index_raw(i)
-            .map_err(|e| file_err(path, format!("damaged zip entry {i} (truncated?): {e}")))?;
-        let name = entry.name().map(|n| n.into_owned()).unwrap_or_default();
-        let start = entry
-            .data_start()
-            .ok_or_else(|| file_err(path, format!("damaged zip entry {name}")))? as usize;
-        let len = entry.compressed_size() as usize;
-        if start.checked_add(len).is_none_or(|end| end > file_len) {
-            return Err(file_err(path, format!("cannot read {name} (truncated?)")));
-        }
-        let raw = RawEntry {
-            start,
-            len,
-            crc: entry.crc32(),
-            stored: entry.compression() == zip::CompressionMethod::Stored,
-        };
-        entries.insert(name, raw);
+/// Finds one entry. Only the entries asked for are looked up: finding where an entry's
+/// data starts reads its local header, which lies next to its data, so a lookup of every
+/// entry would touch the whole file (from disk, when it is not cached).
+fn zip_entry(path: &Path, zip: &mut TorchZip, name: &str, file_len: usize) -> Result<Option<RawEntry>> {
+    let Some(i) = zip.index_for_name(name) else {
+        return Ok(None);
+    };
+    let entry = zip
+        .by_index_raw(i)
+        .map_err(|e| file_err(path, format!("damaged zip entry {name} (truncated?): {e}")))?;
+    let start = entry
+        .data_start()
+        .ok_or_else(|| file_err(path, format!("damaged zip entry {name}")))? as usize;
+    let len = entry.compressed_size() as usize;
+    if start.checked_add(len).is_none_or(|end| end > file_len) {
+        return Err(file_err(path, format!("cannot read {name} (truncated?)")));
     }
-    Ok(entries)
+    Ok(Some(RawEntry {
+        start,
+        len,
+        crc: entry.crc32(),
+        stored: entry.compression() == zip::CompressionMethod::Stored,
+    }))
 }
 
 /// Reads a whole zip entry through the zip crate (decompressed, CRC-checked at its end).
@@ -505,7 +505,6 @@ fn index_torch_zip(
     use rayon::prelude::*;
     let bytes: &[u8] = map;
     let mut zip = open_torch_zip(path, bytes)?;
-    let directory = zip_directory(path, &mut zip, bytes.len())?;
     let pickles = torch_pickles(path, &mut zip)?;
     let infos = std::iter::once(None)
         .chain(NESTED_KEYS.iter().map(|k| Some(*k)))
@@ -529,22 +528,22 @@ fn index_torch_zip(
             )
         })?;
 
-    let mut entries = HashMap::new();
+    // The storages the state dict uses, each looked up once (tensors may share one).
+    let mut used: HashMap<String, RawEntry> = HashMap::new();
     let mut decompressed: HashMap<String, Vec<u8>> = HashMap::new();
     let mut tensors = HashMap::with_capacity(infos.len());
     for info in infos {
         let name = info.name.clone();
         let tensor_err = |e: String| file_err(path, format!("tensor {name}: {e}"));
-        let raw = directory
-            .get(&info.path)
-            .ok_or_else(|| tensor_err(format!("storage {} missing from the archive", info.path)))?;
+        if !used.contains_key(&info.path) {
+            let raw = zip_entry(path, &mut zip, &info.path, bytes.len())?
+                .ok_or_else(|| tensor_err(format!("storage {} missing from the archive", info.path)))?;
+            used.insert(info.path.clone(), raw);
+        }
+        let raw = &used[&info.path];
         let stored = if raw.stored {
             // Checked now, so that taking it later cannot fail on the layout.
             zip_tensor_range(&info, raw.len).map_err(tensor_err)?;
-            entries.entry(info.path.clone()).or_insert(ZipEntry {
-                start: raw.start,
-                len: raw.len,
-            });
             Stored::Zip(info)
         } else {
             if !decompressed.contains_key(&info.path) {
@@ -555,12 +554,12 @@ fn index_torch_zip(
         };
         tensors.insert(name, stored);
     }
-    for e in entries.values() {
+    let stored: Vec<(String, RawEntry)> = used.into_iter().filter(|(_, e)| e.stored).collect();
+    for (_, e) in &stored {
         let _ = map.advise_range(memmap2::Advice::WillNeed, e.start, e.len);
     }
-    let crcs: HashMap<&str, u32> = directory.iter().map(|(n, r)| (n.as_str(), r.crc)).collect();
-    entries.par_iter().try_for_each(|(name, e)| {
-        if crc32fast::hash(&bytes[e.start..e.start + e.len]) != crcs[name.as_str()] {
+    stored.par_iter().try_for_each(|(name, e)| {
+        if crc32fast::hash(&bytes[e.start..e.start + e.len]) != e.crc {
             return Err(file_err(
                 path,
                 format!("cannot read {name}: CRC mismatch (damaged or truncated?)"),
@@ -568,6 +567,18 @@ fn index_torch_zip(
         }
         Ok(())
     })?;
+    let entries = stored
+        .into_iter()
+        .map(|(name, e)| {
+            (
+                name,
+                ZipEntry {
+                    start: e.start,
+                    len: e.len,
+                },
+            )
+        })
+        .collect();
     Ok((entries, tensors))
 }
 
