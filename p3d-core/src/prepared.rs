@@ -11,8 +11,9 @@
 //! waits for before its first depth map.
 //!
 //! One file per checkpoint and build, `<dir>/<id>.p3dprep`, the id a hash of the
-//! checkpoint's canonical path, size and modification time, the BatchNorm folding and this
-//! format's version (the identity is stored in the file too and compared). Written to a
+//! checkpoint's canonical path, size and modification time, the BatchNorm folding, this
+//! format's version and a fingerprint of how this build lays the operands out (the identity
+//! is stored in the file too and compared). Written to a
 //! temporary file and renamed, so no process sees half a file; the [`KEEP`] most recently
 //! used files are kept. A file that does not match, or an entry whose size is not what its layer needs,
 //! is not used: that layer's operands are made from the checkpoint as without a cache.
@@ -145,7 +146,8 @@ impl Prepared {
             .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
             .map_or(0, |d| d.as_nanos());
         let identity = format!(
-            "p3dprep 2; amx bf16x3 lines, float32 winograd filters; p3d-core {}; checkpoint {}; size {}; mtime_ns {mtime}; fold_batchnorm {fold}",
+            "p3dprep 2; amx bf16x3 lines, float32 winograd filters; layout {:016x}; p3d-core {}; checkpoint {}; size {}; mtime_ns {mtime}; fold_batchnorm {fold}",
+            layout_fingerprint(),
             env!("CARGO_PKG_VERSION"),
             canonical.display(),
             meta.len()
@@ -383,6 +385,37 @@ impl Prepared {
     }
 }
 
+/// A fingerprint of how this build makes prepared operands: one small probe layer made
+/// each way the model makes them (the float32 Winograd filter, its 16 packed AMX matrices,
+/// a packed 1x1 matrix), its bytes hashed. A build that transforms or packs differently
+/// gets another identity, so the files an older build wrote are not used, with no version
+/// number to remember to bump.
+fn layout_fingerprint() -> u64 {
+    static FINGERPRINT: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *FINGERPRINT.get_or_init(|| {
+        // Off the 16 x 32 tiles, so that the padding is covered too.
+        let (o, c) = (17, 33);
+        let w: Vec<f32> = (0..o * c * 9)
+            .map(|i| (i * 7919 % 1009) as f32 / 1009.0 - 0.5)
+            .collect();
+        let mut bytes = Vec::new();
+        if let Ok(w) = candle_core::Tensor::from_vec(w.clone(), (o, c, 3, 3), &candle_core::Device::Cpu) {
+            if let Ok(u) = crate::ops::winograd_filter(&w) {
+                if let Ok(v) = u.flatten_all().and_then(|u| u.to_vec1::<f32>()) {
+                    bytes.extend(v.iter().flat_map(|x| x.to_le_bytes()));
+                }
+                if let Ok(f) = crate::ops::WinogradAmxFilter::new(&u) {
+                    f.parts()
+                        .iter()
+                        .for_each(|p| bytes.extend_from_slice(p.as_bytes()));
+                }
+            }
+        }
+        bytes.extend_from_slice(PackedA::new(&w, o, c, c).as_bytes());
+        crate::weights::fnv1a64(&bytes)
+    })
+}
+
 /// Removes all but the newest [`KEEP`] prepared files of `dir` (`keep` is never removed).
 fn evict(dir: &Path, keep: &Path) {
     let Ok(rd) = std::fs::read_dir(dir) else { return };
@@ -414,6 +447,47 @@ pub fn default_dir() -> Option<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A file is mapped by the next process only if it was made by a build that lays the
+    /// operands out the same way: the same file, its identity's layout fingerprint changed
+    /// (as an older build's would be), is made anew.
+    #[test]
+    fn a_file_from_a_build_with_another_layout_is_not_used() {
+        let dir = std::env::temp_dir().join(format!("p3dprep-layout-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ckpt = dir.join("w.safetensors");
+        std::fs::write(&ckpt, b"weights").unwrap();
+        let p = Prepared::open(&dir, &ckpt, false).unwrap();
+        p.record_winograd_f32("conv", 1, 1, &[0.5; 16]);
+        let PreparedStatus::Written(path) = p.finish() else {
+            panic!("not written")
+        };
+        let p = Prepared::open(&dir, &ckpt, false).unwrap();
+        assert!(
+            matches!(p.mode, Mode::Load { .. }),
+            "the same build maps its file"
+        );
+        assert!(p.winograd_f32("conv", 1, 1).is_some());
+
+        let ours = format!("layout {:016x}", layout_fingerprint());
+        let other = format!("layout {:016x}", !layout_fingerprint());
+        let text = std::fs::read(&path).unwrap();
+        let at = text
+            .windows(ours.len())
+            .position(|w| w == ours.as_bytes())
+            .expect("the identity holds the fingerprint");
+        let mut older = text.clone();
+        older[at..at + other.len()].copy_from_slice(other.as_bytes());
+        std::fs::write(&path, &older).unwrap();
+        let p = Prepared::open(&dir, &ckpt, false).unwrap();
+        assert!(
+            matches!(p.mode, Mode::Record { .. }),
+            "another layout's file is not used"
+        );
+        assert!(p.winograd_f32("conv", 1, 1).is_none());
+        drop(p);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     /// Eviction keeps the file just written and the most recently used others, up to KEEP,
     /// and leaves files that are not prepared weights alone.
