@@ -11,10 +11,15 @@
 # bench/out/profile-<size>.txt), and the cold start: COLD rounds of one-image processes,
 # alternating, time to the first depth map (wall of the whole process) for
 #   p3d-tools infer --dataset nyu  on a 480x640 PNG (426x560 network input) with the
-#     test weights as .safetensors and as a Lightning-style .ckpt, with the prepared
+#     test weights as .safetensors, as a Lightning-style .ckpt and as a training .ckpt
+#     that also holds the Adam state (ckpt+adam, 3x the file), with the prepared
 #     weights mapped (written once before the rounds, timed as candle-write) and with
 #     --prepared-cache off, and
 #   bench/p3depth_torch.py first   (import torch, load the same file, one 426x560 forward).
+#
+# EVICT=1 drops the checkpoint (and the prepared files) from the page cache before each
+# cold-start run (posix_fadvise DONTNEED), for the first run after a download or a reboot;
+# SIZES="" skips the forward benchmark.
 #
 # The two implementations alternate for ROUNDS rounds; the summary takes, per size and
 # implementation, the fastest single forward (min) and the median of the per-round medians,
@@ -54,7 +59,7 @@ cd "$(dirname "$0")/.."
 ITERS="${ITERS:-3}"
 WARMUP="${WARMUP:-1}"
 THREADS="${THREADS:-2}"
-SIZES="${SIZES:-426x560 352x1216}"
+SIZES="${SIZES-426x560 352x1216}"
 ROUNDS="${ROUNDS:-2}"
 TORCH_VERSION="${TORCH_VERSION:-2.15.0}"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/p3d-target}"
@@ -74,9 +79,14 @@ BIN="$CARGO_TARGET_DIR/release/examples/bench_infer"
 TOOLS="$CARGO_TARGET_DIR/release/p3d-tools"
 WEIGHTS="$OUT/testweights-r101.safetensors"
 CKPT="$OUT/testweights-r101.ckpt"
+# A training checkpoint as the official trainer saves it (Adam state included). Its stem
+# has 21 characters, the case the zip crate's offset detection got wrong (weights.rs).
+CKPT_ADAM="$OUT/testweights-r101-adam.ckpt"
 [ -f "$WEIGHTS" ] || "$BIN" --write-weights "$WEIGHTS"
 [ -f "$CKPT" ] || "$PY" bench/p3depth_torch.py write-ckpt "$WEIGHTS" "$CKPT"
+[ -f "$CKPT_ADAM" ] || "$PY" bench/p3depth_torch.py write-ckpt "$WEIGHTS" "$CKPT_ADAM" --optimizer adam
 COLD="${COLD:-3}"
+EVICT="${EVICT:-0}"
 
 echo "== PyTorch implementation vs golden (fixtures/model/p3depth_forward.safetensors)" >&2
 "$PY" bench/p3depth_torch.py check "$WEIGHTS" fixtures/model/p3depth_forward.safetensors >&2
@@ -115,22 +125,32 @@ PNG=fixtures/inpaint/nyu/rgb_00000.png
 # (candle-write), later runs map them (candle); candle-nocache is --prepared-cache off.
 PREP="$OUT/prepared"
 rm -rf "$PREP"
+evict() { # files...: out of the page cache, when EVICT=1
+    [ "$EVICT" = 1 ] || return 0
+    python3 -c 'import os, sys
+for p in sys.argv[1:]:
+    fd = os.open(p, os.O_RDONLY); os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED); os.close(fd)' "$@"
+}
+label() { case "$1" in *-adam.ckpt) echo ckpt+adam ;; *) echo "${1##*.}" ;; esac; }
 infer_once() { # impl weights cache-arg
+    evict "$2" $(find "$PREP" -type f 2> /dev/null)
     /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$TOOLS" infer --checkpoint "$2" \
         --input "$PNG" --out "$OUT/cold.npy" --dataset nyu --overwrite --quiet --prepared-cache "$3" > /dev/null
-    printf '%s\t%s\t%s\n' "$1" "${2##*.}" "$(cat "$OUT/time.txt")" >> "$COLDRES"
+    printf '%s\t%s\t%s\n' "$1" "$(label "$2")" "$(cat "$OUT/time.txt")" >> "$COLDRES"
 }
-echo "== cold start, load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
-for w in "$WEIGHTS" "$CKPT"; do
-    infer_once candle-write "$w" "$PREP"
+echo "== cold start (EVICT=$EVICT), load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+for w in "$WEIGHTS" "$CKPT" "$CKPT_ADAM"; do
+    # One cache folder per checkpoint: a folder keeps the two most recently used files.
+    infer_once candle-write "$w" "$PREP/$(label "$w")"
 done
 for round in $(seq "$COLD"); do
-    for w in "$WEIGHTS" "$CKPT"; do
-        infer_once candle "$w" "$PREP"
+    for w in "$WEIGHTS" "$CKPT" "$CKPT_ADAM"; do
+        infer_once candle "$w" "$PREP/$(label "$w")"
         infer_once candle-nocache "$w" off
+        evict "$w"
         /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$PY" bench/p3depth_torch.py first "$w" \
             --size 426x560 --threads "$THREADS" > "$OUT/first.json"
-        printf 'torch\t%s\t%s\t%s\n' "${w##*.}" "$(cat "$OUT/time.txt")" "$(cat "$OUT/first.json")" >> "$COLDRES"
+        printf 'torch\t%s\t%s\t%s\n' "$(label "$w")" "$(cat "$OUT/time.txt")" "$(cat "$OUT/first.json")" >> "$COLDRES"
     done
 done
 echo "== cold start, load average after: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
