@@ -52,6 +52,10 @@
 #   426x560   candle-f32 7.13 / 8.16 s (647-655 MiB)   torch 10.84 / 12.04 s (1277-1293 MiB) -> 1.52x / 1.48x
 #   352x1216  candle-f32 13.09 / 14.02 s (732-742 MiB) torch 20.31 / 21.02 s (1557-1585 MiB) -> 1.55x / 1.50x
 #   cold start, median: infer 9.14 s (.safetensors), 9.52 s (.ckpt); torch 20.50 / 19.97 s
+# Session 21, the same VM (0a948a1; run 1 SIZES=426x560 COLD=3, run 2 EVICT=1 COLD=2):
+#   426x560   candle-f32 8.08 / 8.53 s, 8.00 / 8.33 s   torch 10.79 / 12.42 s, 10.38 / 11.79 s -> 1.34x / 1.46x, 1.30x / 1.42x
+#   352x1216  candle-f32 12.78 / 13.70 s                torch 19.81 / 21.75 s -> 1.55x / 1.59x
+#   cold start, median: infer 8.72 s (.safetensors), 9.78 s (.ckpt), 9.00 s (.ckpt+adam); torch 21.27 / 21.93 / 20.48 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
