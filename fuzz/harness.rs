@@ -607,6 +607,8 @@ fn seeds_torch_zip(_: &Path) -> Vec<Vec<u8>> {
     vec![
         fixture("model/plain_state_dict.pth"),
         fixture("model/lightning_like.ckpt"),
+        // Adam state in storages the state dict does not use; a 21-character stem.
+        fixture("model/trained_with_adam_e24.ckpt"),
     ]
 }
 

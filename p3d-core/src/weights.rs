@@ -372,7 +372,8 @@ fn read_zip_entry(path: &Path, zip: &mut TorchZip, name: &str) -> Result<Vec<u8>
     let mut entry = zip
         .by_name(name)
         .map_err(|e| file_err(path, format!("damaged zip entry {name}: {e}")))?;
-    let mut out = Vec::with_capacity(entry.size() as usize);
+    // Not sized from the header's claim: a damaged one can say 4 GiB (found by fuzzing).
+    let mut out = Vec::new();
     entry
         .read_to_end(&mut out)
         .map_err(|e| file_err(path, format!("cannot read {name} (damaged or truncated?): {e}")))?;
