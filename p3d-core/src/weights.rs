@@ -394,33 +394,25 @@ fn torch_pickles(
         .filter(|n| n.ends_with("data.pkl"))
         .map(|n| n.into_owned())
         .collect();
+    let is_torch_module = |callable: &Object| {
+        matches!(callable, Object::Reduce { callable, .. }
+            if matches!(&**callable, Object::Class { module_name, class_name }
+                if module_name == "__torch__" && class_name == "Module"))
+    };
     let mut out = Vec::new();
     for name in names {
         let data = read_zip_entry(path, zip, &name)?;
         let mut stack = Stack::empty();
-        stack
+        let obj = stack
             .read_loop(&mut std::io::Cursor::new(&data))
             .and_then(|()| stack.finalize())
-            .map_err(|e| file_err(path, format!("cannot read the pickle {name}: {e}")))
-            .map(|obj| {
-                let obj = match obj {
-                    Object::Build { callable, args } => match *callable {
-                        Object::Reduce { callable, .. }
-                            if matches!(&*callable, Object::Class { module_name, class_name }
-                                if module_name == "__torch__" && class_name == "Module") =>
-                        {
-                            *args
-                        }
-                        callable => Object::Build {
-                            callable: Box::new(callable),
-                            args,
-                        },
-                    },
-                    obj => obj,
-                };
-                let dir = std::path::PathBuf::from(name.strip_suffix(".pkl").unwrap_or(&name));
-                out.push((dir, obj));
-            })?;
+            .map_err(|e| file_err(path, format!("cannot read the pickle {name}: {e}")))?;
+        let obj = match obj {
+            Object::Build { callable, args } if is_torch_module(&callable) => *args,
+            obj => obj,
+        };
+        let dir = std::path::PathBuf::from(name.strip_suffix(".pkl").unwrap_or(&name));
+        out.push((dir, obj));
     }
     Ok(out)
 }
@@ -433,6 +425,9 @@ fn pickled_tensors(obj: &candle_core::pickle::Object, dir: &Path) -> Vec<candle_
     };
     items
         .iter()
+        // Only a reduce can be a tensor: the other values (a training checkpoint's whole
+        // optimizer state among them) are not copied to find that out.
+        .filter(|(_, v)| matches!(v, Object::Reduce { .. }))
         .filter_map(|(k, v)| v.clone().into_tensor_info(k.clone(), dir).ok().flatten())
         .collect()
 }
