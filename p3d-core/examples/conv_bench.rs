@@ -2,13 +2,13 @@
 //! Winograd convolution and of the 1x1 convolution, best of N, same run.
 //!
 //! ```text
-//! conv_bench [C O H W] [--reps N] [--amx-only]   # default: 256 256 107 140 (a decoder layer at 426x560)
+//! conv_bench [C O H W] [--reps N] [--amx-only] [--winograd-only]   # default: 256 256 107 140 (a decoder layer at 426x560)
 //! ```
 use std::time::Instant;
 
 use p3d_core::ops::{
-    channel_affine_owned, conv1x1_amx, conv2d, conv2d_amx, conv3x3_winograd, conv3x3_winograd_amx,
-    winograd_filter, Act, Epilogue, WinogradAmxFilter,
+    channel_affine_owned, conv1x1_amx, conv2d, conv2d_amx, conv3x3_winograd, conv3x3_winograd4,
+    conv3x3_winograd_amx, winograd4_filter, winograd_filter, Act, Epilogue, WinogradAmxFilter,
 };
 use p3d_core::{Device, Tensor};
 
@@ -52,6 +52,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         reps
     };
     let (t32, y32) = best(reps32, || conv3x3_winograd(&x, &u, 1, None).unwrap());
+    let u4 = winograd4_filter(&w3)?;
+    let (t4, _) = best(reps32, || conv3x3_winograd4(&x, &u4, 1, None).unwrap());
+    // --winograd-only: just the float32 Winograd layers (for profiling them alone).
+    if args.iter().any(|a| a == "--winograd-only") {
+        println!(
+            "{c}->{o} at {h}x{w}: 3x3 Winograd f32 F(2x2) {:.2} ms, F(4x4) {:.2} ms",
+            t32 * 1e3,
+            t4 * 1e3
+        );
+        return Ok(());
+    }
     let (t1_32, z32) = best(reps32, || conv2d(&x, &w1, 1, 0).unwrap());
     let (t3_direct, _) = best(reps32, || conv2d(&x, &w3, 1, 1).unwrap());
     // Bias + BatchNorm + ELU: applied as the rows are written, and as a second pass.

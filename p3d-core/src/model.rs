@@ -13,8 +13,9 @@ use candle_nn::{Conv2dConfig, VarBuilder};
 enum ConvWeights {
     /// (O, C, k, k), for [`crate::ops::conv2d`].
     Direct(Tensor),
-    /// Stride-1 3x3 on CPU/f32: the Winograd-transformed filter (16, O, C) of
-    /// [`crate::ops::winograd_filter`]; the original weights are not kept.
+    /// Stride-1 3x3 on CPU/f32: the Winograd-transformed filter, (16, O, C) of
+    /// [`crate::ops::winograd_filter`] or (36, O, C) of [`crate::ops::winograd4_filter`];
+    /// the original weights are not kept.
     Winograd(WinogradF32),
     /// The same, split and packed for AMX products ([`crate::amx`]).
     WinogradAmx(crate::ops::WinogradAmxFilter),
@@ -25,19 +26,74 @@ enum ConvWeights {
     AmxIm2col(Tensor),
 }
 
-/// A float32 Winograd filter (16, O, C): made at load time, or mapped from a prepared file.
-enum WinogradF32 {
+/// A float32 Winograd filter: made at load time, or mapped from a prepared file.
+struct WinogradF32 {
+    tile: Tile,
+    filter: WinogradFilter,
+}
+
+enum WinogradFilter {
     Made(Tensor),
     Mapped(crate::prepared::MappedF32, usize),
 }
 
+/// The output tile of a float32 Winograd convolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Tile {
+    /// F(2x2,3x3): 16 positions, 4 multiplications per output.
+    F2x2,
+    /// F(4x4,3x3): 36 positions, 2.25 multiplications per output, ~5x the rounding.
+    F4x4,
+}
+
+impl Tile {
+    fn positions(self) -> usize {
+        match self {
+            Tile::F2x2 => 16,
+            Tile::F4x4 => 36,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Tile::F2x2 => "Winograd",
+            Tile::F4x4 => "Winograd F(4x4)",
+        }
+    }
+}
+
 impl WinogradF32 {
+    /// The filter of `w` (O, C, 3, 3) for `tile`.
+    fn make(w: &Tensor, tile: Tile) -> candle_core::Result<Self> {
+        let u = match tile {
+            Tile::F2x2 => crate::ops::winograd_filter(w)?,
+            Tile::F4x4 => crate::ops::winograd4_filter(w)?,
+        };
+        Ok(Self {
+            tile,
+            filter: WinogradFilter::Made(u),
+        })
+    }
+
     /// `f(filter, O)`.
     fn with<R>(&self, f: impl FnOnce(&[f32], usize) -> candle_core::Result<R>) -> candle_core::Result<R> {
-        match self {
-            WinogradF32::Made(u) => crate::ops::with_filter(u, f),
-            WinogradF32::Mapped(m, o) => f(m.as_slice(), *o),
+        match &self.filter {
+            WinogradFilter::Made(u) => crate::ops::with_filter(u, f),
+            WinogradFilter::Mapped(m, o) => f(m.as_slice(), *o),
         }
+    }
+
+    /// The stride-1 3x3 convolution of `x` with `epi` applied as the rows are written.
+    fn conv(
+        &self,
+        x: &Tensor,
+        pad: usize,
+        epi: Option<&crate::ops::Epilogue>,
+    ) -> candle_core::Result<Tensor> {
+        self.with(|u, o| match self.tile {
+            Tile::F2x2 => crate::ops::conv3x3_winograd_f32(x, u, o, pad, epi),
+            Tile::F4x4 => crate::ops::conv3x3_winograd4_f32(x, u, o, pad, epi),
+        })
     }
 }
 
@@ -54,6 +110,14 @@ enum Kernel {
     Direct,
     /// Stride-1 3x3 by Winograd F(2x2,3x3).
     Winograd,
+    /// Stride-1 3x3 by Winograd F(4x4,3x3) with float32 products; with AMX, `Winograd`.
+    /// F(4x4)'s float32 rounding is ~5x F(2x2)'s per layer, so it serves only layers where
+    /// the golden test measures no cost: the decoder's FFMs at 1/4 resolution (checked
+    /// against the float64 reference with each FFM level switched: on `ffm0` the worst
+    /// bounded figure, depth_final's p99, moves from 4.3e-4 to 5.3e-4 of its 1e-3 bound;
+    /// on `ffm0` and `ffm1` to 6.7e-4, on the whole decoder to 9.2e-4). On a 426x560
+    /// forward those 12 layers are 37% of the time, and F(4x4) runs them 1.6-1.7x faster.
+    Winograd4,
     /// Winograd with float32 products; with AMX, `Direct` (the encoder's layer3 and layer4
     /// at 1/16 and 1/32: there the packed Winograd filters, 210 MiB, and making them at
     /// load time cost more than the 2.25x multiplications, +15 ms per 426x560 forward).
@@ -77,13 +141,20 @@ impl Conv2d {
             Self::amx(&dims, cpu_f32),
             Self::winograd(&dims, &cfg, kernel, cpu_f32),
         );
-        let w = if winograd {
+        let w = if winograd && amx {
             match crate::ops::winograd_filter(&w) {
-                Ok(u) if amx => match crate::ops::WinogradAmxFilter::new(&u) {
+                Ok(u) => match crate::ops::WinogradAmxFilter::new(&u) {
                     Ok(f) => ConvWeights::WinogradAmx(f),
-                    Err(_) => ConvWeights::Winograd(WinogradF32::Made(u)),
+                    Err(_) => ConvWeights::Winograd(WinogradF32 {
+                        tile: Tile::F2x2,
+                        filter: WinogradFilter::Made(u),
+                    }),
                 },
-                Ok(u) => ConvWeights::Winograd(WinogradF32::Made(u)),
+                Err(_) => ConvWeights::Direct(w),
+            }
+        } else if winograd {
+            match WinogradF32::make(&w, Self::float_tile(kernel)) {
+                Ok(u) => ConvWeights::Winograd(u),
                 Err(_) => ConvWeights::Direct(w),
             }
         } else if amx && Self::one_by_one(&dims, &cfg) {
@@ -111,10 +182,18 @@ impl Conv2d {
     fn winograd(dims: &[usize], cfg: &Conv2dConfig, kernel: Kernel, cpu_f32: bool) -> bool {
         let wanted = match kernel {
             Kernel::Direct => false,
-            Kernel::Winograd => true,
+            Kernel::Winograd | Kernel::Winograd4 => true,
             Kernel::WinogradWithoutAmx => !Self::amx(dims, cpu_f32),
         };
         wanted && cpu_f32 && cfg.stride == 1 && dims[2..] == [3, 3] && crate::ops::winograd_enabled()
+    }
+
+    /// The tile of a float32 Winograd layer asked for as `kernel`.
+    fn float_tile(kernel: Kernel) -> Tile {
+        match kernel {
+            Kernel::Winograd4 => Tile::F4x4,
+            _ => Tile::F2x2,
+        }
     }
 
     /// Whether it is a plain matrix product (1x1, stride 1, no padding).
@@ -147,9 +226,13 @@ impl Conv2d {
             if !Self::winograd(&dims, &cfg, kernel, cpu_f32) {
                 return Ok(Self::new(weight()?, b, cfg, kernel));
             }
-            if let Some(u) = prepared.winograd_f32(key, o, c) {
+            let tile = Self::float_tile(kernel);
+            if let Some(u) = prepared.winograd_f32(key, o, c, tile.positions()) {
                 return Ok(Self {
-                    w: ConvWeights::Winograd(WinogradF32::Mapped(u, o)),
+                    w: ConvWeights::Winograd(WinogradF32 {
+                        tile,
+                        filter: WinogradFilter::Mapped(u, o),
+                    }),
                     b,
                     cfg,
                 });
@@ -191,7 +274,7 @@ impl Conv2d {
         let kind = || {
             let st = crate::profile::stage_name();
             match &self.w {
-                ConvWeights::Winograd(_) => format!("{st} conv 3x3 stride 1 (Winograd)"),
+                ConvWeights::Winograd(u) => format!("{st} conv 3x3 stride 1 ({})", u.tile.name()),
                 ConvWeights::WinogradAmx(_) => format!("{st} conv 3x3 stride 1 (Winograd, AMX)"),
                 ConvWeights::Amx1x1(_) => format!("{st} conv 1x1 stride 1 (AMX)"),
                 ConvWeights::AmxIm2col(w) => {
@@ -208,9 +291,7 @@ impl Conv2d {
             }
         };
         crate::profile::time(kind, || match &self.w {
-            ConvWeights::Winograd(u) => {
-                u.with(|u, o| crate::ops::conv3x3_winograd_f32(x, u, o, self.cfg.padding, None))
-            }
+            ConvWeights::Winograd(u) => u.conv(x, self.cfg.padding, None),
             ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, None),
             ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w, None),
             ConvWeights::AmxIm2col(w) => {
@@ -246,8 +327,13 @@ impl Conv2d {
             ConvWeights::Winograd(u) => {
                 let epi = epi()?;
                 crate::profile::time(
-                    || format!("{st} conv 3x3 stride 1 (Winograd) + bias/BatchNorm/activation"),
-                    || u.with(|u, o| crate::ops::conv3x3_winograd_f32(x, u, o, pad, Some(&epi))),
+                    || {
+                        format!(
+                            "{st} conv 3x3 stride 1 ({}) + bias/BatchNorm/activation",
+                            u.tile.name()
+                        )
+                    },
+                    || u.conv(x, pad, Some(&epi)),
                 )
             }
             ConvWeights::WinogradAmx(f) => {
@@ -301,7 +387,8 @@ impl Conv2d {
                     || crate::ops::conv3x3_winograd_amx_up2x(low, extra, f, pad, Some(&epi)),
                 )
             }
-            ConvWeights::Winograd(u) => {
+            // F(2x2) reads the upsampled input as it goes; F(4x4) gets it formed (below).
+            ConvWeights::Winograd(u) if u.tile == Tile::F2x2 => {
                 let epi = crate::ops::Epilogue::new(self.b.as_ref(), scale, shift, act)?;
                 crate::profile::time(
                     || {
@@ -894,7 +981,7 @@ impl Decoder {
                 inch[0],
                 mid[0],
                 mid[0],
-                Kernel::Winograd,
+                Kernel::Winograd4,
             )?,
             outconv_depth: Ao::new(build, vb.pp("outconv_depth"), ao_in, 4)?,
             lpg,
@@ -920,7 +1007,7 @@ impl Decoder {
                 inch[0],
                 mid[0],
                 mid[0],
-                Kernel::Winograd,
+                Kernel::Winograd4,
             )?,
             outconv_offset: Ao::new(build, vb.pp("outconv_offset"), inch[0], 4)?,
         })

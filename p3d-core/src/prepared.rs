@@ -45,6 +45,8 @@ enum Kind {
     /// A float32 Winograd filter (`ops::winograd_filter`'s (16, O, C), little-endian), for
     /// CPUs without AMX: making it is a float64 transform of every 3x3 weight.
     WinogradF32,
+    /// The same for F(4x4,3x3): `ops::winograd4_filter`'s (36, O, C).
+    Winograd4F32,
 }
 
 impl Kind {
@@ -53,6 +55,7 @@ impl Kind {
             Kind::Winograd => "winograd",
             Kind::Matrix => "matrix",
             Kind::WinogradF32 => "winograd-f32",
+            Kind::Winograd4F32 => "winograd4-f32",
         }
     }
 
@@ -61,7 +64,24 @@ impl Kind {
         match self {
             Kind::Winograd => 16 * PackedA::lines_for(m, k) * 64,
             Kind::Matrix => PackedA::lines_for(m, k) * 64,
-            Kind::WinogradF32 => 16 * m * k * 4,
+            Kind::WinogradF32 | Kind::Winograd4F32 => self.float_filter_positions() * m * k * 4,
+        }
+    }
+
+    /// The positions (matrices) of a float32 Winograd filter of this kind.
+    fn float_filter_positions(self) -> usize {
+        match self {
+            Kind::Winograd4F32 => 36,
+            _ => 16,
+        }
+    }
+
+    /// The float32 Winograd filter kind with `positions` matrices.
+    fn float_filter(positions: usize) -> Option<Kind> {
+        match positions {
+            16 => Some(Kind::WinogradF32),
+            36 => Some(Kind::Winograd4F32),
+            _ => None,
         }
     }
 }
@@ -211,6 +231,7 @@ impl Prepared {
                 "winograd" => Kind::Winograd,
                 "matrix" => Kind::Matrix,
                 "winograd-f32" => Kind::WinogradF32,
+                "winograd4-f32" => Kind::Winograd4F32,
                 _ => return None,
             };
             let field = |f: &str| e.get(f).and_then(|v| v.as_u64());
@@ -250,24 +271,26 @@ impl Prepared {
         self.mapped(key, Kind::Matrix, o, c)?.pop()
     }
 
-    /// The float32 Winograd filter (16, O, C) for weight `key`, if the file has it: a view
-    /// of the mapping, not a copy.
-    pub fn winograd_f32(&self, key: &str, o: usize, c: usize) -> Option<MappedF32> {
+    /// The float32 Winograd filter (`positions`, O, C) for weight `key` (16 positions for
+    /// F(2x2,3x3), 36 for F(4x4,3x3)), if the file has it: a view of the mapping, not a
+    /// copy.
+    pub fn winograd_f32(&self, key: &str, o: usize, c: usize, positions: usize) -> Option<MappedF32> {
         let Mode::Load { map, entries } = &self.mode else {
             return None;
         };
         let e = entries.get(key)?;
-        if e.kind != Kind::WinogradF32 || (e.m, e.k) != (o, c) {
+        let kind = Kind::float_filter(positions)?;
+        if e.kind != kind || (e.m, e.k) != (o, c) {
             return None;
         }
         let offset = usize::try_from(e.offset).ok()?;
-        let end = offset.checked_add(Kind::WinogradF32.bytes(o, c))?;
+        let end = offset.checked_add(kind.bytes(o, c))?;
         // Entries start 64-byte aligned in a page-aligned mapping, so the floats are aligned.
         let aligned = (map.as_ptr() as usize + offset).is_multiple_of(std::mem::align_of::<f32>());
         (end <= map.len() && aligned && cfg!(target_endian = "little")).then(|| MappedF32 {
             map: map.clone(),
             offset,
-            len: 16 * o * c,
+            len: positions * o * c,
         })
     }
 
@@ -283,15 +306,18 @@ impl Prepared {
         self.record_parts(key, Kind::Matrix, std::slice::from_ref(a))
     }
 
-    /// Records the float32 Winograd filter `u` (16, O, C) made for `key` (recording mode
-    /// only).
+    /// Records the float32 Winograd filter `u` (16 or 36, O, C) made for `key` (recording
+    /// mode only).
     pub fn record_winograd_f32(&self, key: &str, o: usize, c: usize, u: &[f32]) {
-        if u.len() != 16 * o * c || !cfg!(target_endian = "little") {
+        let kind = (o * c > 0 && u.len().is_multiple_of(o * c))
+            .then(|| Kind::float_filter(u.len() / (o * c)))
+            .flatten();
+        let Some(kind) = kind.filter(|_| cfg!(target_endian = "little")) else {
             return;
-        }
+        };
         // SAFETY: f32 has no padding; its bytes are read as they are in memory.
         let bytes = unsafe { std::slice::from_raw_parts(u.as_ptr().cast::<u8>(), 4 * u.len()) };
-        self.record(key, Kind::WinogradF32, (o, c), &[bytes]);
+        self.record(key, kind, (o, c), &[bytes]);
     }
 
     fn record_parts(&self, key: &str, kind: Kind, parts: &[PackedA]) {
@@ -386,8 +412,8 @@ impl Prepared {
 }
 
 /// A fingerprint of how this build makes prepared operands: one small probe layer made
-/// each way the model makes them (the float32 Winograd filter, its 16 packed AMX matrices,
-/// a packed 1x1 matrix), its bytes hashed. A build that transforms or packs differently
+/// each way the model makes them (the float32 Winograd filters of both tile sizes, the
+/// F(2x2) one's 16 packed AMX matrices, a packed 1x1 matrix), its bytes hashed. A build that transforms or packs differently
 /// gets another identity, so the files an older build wrote are not used, with no version
 /// number to remember to bump.
 fn layout_fingerprint() -> u64 {
@@ -400,6 +426,11 @@ fn layout_fingerprint() -> u64 {
             .collect();
         let mut bytes = Vec::new();
         if let Ok(w) = candle_core::Tensor::from_vec(w.clone(), (o, c, 3, 3), &candle_core::Device::Cpu) {
+            if let Ok(u4) = crate::ops::winograd4_filter(&w) {
+                if let Ok(v) = u4.flatten_all().and_then(|u| u.to_vec1::<f32>()) {
+                    bytes.extend(v.iter().flat_map(|x| x.to_le_bytes()));
+                }
+            }
             if let Ok(u) = crate::ops::winograd_filter(&w) {
                 if let Ok(v) = u.flatten_all().and_then(|u| u.to_vec1::<f32>()) {
                     bytes.extend(v.iter().flat_map(|x| x.to_le_bytes()));
@@ -459,6 +490,7 @@ mod tests {
         std::fs::write(&ckpt, b"weights").unwrap();
         let p = Prepared::open(&dir, &ckpt, false).unwrap();
         p.record_winograd_f32("conv", 1, 1, &[0.5; 16]);
+        p.record_winograd_f32("conv4", 1, 1, &[0.25; 36]);
         let PreparedStatus::Written(path) = p.finish() else {
             panic!("not written")
         };
@@ -467,7 +499,11 @@ mod tests {
             matches!(p.mode, Mode::Load { .. }),
             "the same build maps its file"
         );
-        assert!(p.winograd_f32("conv", 1, 1).is_some());
+        assert_eq!(p.winograd_f32("conv", 1, 1, 16).unwrap().as_slice(), &[0.5; 16]);
+        // Each tile size's filter is found as that size only.
+        assert_eq!(p.winograd_f32("conv4", 1, 1, 36).unwrap().as_slice(), &[0.25; 36]);
+        assert!(p.winograd_f32("conv4", 1, 1, 16).is_none());
+        assert!(p.winograd_f32("conv", 1, 1, 36).is_none());
 
         let ours = format!("layout {:016x}", layout_fingerprint());
         let other = format!("layout {:016x}", !layout_fingerprint());
@@ -484,7 +520,7 @@ mod tests {
             matches!(p.mode, Mode::Record { .. }),
             "another layout's file is not used"
         );
-        assert!(p.winograd_f32("conv", 1, 1).is_none());
+        assert!(p.winograd_f32("conv", 1, 1, 16).is_none());
         drop(p);
         std::fs::remove_dir_all(&dir).ok();
     }

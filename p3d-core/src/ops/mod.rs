@@ -9,7 +9,8 @@
 //!
 //! The CPU convolutions: here the direct one ([`conv2d`]: shifted or im2col products on
 //! float32 `gemm`) and the fused per-channel bias/BatchNorm/activation; in `winograd` the
-//! stride-1 3x3 ones by Winograd F(2x2,3x3); in `amx_conv` the others on AMX.
+//! stride-1 3x3 ones by Winograd F(2x2,3x3), in `winograd4` by F(4x4,3x3) (where its
+//! rounding is affordable); in `amx_conv` the others on AMX.
 
 use candle_core::{
     CpuStorage, CustomOp1, CustomOp2, DType, Device, InplaceOp1, InplaceOp2, Layout, Result, Shape, Tensor,
@@ -19,6 +20,7 @@ use rayon::prelude::*;
 
 mod amx_conv;
 mod winograd;
+mod winograd4;
 
 pub use amx_conv::{amx_1x1_weights, conv1x1_amx, conv2d_amx};
 pub(crate) use winograd::with_filter;
@@ -26,6 +28,7 @@ pub use winograd::{
     conv3x3_winograd, conv3x3_winograd_amx, conv3x3_winograd_amx_up2x, conv3x3_winograd_f32,
     conv3x3_winograd_up2x, conv3x3_winograd_up2x_f32, winograd_enabled, winograd_filter, WinogradAmxFilter,
 };
+pub use winograd4::{conv3x3_winograd4, conv3x3_winograd4_f32, winograd4_filter};
 
 /// What `grid_sample` returns for sample points outside the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -1209,6 +1212,62 @@ mod tests {
                 .unwrap();
             assert!(d < 1e-4, "{c} {h} {w} {o} {pad}: {d}");
         }
+    }
+
+    /// F(4x4,3x3) against the float64 direct convolution: odd and even sizes (partial edge
+    /// tiles in both directions), pad 0, 1 and 2, one and several blocks, batches. Its
+    /// rounding is 4-7x F(2x2)'s here (measured 3e-7 to 1.6e-6 of max |ref|; that is why
+    /// the model uses it on few layers): bounded by 10x F(2x2)'s and 1e-5.
+    #[test]
+    fn winograd4_matches_float64_direct_convolution() {
+        for (c, h, w, o, pad) in [
+            (4, 9, 8, 6, 1),
+            (3, 6, 7, 4, 0),
+            (5, 3, 3, 2, 1),
+            (2, 1, 1, 3, 2),
+            (8, 41, 23, 16, 1),
+            (64, 30, 37, 40, 1),
+        ] {
+            let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu)
+                .unwrap()
+                .relu()
+                .unwrap();
+            let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / (9.0 * c as f64).sqrt())
+                .unwrap();
+            let reference = f64_conv(&x, &wt, pad, 1);
+            let f4 = conv3x3_winograd4(&x, &winograd4_filter(&wt).unwrap(), pad, None).unwrap();
+            let f2 = conv3x3_winograd(&x, &winograd_filter(&wt).unwrap(), pad, None).unwrap();
+            assert_eq!(f4.dims(), reference.dims());
+            let (e4, e2) = (rel_err(&f4, &reference), rel_err(&f2, &reference));
+            eprintln!("winograd4 {c}->{o} {h}x{w} pad {pad}: F(4x4) {e4:.1e}, F(2x2) {e2:.1e}");
+            assert!(
+                e4 < 1e-5 && e4 <= 10.0 * e2.max(1e-7),
+                "{c} {h} {w} {o} {pad}: {e4:e} (F(2x2) {e2:e})"
+            );
+        }
+    }
+
+    /// The F(4x4) convolution's epilogue, applied as each output row is written, gives the
+    /// bits of the separate pass.
+    #[test]
+    fn winograd4_epilogue_matches_the_separate_pass() {
+        let (c, o, h, w) = (40, 48, 13, 11);
+        let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
+        let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / 20.0).unwrap();
+        let u = winograd4_filter(&wt).unwrap();
+        let convs: [(&str, EpiConv); 1] =
+            [("F(4x4)", Box::new(|e| conv3x3_winograd4(&x, &u, 1, e).unwrap()))];
+        assert_epilogue_matches_the_separate_pass(o, &convs);
+    }
+
+    /// A filter of the other Winograd size is refused, not misread.
+    #[test]
+    fn a_winograd_filter_of_the_other_size_is_refused() {
+        let x = Tensor::zeros((1, 4, 8, 8), DType::F32, &Device::Cpu).unwrap();
+        let wt = Tensor::zeros((6, 4, 3, 3), DType::F32, &Device::Cpu).unwrap();
+        let (u2, u4) = (winograd_filter(&wt).unwrap(), winograd4_filter(&wt).unwrap());
+        assert!(conv3x3_winograd4(&x, &u2, 1, None).is_err());
+        assert!(conv3x3_winograd(&x, &u4, 1, None).is_err());
     }
 
     /// The largest |a - b| (a float32, b the float64 reference) relative to max |b|.
