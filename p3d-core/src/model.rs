@@ -83,6 +83,20 @@ impl WinogradF32 {
         }
     }
 
+    /// [`Self::conv`] of `cat([upsample_bilinear2x(low), extra], 1)`, read as it goes.
+    fn conv_up2x(
+        &self,
+        low: &Tensor,
+        extra: Option<&Tensor>,
+        pad: usize,
+        epi: Option<&crate::ops::Epilogue>,
+    ) -> candle_core::Result<Tensor> {
+        self.with(|u, o| match self.tile {
+            Tile::F2x2 => crate::ops::conv3x3_winograd_up2x_f32(low, extra, u, o, pad, epi),
+            Tile::F4x4 => crate::ops::conv3x3_winograd4_up2x_f32(low, extra, u, o, pad, epi),
+        })
+    }
+
     /// The stride-1 3x3 convolution of `x` with `epi` applied as the rows are written.
     fn conv(
         &self,
@@ -111,12 +125,14 @@ enum Kernel {
     /// Stride-1 3x3 by Winograd F(2x2,3x3).
     Winograd,
     /// Stride-1 3x3 by Winograd F(4x4,3x3) with float32 products; with AMX, `Winograd`.
-    /// F(4x4)'s float32 rounding is ~5x F(2x2)'s per layer, so it serves only layers where
-    /// the golden test measures no cost: the decoder's FFMs at 1/4 resolution (checked
-    /// against the float64 reference with each FFM level switched: on `ffm0` the worst
-    /// bounded figure, depth_final's p99, moves from 4.3e-4 to 5.3e-4 of its 1e-3 bound;
-    /// on `ffm0` and `ffm1` to 6.7e-4, on the whole decoder to 9.2e-4). On a 426x560
-    /// forward those 12 layers are 37% of the time, and F(4x4) runs them 1.6-1.7x faster.
+    /// F(4x4)'s float32 rounding is 4-7x F(2x2)'s per layer, so it serves only the layers
+    /// where the golden test shows it affordable: the decoder's FFMs at 1/4 resolution
+    /// (`ffm0_*`) and the heads' first convolutions (`adapt_conv.0`), together 55% of a
+    /// 426x560 forward before, run 1.4-1.7x faster. Measured against the float64 golden,
+    /// the worst figure as a share of its bound (both cases, folded and unfolded) stays
+    /// at 0.52-0.54 (depth_feat's max before, depth_offset's p99 after); with `ffm1_*` too
+    /// it would be 0.63, and a simulation put the whole decoder at 0.92 (depth_final's
+    /// p99) and the encoder's 3x3s at 0.60 (depth_feat).
     Winograd4,
     /// Winograd with float32 products; with AMX, `Direct` (the encoder's layer3 and layer4
     /// at 1/16 and 1/32: there the packed Winograd filters, 210 MiB, and making them at
@@ -387,18 +403,16 @@ impl Conv2d {
                     || crate::ops::conv3x3_winograd_amx_up2x(low, extra, f, pad, Some(&epi)),
                 )
             }
-            // F(2x2) reads the upsampled input as it goes; F(4x4) gets it formed (below).
-            ConvWeights::Winograd(u) if u.tile == Tile::F2x2 => {
+            ConvWeights::Winograd(u) => {
                 let epi = crate::ops::Epilogue::new(self.b.as_ref(), scale, shift, act)?;
                 crate::profile::time(
                     || {
-                        format!("{st} conv 3x3 stride 1 (Winograd, input upsampled as read) + bias/BatchNorm/activation")
+                        format!(
+                            "{st} conv 3x3 stride 1 ({}, input upsampled as read) + bias/BatchNorm/activation",
+                            u.tile.name()
+                        )
                     },
-                    || {
-                        u.with(|u, o| {
-                            crate::ops::conv3x3_winograd_up2x_f32(low, extra, u, o, pad, Some(&epi))
-                        })
-                    },
+                    || u.conv_up2x(low, extra, pad, Some(&epi)),
                 )
             }
             _ => {
@@ -808,6 +822,7 @@ impl Ao {
     fn new(build: Build, vb: VarBuilder, cin: usize, out: usize) -> Result<Self> {
         let ac = vb.pp("adapt_conv");
         Ok(Self {
+            // F(4x4) where there is no AMX (see `Kernel::Winograd4`).
             conv0: conv_bn(
                 build,
                 ac.pp("0"),
@@ -818,7 +833,7 @@ impl Ao {
                 1,
                 1,
                 true,
-                Kernel::Winograd,
+                Kernel::Winograd4,
             )?,
             conv3: conv(build, ac.pp("3"), cin / 2, out, 3, 1, true, Kernel::Winograd)?,
         })

@@ -28,7 +28,7 @@ pub use winograd::{
     conv3x3_winograd, conv3x3_winograd_amx, conv3x3_winograd_amx_up2x, conv3x3_winograd_f32,
     conv3x3_winograd_up2x, conv3x3_winograd_up2x_f32, winograd_enabled, winograd_filter, WinogradAmxFilter,
 };
-pub use winograd4::{conv3x3_winograd4, conv3x3_winograd4_f32, winograd4_filter};
+pub use winograd4::{conv3x3_winograd4, conv3x3_winograd4_f32, conv3x3_winograd4_up2x_f32, winograd4_filter};
 
 /// What `grid_sample` returns for sample points outside the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -1230,7 +1230,7 @@ mod tests {
         ] {
             let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu)
                 .unwrap()
-                .relu()
+                .abs()
                 .unwrap();
             let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / (9.0 * c as f64).sqrt())
                 .unwrap();
@@ -1462,7 +1462,7 @@ mod tests {
     }
 
     /// The Winograd convolutions of an upsampled input with channels appended, read as
-    /// they go, give the same bits as the convolution of the formed input, on both paths:
+    /// they go, give the same bits as the convolution of the formed input, on all paths:
     /// odd sizes (the taps' edges), pad 0 and 1, one and many blocks, no appended channels.
     #[test]
     fn winograd_of_upsampled_input_matches_the_formed_input() {
@@ -1487,6 +1487,13 @@ mod tests {
             let got = conv3x3_winograd_up2x(&low, extra, &u, pad, None).unwrap();
             assert_eq!(got.dims(), want.dims(), "{case}");
             assert!(bits(got) == bits(want), "float32 path, {case}");
+            let u4 = winograd4_filter(&wt).unwrap();
+            let want = conv3x3_winograd4(&formed, &u4, pad, None).unwrap();
+            let got = with_filter(&u4, |u4, o| {
+                conv3x3_winograd4_up2x_f32(&low, extra, u4, o, pad, None)
+            })
+            .unwrap();
+            assert!(bits(got) == bits(want), "float32 F(4x4), {case}");
             if crate::amx::available() {
                 let f = WinogradAmxFilter::new(&u).unwrap();
                 let want = conv3x3_winograd_amx(&formed, &f, pad, None).unwrap();

@@ -116,14 +116,14 @@ struct WinogradConvAmx<'a> {
 /// A Winograd op whose tensor operand is `low` of [`ConvInput::Up2x`]: the channels
 /// appended after the upsampled ones (`extra`, `channels` x 2H x 2W; may be none).
 #[derive(Clone, Copy)]
-struct Up2x<'a> {
+pub(super) struct Up2x<'a> {
     extra: &'a [f32],
     channels: usize,
 }
 
 /// The op's input: the tensor operand itself, or (`up`) the upsampled image with `extra`
 /// appended, with its (C, H, W); runs `f` on it.
-fn with_conv_input<T>(
+pub(super) fn with_conv_input<T>(
     x: &[f32],
     (c, h, w): (usize, usize, usize),
     up: Option<Up2x>,
@@ -276,7 +276,7 @@ struct WinogradScratch {
 
 /// What a Winograd convolution reads: a (C, H, W) image, or one formed as it is read.
 #[derive(Clone, Copy)]
-enum ConvInput<'a> {
+pub(super) enum ConvInput<'a> {
     Plain(&'a [f32]),
     /// `cat([upsample_bilinear2x(low), extra], 1)`, `low` (CL, H/2, W/2) and `extra`
     /// (C - CL, H, W), never formed: each block interpolates the rows it reads, one channel
@@ -297,7 +297,7 @@ enum ConvInput<'a> {
 impl ConvInput<'_> {
     /// Rows `y0..y1` (inside the h x w image) of channel `ci`, as a slice whose first row
     /// is image row `.1`.
-    fn rows<'b>(
+    pub(super) fn rows<'b>(
         &'b self,
         ci: usize,
         (h, w): (usize, usize),
@@ -701,6 +701,25 @@ fn output_transform(
     }
 }
 
+/// Tile rows per block of a float32 Winograd convolution with `th` x `tw` tiles and
+/// `floats` values of transformed input and products per tile (positions x (C + O)). A
+/// block's values should stay within ~8 MiB, and two more things decide the wall time:
+/// the threads' share of blocks (4 blocks of 4, 4, 4 and 2 rows on 2 threads leave one
+/// idle for a seventh of the time) and the tiles per block, the rows of `gemm`'s kernel
+/// (computed in panels of 8 or 16: 105 tiles cost 112). So of the counts that fit, the one
+/// with the least of both (the largest on a tie).
+pub(super) fn block_rows(th: usize, tw: usize, floats: usize, threads: usize) -> usize {
+    let fit = ((2usize << 20) / (floats * tw).max(1)).clamp(1, th.max(1));
+    let cost = |r: usize| {
+        let slowest = th.div_ceil(r).div_ceil(threads) * r;
+        let tiles = r * tw;
+        (slowest * tiles.next_multiple_of(8)) as f64 / tiles.max(1) as f64
+    };
+    (1..=fit)
+        .min_by(|&a, &b| cost(a).total_cmp(&cost(b)).then(b.cmp(&a)))
+        .unwrap_or(1)
+}
+
 /// The body of both Winograd ops: (C, H, W) input, O output channels.
 #[allow(clippy::too_many_arguments)]
 fn winograd_forward(
@@ -721,8 +740,14 @@ fn winograd_forward(
     // Tile rows per block: transformed input and products of a block within ~8 MiB,
     // and at least two blocks per thread when the image allows it.
     let threads = rayon::current_num_threads().max(1);
-    let budget = (2usize << 20) / (16 * (c + o) * tw).max(1);
-    let rows_b = budget.clamp(1, th).min(th.div_ceil(2 * threads)).max(1);
+    let rows_b = match products {
+        Products::F32(_) => block_rows(th, tw, 16 * (c + o), threads),
+        // AMX multiplies in blocks of 16 tiles by its own rule.
+        Products::Amx(_) => {
+            let budget = (2usize << 20) / (16 * (c + o) * tw).max(1);
+            budget.clamp(1, th).min(th.div_ceil(2 * threads)).max(1)
+        }
+    };
     let nblocks = th.div_ceil(rows_b);
     // Every element is written below (the tiles cover the output), so the buffer is
     // not zeroed first.
@@ -929,7 +954,7 @@ pub fn conv3x3_winograd_up2x_f32(
 /// Runs a Winograd op on each image of the batch `x` (contiguous, (C, H, W)) and stacks
 /// the results. `up`: the op reads `x` upsampled, with image b of `extra` appended
 /// (`Some(None)`: nothing appended).
-fn per_image(
+pub(super) fn per_image(
     x: &Tensor,
     up: Option<Option<&Tensor>>,
     op: impl Fn(&Tensor, Option<Up2x>) -> Result<Tensor>,
@@ -971,6 +996,30 @@ fn per_image(
 
 #[cfg(test)]
 mod tests {
+    use super::block_rows;
+
+    /// The blocks share the rows evenly between the threads and keep the tiles per block
+    /// on `gemm`'s panels where the budget allows: the encoder's 27x35 layers (14 tile rows
+    /// of 18) were cut 4, 4, 4, 2 (8 rows on one thread, 6 on the other), now 7, 7.
+    #[test]
+    fn blocks_share_the_rows_evenly() {
+        assert_eq!(block_rows(14, 18, 16 * 512, 2), 7);
+        // F(4x4) at 107x140 (27 tile rows of 35): 2 rows, 70 tiles (72 computed), 14 blocks.
+        assert_eq!(block_rows(27, 35, 36 * 512, 2), 2);
+        for th in 1..40 {
+            for tw in [1, 3, 18, 35, 70, 140] {
+                for threads in [1, 2, 3, 16] {
+                    let r = block_rows(th, tw, 16 * 390, threads);
+                    assert!((1..=th).contains(&r), "{th} {tw} {threads}: {r}");
+                    assert!(
+                        r == 1 || r * tw * 16 * 390 <= 2 << 20,
+                        "{th} {tw} {threads}: {r} over budget"
+                    );
+                }
+            }
+        }
+    }
+
     /// `interleave`'s vector paths (AVX-512 or AVX2, whichever this CPU has) pair the
     /// values as the scalar loop does, remainders included.
     #[test]

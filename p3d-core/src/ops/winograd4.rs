@@ -5,8 +5,9 @@
 //! The price is rounding: on one layer F(4x4)'s float32 error is 4-7x F(2x2)'s (its
 //! transforms scale by up to 8 and cancel). So the model uses it only where the golden
 //! test's float64 reference shows it costs little: the decoder's FFMs at 1/4 resolution
-//! (`ffm0_*`, 12 layers, 37% of a 426x560 forward on CPUs without AMX); see `model.rs`,
-//! `Kernel::Winograd4`.
+//! and the heads' first convolutions (14 layers, 55% of a 426x560 forward on CPUs without
+//! AMX); see `model.rs`, `Kernel::Winograd4`. Like the F(2x2) op it reads an upsampled
+//! input as it goes ([`ConvInput::Up2x`]).
 //!
 //! The interpolation points are 0, 1, -1, 1/2, -2 (and infinity), not Lavin & Gray's 0,
 //! +-1, +-2: their entries (1/2, 1/4, 1/8 for 2, 4, 8 in A^T) keep the transformed values
@@ -19,6 +20,7 @@
 //! and transformed back while it is cache-sized, the bias/BatchNorm/activation applied as
 //! each output row is written.
 
+use super::winograd::{block_rows, per_image, with_conv_input, ConvInput, Up2x};
 use super::*;
 
 /// Winograd F(4x4,3x3) positions per tile (6 x 6).
@@ -89,18 +91,36 @@ pub fn conv3x3_winograd4_f32(
     padding: usize,
     epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
-    let n = x.dim(0)?;
-    let outs = (0..n)
-        .map(|b| {
-            x.get(b)?.contiguous()?.apply_op1_no_bwd(&Winograd4Conv {
-                u,
-                o,
-                pad: padding,
-                epi,
-            })
+    per_image(x, None, |x, up| {
+        x.apply_op1_no_bwd(&Winograd4Conv {
+            u,
+            o,
+            pad: padding,
+            epi,
+            up,
         })
-        .collect::<Result<Vec<_>>>()?;
-    stack_batch(outs)
+    })
+}
+
+/// [`conv3x3_winograd4_f32`] of `cat([upsample_bilinear2x(low), extra], 1)`, read as it
+/// goes, never formed (as [`super::conv3x3_winograd_up2x_f32`]: the same values).
+pub fn conv3x3_winograd4_up2x_f32(
+    low: &Tensor,
+    extra: Option<&Tensor>,
+    u: &[f32],
+    o: usize,
+    padding: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
+    per_image(low, Some(extra), |x, up| {
+        x.apply_op1_no_bwd(&Winograd4Conv {
+            u,
+            o,
+            pad: padding,
+            epi,
+            up,
+        })
+    })
 }
 
 struct Winograd4Conv<'a> {
@@ -109,6 +129,7 @@ struct Winograd4Conv<'a> {
     o: usize,
     pad: usize,
     epi: Option<&'a Epilogue>,
+    up: Option<Up2x<'a>>,
 }
 
 impl CustomOp1 for Winograd4Conv<'_> {
@@ -118,6 +139,12 @@ impl CustomOp1 for Winograd4Conv<'_> {
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
         let (x, c, h, w) = chw_input(s1, l1, "winograd4 conv")?;
+        with_conv_input(x, (c, h, w), self.up, |x, c, h, w| self.run(x, c, h, w))
+    }
+}
+
+impl Winograd4Conv<'_> {
+    fn run(&self, x: ConvInput, c: usize, h: usize, w: usize) -> Result<(CpuStorage, Shape)> {
         let (o, pad) = (self.o, self.pad);
         if self.u.len() != POSITIONS * o * c {
             candle_core::bail!(
@@ -130,7 +157,7 @@ impl CustomOp1 for Winograd4Conv<'_> {
         }
         let (oh, ow) = (h + 2 * pad - 2, w + 2 * pad - 2);
         let (th, tw) = (oh.div_ceil(4), ow.div_ceil(4));
-        let rows_b = block_rows(th, tw, c + o, rayon::current_num_threads().max(1));
+        let rows_b = block_rows(th, tw, POSITIONS * (c + o), rayon::current_num_threads().max(1));
         let g = Geometry {
             c,
             h,
@@ -160,24 +187,6 @@ impl CustomOp1 for Winograd4Conv<'_> {
     }
 }
 
-/// Tile rows per block. A block's transformed input and products (36 x (C + O) x tiles
-/// floats) should stay within ~8 MiB, and two more things decide the wall time: the
-/// threads' share of blocks (9 blocks on 2 threads leave one idle for a ninth of the time)
-/// and the tiles per block, the rows of `gemm`'s kernel (which it computes in panels of 8
-/// or 16: 105 tiles cost 112). So of the counts that fit, the one with the least of both.
-fn block_rows(th: usize, tw: usize, channels: usize, threads: usize) -> usize {
-    let fit = ((2usize << 20) / (POSITIONS * channels * tw).max(1)).clamp(1, th);
-    let cost = |r: usize| {
-        let blocks = th.div_ceil(r);
-        let slowest = blocks.div_ceil(threads) * r;
-        let tiles = r * tw;
-        (slowest * tiles.next_multiple_of(8)) as f64 / tiles as f64
-    };
-    (1..=fit)
-        .min_by(|&a, &b| cost(a).total_cmp(&cost(b)).then(b.cmp(&a)))
-        .unwrap_or(1)
-}
-
 /// One convolution's geometry: (C, H, W) input, padding, O x OH x OW output, TW tiles per
 /// row.
 struct Geometry {
@@ -204,13 +213,17 @@ struct Scratch {
     q: Vec<f32>,
     /// The output transform's rows: (4, 6, TW), then 4 phases (4, TW) and a line (4 TW).
     rows: Vec<f32>,
+    /// An upsampled input's rows for the block, one channel at a time, and their
+    /// horizontal pass ([`ConvInput::rows`]).
+    up: Vec<f32>,
+    up_x: Vec<f32>,
 }
 
 /// One block of tile rows: transform, multiply, transform back into `dst`. Compiled for
 /// the widest vectors the CPU has (the same bits on every CPU: no contraction into FMAs).
 #[multiversion(targets("x86_64+avx512f+avx512bw", "x86_64+avx2+fma"))]
 fn block(
-    x: &[f32],
+    x: ConvInput,
     g: &Geometry,
     ty: std::ops::Range<usize>,
     u: &[f32],
@@ -222,7 +235,7 @@ fn block(
     let nt = ty.len() * g.tw;
     s.v.resize(POSITIONS * c * nt, 0.0);
     s.m.resize(POSITIONS * o * nt, 0.0);
-    input_transform(x, g, ty.clone(), s);
+    input_transform(&x, g, ty.clone(), s);
     // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
     for xi in 0..POSITIONS {
         // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
@@ -259,7 +272,7 @@ fn block(
 /// `d[r][k][m]`, so that every loop below is over contiguous memory), the column transform
 /// B^T over the rows, then the row transform over each tile's 6 columns.
 #[inline(always)]
-fn input_transform(x: &[f32], g: &Geometry, ty: std::ops::Range<usize>, s: &mut Scratch) {
+fn input_transform(x: &ConvInput, g: &Geometry, ty: std::ops::Range<usize>, s: &mut Scratch) {
     let (c, h, w, pad, tw) = (g.c, g.h, g.w, g.pad, g.tw);
     let (nt, np) = (ty.len() * tw, tw + 1);
     s.d.resize(24 * np, 0.0);
@@ -267,8 +280,11 @@ fn input_transform(x: &[f32], g: &Geometry, ty: std::ops::Range<usize>, s: &mut 
     s.padded.resize(4 * np, 0.0);
     let padded = &mut s.padded;
     let cn = c * nt;
+    // The input rows the block reads: 4 ty + r - pad, r = 0..6, inside the image.
+    let y0 = (4 * ty.start).saturating_sub(pad);
+    let y1 = (4 * ty.end + 2).saturating_sub(pad).min(h).max(y0);
     for ci in 0..c {
-        let src = &x[ci * h * w..(ci + 1) * h * w];
+        let (src, first) = x.rows(ci, (h, w), (y0, y1), &mut s.up, &mut s.up_x);
         for (row_in_block, t_y) in ty.clone().enumerate() {
             for r in 0..6 {
                 let dr = &mut s.d[r * 4 * np..(r + 1) * 4 * np];
@@ -277,7 +293,8 @@ fn input_transform(x: &[f32], g: &Geometry, ty: std::ops::Range<usize>, s: &mut 
                     dr.fill(0.0);
                     continue;
                 }
-                let sr = &src[iy as usize * w..(iy as usize + 1) * w];
+                let iy = iy as usize - first;
+                let sr = &src[iy * w..(iy + 1) * w];
                 // The zero-padded row (padded column j = input column j - pad), then its
                 // columns 4m + k into phase k.
                 let n = w.min(4 * np - pad);
