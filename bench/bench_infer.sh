@@ -56,6 +56,11 @@
 #   426x560   candle-f32 8.08 / 8.53 s, 8.00 / 8.33 s   torch 10.79 / 12.42 s, 10.38 / 11.79 s -> 1.34x / 1.46x, 1.30x / 1.42x
 #   352x1216  candle-f32 12.78 / 13.70 s                torch 19.81 / 21.75 s -> 1.55x / 1.59x
 #   cold start, median: infer 8.72 s (.safetensors), 9.78 s (.ckpt), 9.00 s (.ckpt+adam); torch 21.27 / 21.93 / 20.48 s
+# Session 22, the same VM, Winograd F(4x4,3x3) for the decoder's 1/4-resolution FFMs and the
+# heads' first convolutions (bb6d6f0; ROUNDS=2 COLD=3):
+#   426x560   candle-f32 6.70 / 6.89 s (720-733 MiB)   torch 10.53 / 11.48 s (1294 MiB) -> 1.57x / 1.67x
+#   352x1216  candle-f32 9.98 / 11.43 s (797-818 MiB)  torch 18.19 / 20.33 s (1518-1563 MiB) -> 1.82x / 1.78x
+#   cold start, median: infer 8.39 s (.safetensors), 7.90 s (.ckpt), 7.68 s (.ckpt+adam); torch 20.34 / 20.80 / 20.72 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
