@@ -803,38 +803,47 @@ fn winograd_block(
             v.resize(16 * c * nt, 0.0);
             input_transform(x, g, &mut v, s);
             s.v = v;
-            // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
-            for xi in 0..16 {
-                // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
-                // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t].
-                unsafe {
-                    gemm::gemm(
-                        o,
-                        nt,
-                        c,
-                        s.m.as_mut_ptr().add(xi * o * nt),
-                        1,
-                        nt as isize,
-                        false,
-                        u.as_ptr().add(xi * o * c),
-                        1,
-                        c as isize,
-                        s.v.as_ptr().add(xi * c * nt),
-                        1,
-                        nt as isize,
-                        0.0,
-                        1.0,
-                        false,
-                        false,
-                        false,
-                        gemm::Parallelism::None,
-                    );
-                }
-            }
+            position_products(u, &s.v, &mut s.m, o, c, nt);
         }
         Products::Amx(f) => amx_products(x, g, f, s),
     }
     output_transform(g, &s.m, &mut s.rows, epi, dst);
+}
+
+/// The float32 path's matrix products, one per transformed position xi: M[xi] = U[xi]
+/// (O x C) * V[xi] (C x nt), for `u` (positions, O, C), `v` (positions, C, nt) and `m`
+/// (positions, O, nt), on this thread.
+pub(super) fn position_products(u: &[f32], v: &[f32], m: &mut [f32], o: usize, c: usize, nt: usize) {
+    let positions = u.len() / (o * c).max(1);
+    assert!(u.len() == positions * o * c && v.len() >= positions * c * nt && m.len() >= positions * o * nt);
+    for xi in 0..positions {
+        // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
+        // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t]: inside the
+        // slices (asserted above).
+        unsafe {
+            gemm::gemm(
+                o,
+                nt,
+                c,
+                m.as_mut_ptr().add(xi * o * nt),
+                1,
+                nt as isize,
+                false,
+                u.as_ptr().add(xi * o * c),
+                1,
+                c as isize,
+                v.as_ptr().add(xi * c * nt),
+                1,
+                nt as isize,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+    }
 }
 
 /// [`conv3x3_winograd`] with the products on AMX, and `epi` (bias, BatchNorm, activation:

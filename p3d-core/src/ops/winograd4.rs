@@ -20,7 +20,7 @@
 //! and transformed back while it is cache-sized, the bias/BatchNorm/activation applied as
 //! each output row is written.
 
-use super::winograd::{block_rows, per_image, with_conv_input, ConvInput, Up2x};
+use super::winograd::{block_rows, per_image, position_products, with_conv_input, ConvInput, Up2x};
 use super::*;
 
 /// Winograd F(4x4,3x3) positions per tile (6 x 6).
@@ -236,34 +236,7 @@ fn block(
     s.v.resize(POSITIONS * c * nt, 0.0);
     s.m.resize(POSITIONS * o * nt, 0.0);
     input_transform(&x, g, ty.clone(), s);
-    // M[xi] = U[xi] (O x C) * V[xi] (C x nt).
-    for xi in 0..POSITIONS {
-        // SAFETY: lhs reads u[xi*o*c + oi*c + ci], oi < o, ci < c; rhs reads
-        // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t].
-        unsafe {
-            gemm::gemm(
-                o,
-                nt,
-                c,
-                s.m.as_mut_ptr().add(xi * o * nt),
-                1,
-                nt as isize,
-                false,
-                u.as_ptr().add(xi * o * c),
-                1,
-                c as isize,
-                s.v.as_ptr().add(xi * c * nt),
-                1,
-                nt as isize,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            );
-        }
-    }
+    position_products(u, &s.v, &mut s.m, o, c, nt);
     output_transform(g, ty, s, epi, dst);
 }
 
