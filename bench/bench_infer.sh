@@ -61,6 +61,8 @@
 #   426x560   candle-f32 6.70 / 6.89 s (720-733 MiB)   torch 10.53 / 11.48 s (1294 MiB) -> 1.57x / 1.67x
 #   352x1216  candle-f32 9.98 / 11.43 s (797-818 MiB)  torch 18.19 / 20.33 s (1518-1563 MiB) -> 1.82x / 1.78x
 #   cold start, median: infer 8.39 s (.safetensors), 7.90 s (.ckpt), 7.68 s (.ckpt+adam); torch 20.34 / 20.80 / 20.72 s
+#   run 2 (b47dae7, ROUNDS=3 COLD=2): 426x560 5.65 / 6.14 s against 9.21 / 10.64 s -> 1.63x / 1.73x;
+#   352x1216 8.47 / 9.23 s against 16.24 / 18.24 s -> 1.92x / 1.98x; cold start 6.88 / 7.44 / 6.02 s, torch 18.73 / 17.42 / 18.34 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
