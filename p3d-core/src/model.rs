@@ -42,7 +42,7 @@ enum WinogradFilter {
 enum Tile {
     /// F(2x2,3x3): 16 positions, 4 multiplications per output.
     F2x2,
-    /// F(4x4,3x3): 36 positions, 2.25 multiplications per output, ~5x the rounding.
+    /// F(4x4,3x3): 36 positions, 2.25 multiplications per output, 4-7x the rounding.
     F4x4,
 }
 
