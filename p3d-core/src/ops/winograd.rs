@@ -901,14 +901,21 @@ pub fn conv3x3_winograd_f32(
     padding: usize,
     epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
-    per_image(x, None, |x, up| {
-        x.apply_op1_no_bwd(&WinogradConv {
-            u,
-            o,
-            pad: padding,
-            epi,
-            up,
-        })
+    winograd_f32(x, None, u, o, padding, epi)
+}
+
+/// The float32 F(2x2) op on each image of `x`, read upsampled with `up`'s channels
+/// appended when `up` is given (see [`per_image`]).
+fn winograd_f32(
+    x: &Tensor,
+    up: Option<Option<&Tensor>>,
+    u: &[f32],
+    o: usize,
+    pad: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
+    per_image(x, up, |x, up| {
+        x.apply_op1_no_bwd(&WinogradConv { u, o, pad, epi, up })
     })
 }
 
@@ -949,15 +956,7 @@ pub fn conv3x3_winograd_up2x_f32(
     padding: usize,
     epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
-    per_image(low, Some(extra), |x, up| {
-        x.apply_op1_no_bwd(&WinogradConv {
-            u,
-            o,
-            pad: padding,
-            epi,
-            up,
-        })
-    })
+    winograd_f32(low, Some(extra), u, o, padding, epi)
 }
 
 /// Runs a Winograd op on each image of the batch `x` (contiguous, (C, H, W)) and stacks

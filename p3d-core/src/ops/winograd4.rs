@@ -91,15 +91,7 @@ pub fn conv3x3_winograd4_f32(
     padding: usize,
     epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
-    per_image(x, None, |x, up| {
-        x.apply_op1_no_bwd(&Winograd4Conv {
-            u,
-            o,
-            pad: padding,
-            epi,
-            up,
-        })
-    })
+    winograd4(x, None, u, o, padding, epi)
 }
 
 /// [`conv3x3_winograd4_f32`] of `cat([upsample_bilinear2x(low), extra], 1)`, read as it
@@ -112,14 +104,21 @@ pub fn conv3x3_winograd4_up2x_f32(
     padding: usize,
     epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
-    per_image(low, Some(extra), |x, up| {
-        x.apply_op1_no_bwd(&Winograd4Conv {
-            u,
-            o,
-            pad: padding,
-            epi,
-            up,
-        })
+    winograd4(low, Some(extra), u, o, padding, epi)
+}
+
+/// The op on each image of `x`, read upsampled with `up`'s channels appended when `up` is
+/// given (see [`per_image`]).
+fn winograd4(
+    x: &Tensor,
+    up: Option<Option<&Tensor>>,
+    u: &[f32],
+    o: usize,
+    pad: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
+    per_image(x, up, |x, up| {
+        x.apply_op1_no_bwd(&Winograd4Conv { u, o, pad, epi, up })
     })
 }
 
