@@ -379,3 +379,55 @@ fn prepared_weights_give_the_same_depth_and_are_kept_once() {
     // index's offsets, and so its length, may differ by a few bytes.
     assert!(std::fs::metadata(&kept[0]).unwrap().len().abs_diff(size) < 4096);
 }
+
+/// `--timings` reports every phase as one JSON line on stderr, one entry per forward of
+/// `--repeat`, whose output is the same depth as a single forward; `--repeat 0` is refused.
+#[test]
+fn timings_report_each_phase_and_repeat_keeps_the_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = dir.path().join("room.png");
+    image(&img, 140, 106);
+    let infer = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "infer",
+            "--quiet",
+            "--checkpoint",
+            p(weights()),
+            "--input",
+            p(&img),
+            "--out",
+            p(out),
+            "--prepared-cache",
+            "off",
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    let once = dir.path().join("once.npy");
+    let o = infer(&once, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).is_empty(), "no timings unless asked: {}", stderr(&o));
+    let thrice = dir.path().join("thrice.npy");
+    let o = infer(&thrice, &["--repeat", "3", "--timings"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&thrice).unwrap(), std::fs::read(&once).unwrap());
+    let line = stderr(&o);
+    let t: serde_json::Value = serde_json::from_str(line.trim()).unwrap_or_else(|e| panic!("{e}: {line}"));
+    let forwards = t["forwards"].as_array().unwrap();
+    assert_eq!(forwards.len(), 3, "{t}");
+    let wall = |v: &serde_json::Value| v["wall_s"].as_f64().unwrap();
+    let mut inside = wall(&t["load"]) + wall(&t["decode"]) + wall(&t["write"]);
+    for f in forwards {
+        assert!(wall(f) > 0.0 && f["user_s"].as_f64().unwrap() >= 0.0, "{f}");
+        assert!(f["minor_faults"].is_u64(), "{f}");
+        inside += wall(f);
+    }
+    let total = wall(&t["total"]);
+    assert!(
+        inside <= total && total < inside + 1.0,
+        "phases {inside} s of {total} s: {t}"
+    );
+    let o = infer(&dir.path().join("none.npy"), &["--repeat", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--repeat"), "{}", stderr(&o));
+}

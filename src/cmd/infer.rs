@@ -10,6 +10,8 @@ use p3d_tools::infer::{offsets_to_rgb, write_channels_npy, write_unit_png, Frami
 use p3d_tools::io::{read_rgb, write_atomically, write_depth, write_npy_f32, DepthFormat, DepthScale};
 use p3d_tools::DepthMap;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
 
 const AFTER_HELP: &str = "\
 Examples:
@@ -88,6 +90,16 @@ pub struct InferArgs {
     /// Recompute outputs that already exist.
     #[arg(long)]
     overwrite: bool,
+    /// When done, print what each phase cost (loading the weights, decoding and
+    /// framing, each forward, writing, the whole command: wall and CPU seconds, minor
+    /// page faults) to standard error as one JSON line, e.g. --timings 2> times.json.
+    #[arg(long)]
+    timings: bool,
+    /// Run the forward N times on each image and write its output once (the same
+    /// depth each time): with --timings, the first forward against the steady-state
+    /// ones of the same process, e.g. --repeat 3 --timings.
+    #[arg(long, default_value_t = 1, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    repeat: u32,
     /// No progress bar or progress lines.
     #[arg(short, long)]
     quiet: bool,
@@ -103,6 +115,75 @@ enum Extra {
 
 const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
+/// What each phase cost, for `--timings`. What a one-image run spends around its forward
+/// is `total.wall_s` minus the forward's `wall_s`, free of the forward's own run-to-run
+/// spread; the first forward's extra page faults show against the later ones'.
+#[derive(Default, serde::Serialize)]
+struct Timings {
+    load: Usage,
+    decode: Usage,
+    /// One entry per forward, in order (`--repeat` forwards per image).
+    forwards: Vec<Usage>,
+    write: Usage,
+    /// From the start of the command to its end (process start and exit excluded).
+    total: Usage,
+}
+
+/// Wall and CPU seconds (all threads) and minor page faults of one phase.
+#[derive(Clone, Copy, Default, serde::Serialize)]
+struct Usage {
+    wall_s: f64,
+    user_s: f64,
+    sys_s: f64,
+    minor_faults: u64,
+}
+
+impl std::ops::AddAssign for Usage {
+    fn add_assign(&mut self, o: Usage) {
+        self.wall_s += o.wall_s;
+        self.user_s += o.user_s;
+        self.sys_s += o.sys_s;
+        self.minor_faults += o.minor_faults;
+    }
+}
+
+/// The start of a phase.
+struct Clock(Instant, Usage);
+
+impl Clock {
+    fn start() -> Self {
+        Clock(Instant::now(), process_usage())
+    }
+    fn stop(&self) -> Usage {
+        let now = process_usage();
+        Usage {
+            wall_s: self.0.elapsed().as_secs_f64(),
+            user_s: now.user_s - self.1.user_s,
+            sys_s: now.sys_s - self.1.sys_s,
+            minor_faults: now.minor_faults - self.1.minor_faults,
+        }
+    }
+}
+
+/// CPU seconds and minor faults of this process so far (zero where not available).
+fn process_usage() -> Usage {
+    #[cfg(unix)]
+    {
+        // SAFETY: getrusage only fills the zeroed struct it is given.
+        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } == 0 {
+            let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+            return Usage {
+                wall_s: 0.0,
+                user_s: secs(ru.ru_utime),
+                sys_s: secs(ru.ru_stime),
+                minor_faults: ru.ru_minflt as u64,
+            };
+        }
+    }
+    Usage::default()
+}
+
 struct Job {
     input: PathBuf,
     output: PathBuf,
@@ -111,6 +192,7 @@ struct Job {
 }
 
 pub fn run(args: InferArgs) -> Result<Outcome> {
+    let started = Clock::start();
     let device = match args.device.as_str() {
         "cpu" => Device::Cpu,
         "cuda" => cuda_device()?,
@@ -132,8 +214,13 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
         Some(d) => Some(d.clone()),
         None => p3d_core::prepared::default_dir(),
     };
+    let load = Clock::start();
     let (model, prepared) = load_model_prepared(&args.checkpoint, &cfg, &device, cache.as_deref())
         .with_context(|| format!("loading {}", args.checkpoint.display()))?;
+    let timings = Mutex::new(Timings {
+        load: load.stop(),
+        ..Timings::default()
+    });
     match prepared {
         Some(PreparedStatus::Written(p)) if !args.quiet => {
             eprintln!(
@@ -156,12 +243,17 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
             if job.output.exists() && !args.overwrite {
                 return Ok(Done::Skipped);
             }
-            predict(&model, &args, job, scale).map_err(|e| format!("{e:#}"))?;
+            predict(&model, &args, job, scale, &timings).map_err(|e| format!("{e:#}"))?;
             Ok(Done::Written)
         },
     );
     if jobs.len() > 1 || !report.failed.is_empty() {
         report.print("infer");
+    }
+    if args.timings {
+        let mut t = timings.into_inner().unwrap_or_else(|e| e.into_inner());
+        t.total = started.stop();
+        eprintln!("{}", serde_json::to_string(&t)?);
     }
     if jobs.len() == 1 && !report.failed.is_empty() {
         bail!("{}", report.failed[0].1);
@@ -266,17 +358,36 @@ fn is_list(path: &Path) -> bool {
     path.is_file() && matches!(ext.as_deref(), Some("txt" | "csv"))
 }
 
-fn predict(model: &P3Depth, args: &InferArgs, job: &Job, scale: DepthScale) -> Result<()> {
+fn predict(
+    model: &P3Depth,
+    args: &InferArgs,
+    job: &Job,
+    scale: DepthScale,
+    timings: &Mutex<Timings>,
+) -> Result<()> {
+    let clock = Clock::start();
     let rgb = read_rgb(&job.input)?;
     let place = args
         .dataset
         .placement(rgb.height() as usize, rgb.width() as usize)
         .with_context(|| job.input.display().to_string())?;
     let cut = place.cut(&rgb)?;
-    let out = model
-        .infer_rgb8(cut.as_raw(), cut.height() as usize, cut.width() as usize)
-        .with_context(|| job.input.display().to_string())?;
-    let (h, w, depth) = map_to_vec(&out.depth_final)?;
+    let decode = clock.stop();
+    let mut forwards = Vec::with_capacity(args.repeat as usize);
+    let mut result = None;
+    for _ in 0..args.repeat {
+        let clock = Clock::start();
+        let out = model
+            .infer_rgb8(cut.as_raw(), cut.height() as usize, cut.width() as usize)
+            .with_context(|| job.input.display().to_string())?;
+        // The forward is done once depth_final is on the host (on CUDA it runs
+        // asynchronously until then).
+        let depth = map_to_vec(&out.depth_final)?;
+        forwards.push(clock.stop());
+        result = Some((out, depth));
+    }
+    let (out, (h, w, depth)) = result.expect("--repeat is at least 1");
+    let clock = Clock::start();
     let depth = place.place(&DepthMap::new(w, h, depth)?)?;
     write_depth(&job.output, &depth, scale)?;
 
@@ -317,5 +428,9 @@ fn predict(model: &P3Depth, args: &InferArgs, job: &Job, scale: DepthScale) -> R
             }
         }
     }
+    let mut t = timings.lock().unwrap_or_else(|e| e.into_inner());
+    t.decode += decode;
+    t.forwards.extend(forwards);
+    t.write += clock.stop();
     Ok(())
 }
