@@ -2,12 +2,12 @@
 //! Winograd convolution and of the 1x1 convolution, best of N, same run.
 //!
 //! ```text
-//! conv_bench [C O H W] [--reps N] [--amx-only] [--winograd-only]   # default: 256 256 107 140 (a decoder layer at 426x560)
+//! conv_bench [C O H W] [--reps N] [--amx-only] [--winograd-only] [--1x1-only]   # default: 256 256 107 140 (a decoder layer at 426x560)
 //! ```
 use std::time::Instant;
 
 use p3d_core::ops::{
-    channel_affine_owned, conv1x1_amx, conv2d, conv2d_amx, conv3x3_winograd, conv3x3_winograd4,
+    channel_affine_owned, conv1x1_amx, conv1x1_f32, conv2d, conv2d_amx, conv3x3_winograd, conv3x3_winograd4,
     conv3x3_winograd_amx, winograd4_filter, winograd_filter, Act, Epilogue, WinogradAmxFilter,
 };
 use p3d_core::{Device, Tensor};
@@ -44,6 +44,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let x = Tensor::randn(0f32, 1.0, (1, c, h, w), &dev)?.relu()?;
     let w3 = (Tensor::randn(0f32, 1.0, (o, c, 3, 3), &dev)? * (1.0 / (9.0 * c as f64).sqrt()))?;
     let w1 = (Tensor::randn(0f32, 1.0, (o, c, 1, 1), &dev)? * (1.0 / (c as f64).sqrt()))?;
+    // --1x1-only: the float32 1x1 convolution + bias/BN/ReLU, as candle's matrix product
+    // then a second pass (before) and as `conv1x1_f32` with the epilogue per block, the two
+    // alternating.
+    if args.iter().any(|a| a == "--1x1-only") {
+        let ch = |seed: f32| Tensor::randn(seed, 1f32, (1, o, 1, 1), &dev);
+        let (bias, scale, shift) = (ch(0.0)?.flatten_all()?, ch(1.0)?, ch(-1.0)?);
+        let epi = Epilogue::new(Some(&bias), Some(&scale), Some(&shift), Act::Relu)?;
+        let flat: Vec<f32> = w1.flatten_all()?.to_vec1()?;
+        let (mut t_old, mut t_new) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..reps.max(1) {
+            t_old = t_old.min(
+                best(1, || {
+                    let y = conv2d(&x, &w1, 1, 0).unwrap();
+                    channel_affine_owned(y, Some(&bias), Some(&scale), Some(&shift), Act::Relu).unwrap()
+                })
+                .0,
+            );
+            t_new = t_new.min(best(1, || conv1x1_f32(&x, &flat, o, Some(&epi)).unwrap()).0);
+        }
+        println!(
+            "{c}->{o} at {h}x{w}: 1x1 f32 + bias/BN/ReLU: matmul then a pass {:.2} ms, per block {:.2} ms ({:.2}x)",
+            t_old * 1e3,
+            t_new * 1e3,
+            t_old / t_new
+        );
+        return Ok(());
+    }
     let u = winograd_filter(&w3)?;
     // --amx-only: one timing of the float32 paths (for the reference outputs), for profiling.
     let reps32 = if args.iter().any(|a| a == "--amx-only") {

@@ -21,6 +21,9 @@ enum ConvWeights {
     WinogradAmx(crate::ops::WinogradAmxFilter),
     /// 1x1 stride 1 on CPU/f32 with AMX: the (O x C) weights, split and packed.
     Amx1x1(crate::amx::PackedA),
+    /// 1x1 stride 1 on CPU/f32 without AMX: the (O x C) weights, for
+    /// [`crate::ops::conv1x1_f32`].
+    Matrix(MatrixF32),
     /// Any other convolution on CPU/f32 with AMX, by [`crate::ops::conv2d_amx`]: the
     /// (O, C, k, k) float32 weights, split as they are used.
     AmxIm2col(Tensor),
@@ -35,6 +38,28 @@ struct WinogradF32 {
 enum WinogradFilter {
     Made(Tensor),
     Mapped(crate::prepared::MappedF32, usize),
+}
+
+/// A float32 1x1 convolution's (O x C) weights: copied out of the checkpoint, or mapped
+/// from a prepared file.
+enum MatrixF32 {
+    /// (O, C, 1, 1), contiguous.
+    Made(Tensor),
+    Mapped(crate::prepared::MappedF32, usize),
+}
+
+impl MatrixF32 {
+    /// `f(weights, O)`.
+    fn with<R>(&self, f: impl FnOnce(&[f32], usize) -> candle_core::Result<R>) -> candle_core::Result<R> {
+        match self {
+            MatrixF32::Made(w) => crate::ops::with_f32_slice(w, |s| f(s, w.dim(0)?)),
+            MatrixF32::Mapped(m, o) => f(m.as_slice(), *o),
+        }
+    }
+
+    fn conv(&self, x: &Tensor, epi: Option<&crate::ops::Epilogue>) -> candle_core::Result<Tensor> {
+        self.with(|w, o| crate::ops::conv1x1_f32(x, w, o, epi))
+    }
 }
 
 /// The output tile of a float32 Winograd convolution.
@@ -178,6 +203,11 @@ impl Conv2d {
                 Ok(packed) => ConvWeights::Amx1x1(packed),
                 Err(_) => ConvWeights::Direct(w),
             }
+        } else if cpu_f32 && !amx && Self::one_by_one(&dims, &cfg) {
+            match w.contiguous() {
+                Ok(w) => ConvWeights::Matrix(MatrixF32::Made(w)),
+                Err(_) => ConvWeights::Direct(w),
+            }
         } else if amx && dims[2] == dims[3] {
             // The decoder's bottleneck at 1/32 and the encoder's stride-2 layers: 159 ms at
             // 426x560 with float32 products, 82 ms this way (P3D_PROFILE).
@@ -238,7 +268,25 @@ impl Conv2d {
             return Ok(Self::new(weight()?, b, cfg, kernel));
         };
         if !Self::amx(&dims, cpu_f32) {
-            // Off AMX (no AMX, or under 32 outputs) only float32 Winograd filters are prepared.
+            // Off AMX (no AMX, or under 32 outputs) float32 Winograd filters and 1x1 weights
+            // are prepared.
+            if cpu_f32 && Self::one_by_one(&dims, &cfg) {
+                if let Some(m) = prepared.matrix_f32(key, o, c) {
+                    return Ok(Self {
+                        w: ConvWeights::Matrix(MatrixF32::Mapped(m, o)),
+                        b,
+                        cfg,
+                    });
+                }
+                let conv = Self::new(weight()?, b, cfg, kernel);
+                if let ConvWeights::Matrix(m) = &conv.w {
+                    let _ = m.with(|w, o| {
+                        prepared.record_matrix_f32(key, o, c, w);
+                        Ok(())
+                    });
+                }
+                return Ok(conv);
+            }
             if !Self::winograd(&dims, &cfg, kernel, cpu_f32) {
                 return Ok(Self::new(weight()?, b, cfg, kernel));
             }
@@ -293,6 +341,7 @@ impl Conv2d {
                 ConvWeights::Winograd(u) => format!("{st} conv 3x3 stride 1 ({})", u.tile.name()),
                 ConvWeights::WinogradAmx(_) => format!("{st} conv 3x3 stride 1 (Winograd, AMX)"),
                 ConvWeights::Amx1x1(_) => format!("{st} conv 1x1 stride 1 (AMX)"),
+                ConvWeights::Matrix(_) => format!("{st} conv 1x1 stride 1"),
                 ConvWeights::AmxIm2col(w) => {
                     let k = w.dims().get(3).copied().unwrap_or(0);
                     format!(
@@ -310,6 +359,7 @@ impl Conv2d {
             ConvWeights::Winograd(u) => u.conv(x, self.cfg.padding, None),
             ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, None),
             ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w, None),
+            ConvWeights::Matrix(m) => m.conv(x, None),
             ConvWeights::AmxIm2col(w) => {
                 crate::ops::conv2d_amx(x, w, self.cfg.stride, self.cfg.padding, None)
             }
@@ -364,6 +414,13 @@ impl Conv2d {
                 crate::profile::time(
                     || format!("{st} conv 1x1 stride 1 (AMX) + bias/BatchNorm/activation"),
                     || crate::ops::conv1x1_amx(x, w, Some(&epi)),
+                )
+            }
+            ConvWeights::Matrix(m) => {
+                let epi = epi()?;
+                crate::profile::time(
+                    || format!("{st} conv 1x1 stride 1 + bias/BatchNorm/activation"),
+                    || m.conv(x, Some(&epi)),
                 )
             }
             ConvWeights::AmxIm2col(w) => {

@@ -1,12 +1,13 @@
 //! Prepared weights: a network's split and packed AMX operands, or on CPUs without AMX its
-//! float32 Winograd filters, kept in a file so that the next process loading the same
-//! checkpoint maps them instead of making them.
+//! float32 Winograd filters and 1x1 weights, kept in a file so that the next process
+//! loading the same checkpoint maps them instead of making (or copying) them.
 //!
 //! Building the network splits every AMX layer's weights into three bfloat16 parts and
 //! packs them ([`crate::amx`]; 400 MB for ResNet-101): 0.25 s of two cores, more than half
 //! of it the kernel zeroing fresh pages. Without AMX it transforms every stride-1 3x3
 //! weight into Winograd filters, in float64 (0.35-0.58 s on the AVX2 machine of
-//! BENCHMARKS.md). The same operands mapped from a file in the page cache cost a
+//! BENCHMARKS.md), and copies the 1x1 weights out of the checkpoint (~150 MB of fresh
+//! pages, ~40 000 page faults). The same operands mapped from a file in the page cache cost a
 //! few milliseconds, which is what a one-image process (`p3d-tools infer` in a shell loop)
 //! waits for before its first depth map.
 //!
@@ -47,6 +48,9 @@ enum Kind {
     WinogradF32,
     /// The same for F(4x4,3x3): `ops::winograd4_filter`'s (36, O, C).
     Winograd4F32,
+    /// A float32 1x1 convolution's (O x C) weights as they are, for CPUs without AMX: mapped
+    /// instead of copied out of the checkpoint (~150 MB for the ResNet-101 encoder).
+    MatrixF32,
 }
 
 impl Kind {
@@ -56,6 +60,7 @@ impl Kind {
             Kind::Matrix => "matrix",
             Kind::WinogradF32 => "winograd-f32",
             Kind::Winograd4F32 => "winograd4-f32",
+            Kind::MatrixF32 => "matrix-f32",
         }
     }
 
@@ -65,6 +70,7 @@ impl Kind {
             Kind::Winograd => 16 * PackedA::lines_for(m, k) * 64,
             Kind::Matrix => PackedA::lines_for(m, k) * 64,
             Kind::WinogradF32 | Kind::Winograd4F32 => self.float_filter_positions() * m * k * 4,
+            Kind::MatrixF32 => m * k * 4,
         }
     }
 
@@ -232,6 +238,7 @@ impl Prepared {
                 "matrix" => Kind::Matrix,
                 "winograd-f32" => Kind::WinogradF32,
                 "winograd4-f32" => Kind::Winograd4F32,
+                "matrix-f32" => Kind::MatrixF32,
                 _ => return None,
             };
             let field = |f: &str| e.get(f).and_then(|v| v.as_u64());
@@ -275,22 +282,32 @@ impl Prepared {
     /// F(2x2,3x3), 36 for F(4x4,3x3)), if the file has it: a view of the mapping, not a
     /// copy.
     pub fn winograd_f32(&self, key: &str, o: usize, c: usize, positions: usize) -> Option<MappedF32> {
+        self.mapped_f32(key, Kind::float_filter(positions)?, o, c)
+    }
+
+    /// The float32 (O x C) weights of the 1x1 convolution `key`, if the file has them: a
+    /// view of the mapping, not a copy.
+    pub fn matrix_f32(&self, key: &str, o: usize, c: usize) -> Option<MappedF32> {
+        self.mapped_f32(key, Kind::MatrixF32, o, c)
+    }
+
+    fn mapped_f32(&self, key: &str, kind: Kind, o: usize, c: usize) -> Option<MappedF32> {
         let Mode::Load { map, entries } = &self.mode else {
             return None;
         };
         let e = entries.get(key)?;
-        let kind = Kind::float_filter(positions)?;
         if e.kind != kind || (e.m, e.k) != (o, c) {
             return None;
         }
         let offset = usize::try_from(e.offset).ok()?;
-        let end = offset.checked_add(kind.bytes(o, c))?;
+        let bytes = kind.bytes(o, c);
+        let end = offset.checked_add(bytes)?;
         // Entries start 64-byte aligned in a page-aligned mapping, so the floats are aligned.
         let aligned = (map.as_ptr() as usize + offset).is_multiple_of(std::mem::align_of::<f32>());
         (end <= map.len() && aligned && cfg!(target_endian = "little")).then(|| MappedF32 {
             map: map.clone(),
             offset,
-            len: positions * o * c,
+            len: bytes / 4,
         })
     }
 
@@ -312,9 +329,23 @@ impl Prepared {
         let kind = (o * c > 0 && u.len().is_multiple_of(o * c))
             .then(|| Kind::float_filter(u.len() / (o * c)))
             .flatten();
-        let Some(kind) = kind.filter(|_| cfg!(target_endian = "little")) else {
+        if let Some(kind) = kind {
+            self.record_f32(key, kind, o, c, u);
+        }
+    }
+
+    /// Records the float32 (O x C) weights `w` of the 1x1 convolution `key` (recording
+    /// mode only).
+    pub fn record_matrix_f32(&self, key: &str, o: usize, c: usize, w: &[f32]) {
+        if w.len() == o * c {
+            self.record_f32(key, Kind::MatrixF32, o, c, w);
+        }
+    }
+
+    fn record_f32(&self, key: &str, kind: Kind, o: usize, c: usize, u: &[f32]) {
+        if !cfg!(target_endian = "little") {
             return;
-        };
+        }
         // SAFETY: f32 has no padding; its bytes are read as they are in memory.
         let bytes = unsafe { std::slice::from_raw_parts(u.as_ptr().cast::<u8>(), 4 * u.len()) };
         self.record(key, kind, (o, c), &[bytes]);
@@ -413,8 +444,9 @@ impl Prepared {
 
 /// A fingerprint of how this build makes prepared operands: one small probe layer made
 /// each way the model makes them (the float32 Winograd filters of both tile sizes, the
-/// F(2x2) one's 16 packed AMX matrices, a packed 1x1 matrix), its bytes hashed. A build that transforms or packs differently
-/// gets another identity, so the files an older build wrote are not used, with no version
+/// F(2x2) one's 16 packed AMX matrices, a packed 1x1 matrix), its bytes hashed, and the
+/// names of the kinds it maps. A build that transforms, packs or maps differently gets
+/// another identity, so the files an older build wrote are not used, with no version
 /// number to remember to bump.
 fn layout_fingerprint() -> u64 {
     static FINGERPRINT: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
@@ -443,6 +475,17 @@ fn layout_fingerprint() -> u64 {
             }
         }
         bytes.extend_from_slice(PackedA::new(&w, o, c, c).as_bytes());
+        // And the kinds this build maps: a build that prepares more layers (one that maps
+        // the float32 1x1 weights too, which need no transform to probe) makes old files anew.
+        for kind in [
+            Kind::Winograd,
+            Kind::Matrix,
+            Kind::WinogradF32,
+            Kind::Winograd4F32,
+            Kind::MatrixF32,
+        ] {
+            bytes.extend_from_slice(kind.name().as_bytes());
+        }
         crate::weights::fnv1a64(&bytes)
     })
 }
@@ -491,6 +534,9 @@ mod tests {
         let p = Prepared::open(&dir, &ckpt, false).unwrap();
         p.record_winograd_f32("conv", 1, 1, &[0.5; 16]);
         p.record_winograd_f32("conv4", 1, 1, &[0.25; 36]);
+        let one_by_one: Vec<f32> = (0..6).map(|i| i as f32 - 2.5).collect();
+        p.record_matrix_f32("conv1x1", 2, 3, &one_by_one);
+        p.record_matrix_f32("wrong-size", 2, 3, &[1.0; 5]);
         let PreparedStatus::Written(path) = p.finish() else {
             panic!("not written")
         };
@@ -504,6 +550,12 @@ mod tests {
         assert_eq!(p.winograd_f32("conv4", 1, 1, 36).unwrap().as_slice(), &[0.25; 36]);
         assert!(p.winograd_f32("conv4", 1, 1, 16).is_none());
         assert!(p.winograd_f32("conv", 1, 1, 36).is_none());
+        // A 1x1 layer's weights are found as that kind and shape only.
+        assert_eq!(p.matrix_f32("conv1x1", 2, 3).unwrap().as_slice(), &one_by_one[..]);
+        assert!(p.matrix_f32("conv1x1", 3, 2).is_none());
+        assert!(p.winograd_f32("conv1x1", 2, 3, 16).is_none());
+        assert!(p.matrix_f32("conv", 1, 1).is_none());
+        assert!(p.matrix_f32("wrong-size", 2, 3).is_none(), "not recorded");
 
         let ours = format!("layout {:016x}", layout_fingerprint());
         let other = format!("layout {:016x}", !layout_fingerprint());

@@ -57,7 +57,7 @@ impl CustomOp1 for Conv1x1Amx<'_> {
                     packed.reshape(c, cols);
                     packed.pack(x.as_ptr().add(j0), n);
                     crate::amx::gemm(self.w, packed, dst.ptr().add(j0), n);
-                    apply_epilogue(self.epi, dst, (o, n), j0, cols);
+                    apply_block_epilogue(self.epi, dst, (o, n), j0, cols);
                 }
             })
         });
@@ -211,33 +211,12 @@ impl CustomOp1 for ConvAmx<'_> {
                     }
                 }
                 // SAFETY: the block's columns of all o rows, written above.
-                unsafe { apply_epilogue(self.epi, dst, (o, n), j0, cols) };
+                unsafe { apply_block_epilogue(self.epi, dst, (o, n), j0, cols) };
             })
         });
         // SAFETY: the blocks cover all n columns of all o rows.
         unsafe { out.set_len(o * n) };
         Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
-    }
-}
-
-/// `epi` (bias, BatchNorm, activation) on columns `j0..j0 + cols` of each of the o rows of
-/// the (o, n) output at `dst`, while they are in cache: the arithmetic of
-/// [`channel_affine`] after the convolution, without a second pass over the output.
-///
-/// # Safety
-/// Those elements must be written, and touched by no other thread meanwhile.
-unsafe fn apply_epilogue(
-    epi: Option<&Epilogue>,
-    dst: SharedMut,
-    (o, n): (usize, usize),
-    j0: usize,
-    cols: usize,
-) {
-    let Some(e) = epi else { return };
-    for oi in 0..o {
-        // SAFETY: forwarded from the caller.
-        let row = unsafe { std::slice::from_raw_parts_mut(dst.ptr().add(oi * n + j0), cols) };
-        e.0.plane(oi, row, None);
     }
 }
 

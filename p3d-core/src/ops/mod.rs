@@ -19,10 +19,12 @@ use multiversion::multiversion;
 use rayon::prelude::*;
 
 mod amx_conv;
+mod conv1x1;
 mod winograd;
 mod winograd4;
 
 pub use amx_conv::{amx_1x1_weights, conv1x1_amx, conv2d_amx};
+pub use conv1x1::conv1x1_f32;
 pub(crate) use winograd::with_filter;
 pub use winograd::{
     conv3x3_winograd, conv3x3_winograd_amx, conv3x3_winograd_amx_up2x, conv3x3_winograd_f32,
@@ -56,6 +58,15 @@ fn chw_input<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<(&'a [f32], 
     match l.dims() {
         &[c, h, w] => Ok((x, c, h, w)),
         d => candle_core::bail!("{op}: expected (C, H, W), got {d:?}"),
+    }
+}
+
+/// `f` of the contiguous float32 elements of the CPU tensor `t`.
+pub(crate) fn with_f32_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        candle_core::Storage::Cpu(cpu) => f(f32_slice(cpu, layout, "weights")?),
+        _ => candle_core::bail!("weights: a CPU tensor expected"),
     }
 }
 
@@ -573,6 +584,27 @@ impl SharedMut {
     /// The pointer (a method, so that closures capture the whole `SharedMut`).
     fn ptr(self) -> *mut f32 {
         self.0
+    }
+}
+
+/// `epi` (bias, BatchNorm, activation) on columns `j0..j0 + cols` of each of the o rows of
+/// the (o, n) output at `dst`, while they are in cache: the arithmetic of
+/// [`channel_affine`] after the convolution, without a second pass over the output.
+///
+/// # Safety
+/// Those elements must be written, and touched by no other thread meanwhile.
+unsafe fn apply_block_epilogue(
+    epi: Option<&Epilogue>,
+    dst: SharedMut,
+    (o, n): (usize, usize),
+    j0: usize,
+    cols: usize,
+) {
+    let Some(e) = epi else { return };
+    for oi in 0..o {
+        // SAFETY: forwarded from the caller.
+        let row = unsafe { std::slice::from_raw_parts_mut(dst.ptr().add(oi * n + j0), cols) };
+        e.0.plane(oi, row, None);
     }
 }
 
