@@ -351,7 +351,8 @@ fn prepared_weights_give_the_same_depth_and_are_kept_once() {
     // With AMX, the packed Winograd and 1x1 operands of the test ResNet-101 (400 MB):
     // bf16x3 is 6 bytes per element, so more than the checkpoint's 338 MB. Without, the
     // float32 Winograd filters of its stride-1 3x3 layers (16/9 of those weights, 36/9 in
-    // the F(4x4) layers) and its 1x1 weights as they are: 460 MB.
+    // the F(4x4) layers) and the weights its 1x1 layers and the decoder's bottleneck use as
+    // they are: 521 MB.
     let checkpoint = std::fs::metadata(weights()).unwrap().len();
     let least = if p3d_core::amx::available() {
         checkpoint

@@ -24,6 +24,9 @@ enum ConvWeights {
     /// 1x1 stride 1 on CPU/f32 without AMX: the (O x C) weights, for
     /// [`crate::ops::conv1x1_f32`].
     Matrix(MatrixF32),
+    /// Any other stride-1 k x k (k > 1) convolution on CPU/f32 without AMX (the decoder's
+    /// bottleneck at 1/32): the (O, C, k, k) weights, for [`crate::ops::conv2d_shifted_f32`].
+    Shifted(MatrixF32, usize),
     /// Any other convolution on CPU/f32 with AMX, by [`crate::ops::conv2d_amx`]: the
     /// (O, C, k, k) float32 weights, split as they are used.
     AmxIm2col(Tensor),
@@ -40,10 +43,10 @@ enum WinogradFilter {
     Mapped(crate::prepared::MappedF32, usize),
 }
 
-/// A float32 1x1 convolution's (O x C) weights: copied out of the checkpoint, or mapped
-/// from a prepared file.
+/// A float32 convolution's weights as they are, (O, C, k, k): copied out of the
+/// checkpoint, or mapped from a prepared file.
 enum MatrixF32 {
-    /// (O, C, 1, 1), contiguous.
+    /// (O, C, k, k), contiguous.
     Made(Tensor),
     Mapped(crate::prepared::MappedF32, usize),
 }
@@ -57,8 +60,20 @@ impl MatrixF32 {
         }
     }
 
+    /// As a 1x1 convolution.
     fn conv(&self, x: &Tensor, epi: Option<&crate::ops::Epilogue>) -> candle_core::Result<Tensor> {
         self.with(|w, o| crate::ops::conv1x1_f32(x, w, o, epi))
+    }
+
+    /// As a stride-1 k x k convolution.
+    fn conv_shifted(
+        &self,
+        x: &Tensor,
+        k: usize,
+        pad: usize,
+        epi: Option<&crate::ops::Epilogue>,
+    ) -> candle_core::Result<Tensor> {
+        self.with(|w, o| crate::ops::conv2d_shifted_f32(x, w, o, k, pad, epi))
     }
 }
 
@@ -203,9 +218,9 @@ impl Conv2d {
                 Ok(packed) => ConvWeights::Amx1x1(packed),
                 Err(_) => ConvWeights::Direct(w),
             }
-        } else if cpu_f32 && !amx && Self::one_by_one(&dims, &cfg) {
+        } else if cpu_f32 && !amx && Self::as_is(&dims, &cfg) {
             match w.contiguous() {
-                Ok(w) => ConvWeights::Matrix(MatrixF32::Made(w)),
+                Ok(w) => Self::float_as_is(MatrixF32::Made(w), &dims),
                 Err(_) => ConvWeights::Direct(w),
             }
         } else if amx && dims[2] == dims[3] {
@@ -242,16 +257,35 @@ impl Conv2d {
         }
     }
 
+    /// Whether a CPU/f32 layer off AMX and off Winograd multiplies by its weights as they
+    /// are, from a slice (so the prepared file may hold them): 1x1 stride-1 layers, and
+    /// stride-1 k x k ones. (The stride-2 ones, 23 MB in ResNet-101, go through candle's
+    /// matrix product on a tensor.)
+    fn as_is(dims: &[usize], cfg: &Conv2dConfig) -> bool {
+        Self::one_by_one(dims, cfg) || (cfg.stride == 1 && dims[2] == dims[3] && dims[2] > 1)
+    }
+
+    /// The [`Self::as_is`] weights `m` of shape `dims` as the op that uses them.
+    fn float_as_is(m: MatrixF32, dims: &[usize]) -> ConvWeights {
+        if dims[2] == 1 {
+            ConvWeights::Matrix(m)
+        } else {
+            ConvWeights::Shifted(m, dims[2])
+        }
+    }
+
     /// Whether it is a plain matrix product (1x1, stride 1, no padding).
     fn one_by_one(dims: &[usize], cfg: &Conv2dConfig) -> bool {
         dims[2..] == [1, 1] && cfg.stride == 1 && cfg.padding == 0
     }
 
     /// [`Self::new`] for the weight `key` of shape `dims`, read (`weight`) only if needed:
-    /// an AMX layer's packed operands, or without AMX a Winograd layer's float32 filter,
-    /// come from `build.prepared` when it holds them (mapped from a file: the same bits,
-    /// none of the splitting, packing or transforming), and the ones made here are recorded
-    /// there for the next process.
+    /// an AMX layer's packed operands, or without AMX a Winograd layer's float32 filter or
+    /// the weights of the layers that use them as they are ([`Self::as_is`]), come from
+    /// `build.prepared` when it holds them (mapped from a file: the same bits, none of the
+    /// splitting, packing, transforming or copying), and the ones made here are recorded
+    /// there for the next process. (What is looked up here is part of the prepared file's
+    /// layout fingerprint: `prepared::layout_fingerprint`.)
     #[allow(clippy::too_many_arguments)]
     fn build(
         build: Build,
@@ -268,20 +302,21 @@ impl Conv2d {
             return Ok(Self::new(weight()?, b, cfg, kernel));
         };
         if !Self::amx(&dims, cpu_f32) {
-            // Off AMX (no AMX, or under 32 outputs) float32 Winograd filters and 1x1 weights
-            // are prepared.
-            if cpu_f32 && Self::one_by_one(&dims, &cfg) {
-                if let Some(m) = prepared.matrix_f32(key, o, c) {
+            // Off AMX (no AMX, or under 32 outputs) the float32 Winograd filters and the
+            // weights used as they are are prepared.
+            if cpu_f32 && !Self::winograd(&dims, &cfg, kernel, cpu_f32) && Self::as_is(&dims, &cfg) {
+                let cols = c * dims[2] * dims[3];
+                if let Some(m) = prepared.matrix_f32(key, o, cols) {
                     return Ok(Self {
-                        w: ConvWeights::Matrix(MatrixF32::Mapped(m, o)),
+                        w: Self::float_as_is(MatrixF32::Mapped(m, o), &dims),
                         b,
                         cfg,
                     });
                 }
                 let conv = Self::new(weight()?, b, cfg, kernel);
-                if let ConvWeights::Matrix(m) = &conv.w {
+                if let ConvWeights::Matrix(m) | ConvWeights::Shifted(m, _) = &conv.w {
                     let _ = m.with(|w, o| {
-                        prepared.record_matrix_f32(key, o, c, w);
+                        prepared.record_matrix_f32(key, o, cols, w);
                         Ok(())
                     });
                 }
@@ -342,6 +377,7 @@ impl Conv2d {
                 ConvWeights::WinogradAmx(_) => format!("{st} conv 3x3 stride 1 (Winograd, AMX)"),
                 ConvWeights::Amx1x1(_) => format!("{st} conv 1x1 stride 1 (AMX)"),
                 ConvWeights::Matrix(_) => format!("{st} conv 1x1 stride 1"),
+                ConvWeights::Shifted(_, k) => format!("{st} conv {k}x{k} stride 1"),
                 ConvWeights::AmxIm2col(w) => {
                     let k = w.dims().get(3).copied().unwrap_or(0);
                     format!(
@@ -360,6 +396,7 @@ impl Conv2d {
             ConvWeights::WinogradAmx(f) => crate::ops::conv3x3_winograd_amx(x, f, self.cfg.padding, None),
             ConvWeights::Amx1x1(w) => crate::ops::conv1x1_amx(x, w, None),
             ConvWeights::Matrix(m) => m.conv(x, None),
+            ConvWeights::Shifted(m, k) => m.conv_shifted(x, *k, self.cfg.padding, None),
             ConvWeights::AmxIm2col(w) => {
                 crate::ops::conv2d_amx(x, w, self.cfg.stride, self.cfg.padding, None)
             }
@@ -421,6 +458,13 @@ impl Conv2d {
                 crate::profile::time(
                     || format!("{st} conv 1x1 stride 1 + bias/BatchNorm/activation"),
                     || m.conv(x, Some(&epi)),
+                )
+            }
+            ConvWeights::Shifted(m, k) => {
+                let epi = epi()?;
+                crate::profile::time(
+                    || format!("{st} conv {k}x{k} stride 1 + bias/BatchNorm/activation"),
+                    || m.conv_shifted(x, *k, pad, Some(&epi)),
                 )
             }
             ConvWeights::AmxIm2col(w) => {

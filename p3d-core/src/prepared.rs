@@ -48,8 +48,9 @@ enum Kind {
     WinogradF32,
     /// The same for F(4x4,3x3): `ops::winograd4_filter`'s (36, O, C).
     Winograd4F32,
-    /// A float32 1x1 convolution's (O x C) weights as they are, for CPUs without AMX: mapped
-    /// instead of copied out of the checkpoint (~150 MB for the ResNet-101 encoder).
+    /// A float32 convolution's weights as they are, (O, C k k), for CPUs without AMX: the
+    /// 1x1 layers and the decoder's bottleneck (~210 MB of ResNet-101's P3Depth), mapped
+    /// instead of copied out of the checkpoint.
     MatrixF32,
 }
 
@@ -285,7 +286,7 @@ impl Prepared {
         self.mapped_f32(key, Kind::float_filter(positions)?, o, c)
     }
 
-    /// The float32 (O x C) weights of the 1x1 convolution `key`, if the file has them: a
+    /// The float32 weights (O x C k k) of the convolution `key`, if the file has them: a
     /// view of the mapping, not a copy.
     pub fn matrix_f32(&self, key: &str, o: usize, c: usize) -> Option<MappedF32> {
         self.mapped_f32(key, Kind::MatrixF32, o, c)
@@ -334,8 +335,8 @@ impl Prepared {
         }
     }
 
-    /// Records the float32 (O x C) weights `w` of the 1x1 convolution `key` (recording
-    /// mode only).
+    /// Records the float32 weights `w` (O x C k k) of the convolution `key` (recording mode
+    /// only).
     pub fn record_matrix_f32(&self, key: &str, o: usize, c: usize, w: &[f32]) {
         if w.len() == o * c {
             self.record_f32(key, Kind::MatrixF32, o, c, w);
@@ -475,8 +476,9 @@ fn layout_fingerprint() -> u64 {
             }
         }
         bytes.extend_from_slice(PackedA::new(&w, o, c, c).as_bytes());
-        // And the kinds this build maps: a build that prepares more layers (one that maps
-        // the float32 1x1 weights too, which need no transform to probe) makes old files anew.
+        // And what this build maps, which no probe shows for weights kept as they are: a
+        // build that prepares other layers makes old files anew. (Edit the rule's text when
+        // `Conv2d::build` changes which layers it looks up.)
         for kind in [
             Kind::Winograd,
             Kind::Matrix,
@@ -486,6 +488,7 @@ fn layout_fingerprint() -> u64 {
         ] {
             bytes.extend_from_slice(kind.name().as_bytes());
         }
+        bytes.extend_from_slice(b"matrix-f32: 1x1 stride 1 and k x k stride 1, off Winograd and AMX");
         crate::weights::fnv1a64(&bytes)
     })
 }

@@ -488,28 +488,32 @@ impl CustomOp1 for Im2Col {
 
 /// Stride-1 convolution of one image as k*k accumulated matrix products over shifted views
 /// of the zero-padded input (no im2col matrix). The products run on a grid as wide as the
-/// padded input; the k-1 extra columns per row are dropped at the end.
-struct ShiftedConv {
+/// padded input; the k-1 extra columns per row are dropped at the end, where `epi` is
+/// applied too.
+struct ShiftedConv<'a> {
+    /// (O, C, k, k), row-major.
+    w: &'a [f32],
     k: usize,
     pad: usize,
     c_out: usize,
+    epi: Option<&'a Epilogue>,
 }
 
-impl CustomOp2 for ShiftedConv {
+impl CustomOp1 for ShiftedConv<'_> {
     fn name(&self) -> &'static str {
         "p3d-shifted-conv"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout) -> Result<(CpuStorage, Shape)> {
         let (x, c, h, w) = chw_input(s1, l1, "shifted conv")?;
-        let wt = f32_slice(s2, l2, "conv weight")?;
+        let wt = self.w;
         let (k, p, o) = (self.k, self.pad, self.c_out);
+        if wt.len() != o * c * k * k || h + 2 * p < k || w + 2 * p < k {
+            candle_core::bail!(
+                "shifted conv: {} weights for {o} outputs of {k}x{k}, input ({c}, {h}, {w}) padded by {p}",
+                wt.len()
+            );
+        }
         let (hp, wp) = (h + 2 * p, w + 2 * p);
         let (oh, ow) = (hp - k + 1, wp - k + 1);
         // Zero-padded copy of the input.
@@ -564,6 +568,9 @@ impl CustomOp2 for ShiftedConv {
             let src = &acc[oc * oh * wp..(oc + 1) * oh * wp];
             for y in 0..oh {
                 dst[y * ow..(y + 1) * ow].copy_from_slice(&src[y * wp..y * wp + ow]);
+            }
+            if let Some(e) = self.epi {
+                e.0.plane(oc, dst, None);
             }
         });
         Ok((CpuStorage::F32(out), Shape::from((o, oh, ow))))
@@ -640,6 +647,31 @@ fn stack_batch(mut outs: Vec<Tensor>) -> Result<Tensor> {
     Tensor::stack(&outs, 0)
 }
 
+/// Stride-1 square-kernel convolution `(N, C, H, W) * (O, C, k, k)` (no bias) of
+/// [`conv2d`] on CPU/f32, `w` the weights row-major (so they may be mapped from a prepared
+/// file), then `epi` with the arithmetic of [`channel_affine`] after it.
+pub fn conv2d_shifted_f32(
+    x: &Tensor,
+    w: &[f32],
+    o: usize,
+    k: usize,
+    padding: usize,
+    epi: Option<&Epilogue>,
+) -> Result<Tensor> {
+    let outs = (0..x.dim(0)?)
+        .map(|b| {
+            x.get(b)?.contiguous()?.apply_op1_no_bwd(&ShiftedConv {
+                w,
+                k,
+                pad: padding,
+                c_out: o,
+                epi,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    stack_batch(outs)
+}
+
 /// Square-kernel 2-D convolution `(N, C, H, W) * (O, C, k, k)` (no bias). Stride 1: k*k
 /// accumulated matrix products over shifted views of the padded input. Otherwise:
 /// im2col + matrix product, in chunks of output rows so that the column matrix stays
@@ -661,20 +693,9 @@ pub fn conv2d(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<T
         return w2.broadcast_matmul(&x3)?.reshape((n, o, oh, ow));
     }
     if stride == 1 && k > 1 {
-        let wc = w.contiguous()?;
-        let outs = (0..n)
-            .map(|b| {
-                x.get(b)?.contiguous()?.apply_op2_no_bwd(
-                    &wc,
-                    &ShiftedConv {
-                        k,
-                        pad: padding,
-                        c_out: o,
-                    },
-                )
-            })
-            .collect::<Result<Vec<_>>>()?;
-        return stack_batch(outs);
+        return with_f32_slice(&w.contiguous()?, |w| {
+            conv2d_shifted_f32(x, w, o, k, padding, None)
+        });
     }
     const CHUNK_BYTES: usize = 16 << 20;
     let rows_per_chunk = (CHUNK_BYTES / (4 * c * k * k * ow).max(1)).clamp(1, oh);
@@ -1491,6 +1512,42 @@ mod tests {
             ),
         ];
         assert_epilogue_matches_the_separate_pass(o, &convs);
+    }
+
+    /// The float32 ops that take their weights as a slice (mapped from a prepared file):
+    /// the shifted k x k convolution (k 3 and 5, pad 1 and 2) and the 1x1 one; the epilogue
+    /// gives the bits of the separate pass, and without it the shifted one gives the bits
+    /// of `conv2d` on the weights tensor.
+    #[test]
+    fn slice_weight_convolutions_epilogue_matches_the_separate_pass() {
+        let (c, o) = (12, 20);
+        let x = Tensor::randn(0f32, 1., (2, c, 9, 14), &Device::Cpu).unwrap();
+        let w3 = Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap();
+        let w5 = Tensor::randn(0f32, 1., (o, c, 5, 5), &Device::Cpu).unwrap();
+        let w1 = Tensor::randn(0f32, 1., (o, c, 1, 1), &Device::Cpu).unwrap();
+        let (s3, s5, s1) = (flat(&w3), flat(&w5), flat(&w1));
+        assert!(
+            bits(conv2d_shifted_f32(&x, &s3, o, 3, 1, None).unwrap()) == bits(conv2d(&x, &w3, 1, 1).unwrap())
+        );
+        let convs: [(&str, EpiConv); 3] = [
+            (
+                "shifted 3x3",
+                Box::new(|e| conv2d_shifted_f32(&x, &s3, o, 3, 1, e).unwrap()),
+            ),
+            (
+                "shifted 5x5",
+                Box::new(|e| conv2d_shifted_f32(&x, &s5, o, 5, 2, e).unwrap()),
+            ),
+            ("1x1", Box::new(|e| conv1x1_f32(&x, &s1, o, e).unwrap())),
+        ];
+        assert_epilogue_matches_the_separate_pass(o, &convs);
+        // Weights of another size are an error, not a misread.
+        let err = conv2d_shifted_f32(&x, &s3[1..], o, 3, 1, None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("weights"), "{err}");
+        let err = conv1x1_f32(&x, &s1[1..], o, None).unwrap_err().to_string();
+        assert!(err.contains("weights"), "{err}");
     }
 
     /// The Winograd convolutions of an upsampled input with channels appended, read as
