@@ -16,6 +16,12 @@
 #     weights mapped (written once before the rounds, timed as candle-write) and with
 #     --prepared-cache off, and
 #   bench/p3depth_torch.py first   (import torch, load the same file, one 426x560 forward).
+# Each infer run reports its phases (--timings), so what a run spends around its forward
+# (the whole process's wall minus the forward's) is measured inside each run, apart from
+# the forward's own run-to-run spread. And per round and format one more process runs the
+# forward three times (--repeat 3): the first forward against the later ones of the same
+# process, in wall seconds and in system seconds (the page faults of first touching the
+# activations and the mapped weights). One-image overhead = around + (first - later).
 #
 # EVICT=1 drops the checkpoint (and the prepared files) from the page cache before each
 # cold-start run (posix_fadvise DONTNEED), for the first run after a download or a reboot;
@@ -143,11 +149,12 @@ for p in sys.argv[1:]:
     fd = os.open(p, os.O_RDONLY); os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED); os.close(fd)' "$@"
 }
 label() { case "$1" in *-adam.ckpt) echo ckpt+adam ;; *) echo "${1##*.}" ;; esac; }
-infer_once() { # impl weights cache-arg
+infer_once() { # impl weights cache-arg [repeat]
     evict "$2" $(find "$PREP" -type f 2> /dev/null)
     /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$TOOLS" infer --checkpoint "$2" \
-        --input "$PNG" --out "$OUT/cold.npy" --dataset nyu --overwrite --quiet --prepared-cache "$3" > /dev/null
-    printf '%s\t%s\t%s\n' "$1" "$(label "$2")" "$(cat "$OUT/time.txt")" >> "$COLDRES"
+        --input "$PNG" --out "$OUT/cold.npy" --dataset nyu --overwrite --quiet --prepared-cache "$3" \
+        --timings --repeat "${4:-1}" > /dev/null 2> "$OUT/timings.json"
+    printf '%s\t%s\t%s\t%s\n' "$1" "$(label "$2")" "$(cat "$OUT/time.txt")" "$(tail -n 1 "$OUT/timings.json")" >> "$COLDRES"
 }
 echo "== cold start (EVICT=$EVICT), load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 for w in "$WEIGHTS" "$CKPT" "$CKPT_ADAM"; do
@@ -157,6 +164,7 @@ done
 for round in $(seq "$COLD"); do
     for w in "$WEIGHTS" "$CKPT" "$CKPT_ADAM"; do
         infer_once candle "$w" "$PREP/$(label "$w")"
+        infer_once candle-repeat3 "$w" "$PREP/$(label "$w")" 3
         infer_once candle-nocache "$w" off
         evict "$w"
         /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$PY" bench/p3depth_torch.py first "$w" \
@@ -167,26 +175,7 @@ done
 echo "== cold start, load average after: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 rm -rf "$PREP" # 1.2 GB
 
-python3 - "$COLDRES" <<'EOF'
-import json, sys
-import statistics
-rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
-best, walls = {}, {}
-for r in rows:
-    wall, user, sys_s, rss = (float(v) for v in r[2].split())
-    extra = json.loads(r[3]) if len(r) > 3 else {}
-    k = (r[0], r[1])
-    walls.setdefault(k, []).append(wall)
-    if k not in best or wall < best[k][0]:
-        best[k] = (wall, user, sys_s, rss / 1024, extra)
-print("time to first depth (whole process; best of rounds, median; candle-write: the one run")
-print("that writes the prepared weights, candle: later runs, candle-nocache: --prepared-cache off):")
-for (impl, fmt), (wall, user, sys_s, rss, extra) in sorted(best.items()):
-    more = "".join(f" {k} {extra[k]} s" for k in ("import_s", "load_s", "forward_s") if k in extra)
-    med = statistics.median(walls[(impl, fmt)])
-    print(f"  {impl:<14} .{fmt:<12} wall {wall:5.2f} s (median {med:5.2f})  user {user:5.2f} s  "
-          f"sys {sys_s:4.2f} s  peak RSS {rss:5.0f} MiB{more}")
-EOF
+python3 bench/summary_coldstart.py "$COLDRES"
 
 
 python3 - "$RES" <<'EOF'

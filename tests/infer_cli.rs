@@ -357,7 +357,7 @@ fn prepared_weights_give_the_same_depth_and_are_kept_once() {
     let least = if p3d_core::amx::available() {
         checkpoint
     } else {
-        checkpoint * 4 / 5
+        checkpoint * 3 / 2
     };
     assert!(
         size > least,
