@@ -7,7 +7,7 @@
 //! Before, these layers ran as candle's `broadcast_matmul` and then a separate pass over the
 //! output for the epilogue; the products are the same `gemm` kernel's.
 
-use super::{apply_block_epilogue, chw_input, stack_batch, Epilogue, SharedMut};
+use super::{apply_block_epilogue, chw_input, gemm_f32, stack_batch, Epilogue, SharedMut};
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -68,26 +68,14 @@ impl CustomOp1 for Conv1x1F32<'_> {
             // reads x[ci*n + j0 + t], t < cols; dst writes out[oi*n + j0 + t], columns no
             // other block writes, inside the o*n capacity.
             unsafe {
-                gemm::gemm(
-                    o,
-                    cols,
-                    c,
+                gemm_f32(
+                    (o, cols, c),
                     dst.ptr().add(j0),
-                    1,
-                    n as isize,
-                    false,
+                    n,
                     self.w.as_ptr(),
-                    1,
-                    c as isize,
+                    c,
                     x.as_ptr().add(j0),
-                    1,
-                    n as isize,
-                    0.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
+                    n,
                 );
                 apply_block_epilogue(self.epi, dst, (o, n), j0, cols);
             }

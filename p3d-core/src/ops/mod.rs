@@ -594,6 +594,49 @@ impl SharedMut {
     }
 }
 
+/// `dst = lhs * rhs` on this thread by `gemm`'s kernel, the three float32 matrices
+/// row-major with row strides `dst_rs`, `lhs_rs` and `rhs_rs`: dst m x n, lhs m x k, rhs
+/// k x n.
+///
+/// # Safety
+/// The pointers must address those elements, and no other thread touch dst's meanwhile.
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_f32(
+    (m, n, k): (usize, usize, usize),
+    dst: *mut f32,
+    dst_rs: usize,
+    lhs: *const f32,
+    lhs_rs: usize,
+    rhs: *const f32,
+    rhs_rs: usize,
+) {
+    // SAFETY: forwarded from the caller; column strides 1, dst overwritten (alpha 0,
+    // read_dst false).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst,
+            1,
+            dst_rs as isize,
+            false,
+            lhs,
+            1,
+            lhs_rs as isize,
+            rhs,
+            1,
+            rhs_rs as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        )
+    }
+}
+
 /// `epi` (bias, BatchNorm, activation) on columns `j0..j0 + cols` of each of the o rows of
 /// the (o, n) output at `dst`, while they are in cache: the arithmetic of
 /// [`channel_affine`] after the convolution, without a second pass over the output.

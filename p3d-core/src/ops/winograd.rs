@@ -821,26 +821,14 @@ pub(super) fn position_products(u: &[f32], v: &[f32], m: &mut [f32], o: usize, c
         // v[xi*c*nt + ci*nt + t], t < nt; dst writes m[xi*o*nt + oi*nt + t]: inside the
         // slices (asserted above).
         unsafe {
-            gemm::gemm(
-                o,
-                nt,
-                c,
+            gemm_f32(
+                (o, nt, c),
                 m.as_mut_ptr().add(xi * o * nt),
-                1,
-                nt as isize,
-                false,
+                nt,
                 u.as_ptr().add(xi * o * c),
-                1,
-                c as isize,
+                c,
                 v.as_ptr().add(xi * c * nt),
-                1,
-                nt as isize,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
+                nt,
             );
         }
     }
