@@ -69,6 +69,12 @@
 #   cold start, median: infer 8.39 s (.safetensors), 7.90 s (.ckpt), 7.68 s (.ckpt+adam); torch 20.34 / 20.80 / 20.72 s
 #   run 2 (b47dae7, ROUNDS=3 COLD=2): 426x560 5.65 / 6.14 s against 9.21 / 10.64 s -> 1.63x / 1.73x;
 #   352x1216 8.47 / 9.23 s against 16.24 / 18.24 s -> 1.92x / 1.98x; cold start 6.88 / 7.44 / 6.02 s, torch 18.73 / 17.42 / 18.34 s
+# Session 23, the same VM, float32 1x1 and bottleneck weights mapped from the prepared file,
+# the cold start measured inside each run (b9fd648; ROUNDS=3 COLD=3):
+#   426x560   candle-f32 4.47 / 5.08 s (721-726 MiB)   torch 7.80 / 9.52 s (1283-1313 MiB) -> 1.74x / 1.87x
+#   352x1216  candle-f32 6.57 / 8.79 s (830-833 MiB)   torch 13.61 / 14.75 s (1519-1565 MiB) -> 2.07x / 1.68x
+#   cold start, median: infer 4.77 s (.safetensors), 5.41 s (.ckpt), 5.08 s (.ckpt+adam); torch 15.54 / 15.03 / 15.85 s;
+#   around the forward 0.086 / 0.151 / 0.161 s, first forward's extra system time 0.08-0.12 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -80,7 +80,7 @@ pub struct InferArgs {
     /// /scratch/p3d. Default: $P3D_CACHE_DIR, else $XDG_CACHE_HOME/p3d-tools, else
     /// ~/.cache/p3d-tools (P3D_CACHE=off: none). The first run on a checkpoint writes
     /// about its size there (1.2x with AMX, 1.55x without), later runs map that file
-    /// instead of preparing (0.25-0.3 s sooner to the first depth map, same results); the
+    /// instead of preparing (0.3-0.4 s sooner to the first depth map, same results); the
     /// 2 most recently used files are kept.
     #[arg(long, value_name = "DIR|off")]
     prepared_cache: Option<PathBuf>,
