@@ -4,7 +4,7 @@
 # p3d-testweights-v1 ResNet-101 weights, at 426x560 (NYU eval size) and 352x1216 (KITTI
 # benchmark crop). Each measurement runs in its own process so that peak RSS is per run.
 #
-#   bench/bench_infer.sh    # ITERS=3 WARMUP=1 ROUNDS=2 SIZES="426x560 352x1216" THREADS=2 COLD=3
+#   bench/bench_infer.sh    # ITERS=3 WARMUP=1 ROUNDS=2 SIZES="426x560 352x1216" THREADS=2 COLD=3 FIRST=3
 #   make bench-infer        # the same
 #
 # Then the per-stage wall times of one candle forward per size (P3D_PROFILE=1,
@@ -18,8 +18,8 @@
 #   bench/p3depth_torch.py first   (import torch, load the same file, one 426x560 forward).
 # Each infer run reports its phases (--timings), so what a run spends around its forward
 # (the whole process's wall minus the forward's) is measured inside each run, apart from
-# the forward's own run-to-run spread. And per round and format one more process runs the
-# forward three times (--repeat 3): the first forward against the later ones of the same
+# the forward's own run-to-run spread. And per round and format FIRST more processes run the
+# forward four times (--repeat 4): the first forward against the later ones of the same
 # process, in wall seconds and in system seconds (the page faults of first touching the
 # activations and the mapped weights). One-image overhead = around + (first - later).
 #
@@ -109,6 +109,7 @@ CKPT_ADAM="$OUT/testweights-r101-adam.ckpt"
 [ -f "$CKPT" ] || "$PY" bench/p3depth_torch.py write-ckpt "$WEIGHTS" "$CKPT"
 [ -f "$CKPT_ADAM" ] || "$PY" bench/p3depth_torch.py write-ckpt "$WEIGHTS" "$CKPT_ADAM" --optimizer adam
 COLD="${COLD:-3}"
+FIRST="${FIRST:-3}"
 EVICT="${EVICT:-0}"
 
 echo "== PyTorch implementation vs golden (fixtures/model/p3depth_forward.safetensors)" >&2
@@ -170,7 +171,9 @@ done
 for round in $(seq "$COLD"); do
     for w in "$WEIGHTS" "$CKPT" "$CKPT_ADAM"; do
         infer_once candle "$w" "$PREP/$(label "$w")"
-        infer_once candle-repeat3 "$w" "$PREP/$(label "$w")" 3
+        for _ in $(seq "$FIRST"); do
+            infer_once candle-repeat "$w" "$PREP/$(label "$w")" 4
+        done
         infer_once candle-nocache "$w" off
         evict "$w"
         /usr/bin/time -f "%e %U %S %M" -o "$OUT/time.txt" "$PY" bench/p3depth_torch.py first "$w" \

@@ -2,9 +2,16 @@
 # "wall user sys maxrss" of /usr/bin/time, then the run's --timings JSON or the PyTorch
 # script's phases): time to the first depth map per implementation and format, and the
 # one-image overhead over the steady-state forward.
-import json, sys
+import json, random, sys
 import statistics
 med = statistics.median
+
+
+def interval(v):
+    """The median's 95% bootstrap interval (fixed seed)."""
+    rng = random.Random(1)
+    b = sorted(med(rng.choices(v, k=len(v))) for _ in range(2000))
+    return b[50], b[1949]
 rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
 best, walls = {}, {}
 around, first_extra = {}, {}
@@ -16,7 +23,7 @@ for r in rows:
         f = extra["forwards"]
         # Everything but the forwards: exec, loading, decoding, writing, exit.
         around.setdefault((r[0], r[1]), []).append(wall - sum(x["wall_s"] for x in f))
-        if r[0] == "candle-repeat3":
+        if r[0] == "candle-repeat":
             later = f[1:]
             first_extra.setdefault(r[1], []).append((
                 f[0]["wall_s"] - med(x["wall_s"] for x in later),
@@ -36,15 +43,17 @@ for (impl, fmt), (wall, user, sys_s, rss, extra) in sorted(best.items()):
     print(f"  {impl:<14} .{fmt:<12} wall {wall:5.2f} s (median {m:5.2f})  user {user:5.2f} s  "
           f"sys {sys_s:4.2f} s  peak RSS {rss:5.0f} MiB{more}")
 print("one-image overhead, prepared weights mapped: the time around the forward (wall - forwards,")
-print("runs with the prepared file, one image and --repeat 3), and the first forward against the")
-print("later ones of the --repeat 3 processes (wall; system seconds). Goal: <= +0.3 s (.safetensors),")
+print("runs with the prepared file, one image and --repeat 4), and the first forward against the")
+print("later ones of the --repeat 4 processes (wall; system seconds). Goal: <= +0.3 s (.safetensors),")
 print("<= +0.6 s (.ckpt):")
 for fmt, xs in sorted(first_extra.items()):
-    a = around.get(("candle", fmt), []) + around.get(("candle-repeat3", fmt), [])
+    a = around.get(("candle", fmt), []) + around.get(("candle-repeat", fmt), [])
     dw = [x[0] for x in xs]
     ds = [x[1] for x in xs]
+    lo, hi = interval(dw)
     print(f"  .{fmt:<10} around the forward: median {med(a):.3f} s ({min(a):.3f}-{max(a):.3f}, n {len(a)});"
-          f" first - later: wall median {med(dw):+.3f} s ({min(dw):+.2f} to {max(dw):+.2f}),"
+          f" first - later (n {len(xs)}): wall median {med(dw):+.3f} s (95% interval of the median"
+          f" {lo:+.2f} to {hi:+.2f}; range {min(dw):+.2f} to {max(dw):+.2f}),"
           f" system {med(ds):+.3f} s ({min(ds):+.3f} to {max(ds):+.3f}); later forwards {med(x[2] for x in xs):.2f} s")
     print(f"  .{fmt:<10} overhead = around + first-forward extra: {med(a) + med(dw):+.3f} s by wall,"
           f" {med(a) + med(ds):+.3f} s counting the extra system time as wall")
