@@ -7,7 +7,7 @@
 use std::time::Instant;
 
 use p3d_core::ops::{
-    channel_affine_owned, conv1x1_amx, conv1x1_f32, conv2d, conv2d_amx, conv3x3_winograd, conv3x3_winograd4,
+    channel_affine_owned, conv1x1_amx, conv1x1_f32, conv2d, conv2d_amx, conv3x3_winograd,
     conv3x3_winograd_amx, winograd4_filter, winograd_filter, Act, Epilogue, WinogradAmxFilter,
 };
 use p3d_core::{Device, Tensor};
@@ -80,7 +80,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let (t32, y32) = best(reps32, || conv3x3_winograd(&x, &u, 1, None).unwrap());
     let u4 = winograd4_filter(&w3)?;
-    let (t4, _) = best(reps32, || conv3x3_winograd4(&x, &u4, 1, None).unwrap());
+    let (t4, _) = best(reps32, || conv3x3_winograd(&x, &u4, 1, None).unwrap());
     // --winograd-only: just the float32 Winograd layers (for profiling them alone).
     if args.iter().any(|a| a == "--winograd-only") {
         println!(

@@ -131,10 +131,7 @@ impl WinogradF32 {
         pad: usize,
         epi: Option<&crate::ops::Epilogue>,
     ) -> candle_core::Result<Tensor> {
-        self.with(|u, o| match self.tile {
-            Tile::F2x2 => crate::ops::conv3x3_winograd_up2x_f32(low, extra, u, o, pad, epi),
-            Tile::F4x4 => crate::ops::conv3x3_winograd4_up2x_f32(low, extra, u, o, pad, epi),
-        })
+        self.with(|u, o| crate::ops::conv3x3_winograd_up2x_f32(low, extra, u, o, pad, epi))
     }
 
     /// The stride-1 3x3 convolution of `x` with `epi` applied as the rows are written.
@@ -144,10 +141,7 @@ impl WinogradF32 {
         pad: usize,
         epi: Option<&crate::ops::Epilogue>,
     ) -> candle_core::Result<Tensor> {
-        self.with(|u, o| match self.tile {
-            Tile::F2x2 => crate::ops::conv3x3_winograd_f32(x, u, o, pad, epi),
-            Tile::F4x4 => crate::ops::conv3x3_winograd4_f32(x, u, o, pad, epi),
-        })
+        self.with(|u, o| crate::ops::conv3x3_winograd_f32(x, u, o, pad, epi))
     }
 }
 

@@ -30,7 +30,7 @@ pub use winograd::{
     conv3x3_winograd, conv3x3_winograd_amx, conv3x3_winograd_amx_up2x, conv3x3_winograd_f32,
     conv3x3_winograd_up2x, conv3x3_winograd_up2x_f32, winograd_enabled, winograd_filter, WinogradAmxFilter,
 };
-pub use winograd4::{conv3x3_winograd4, conv3x3_winograd4_f32, conv3x3_winograd4_up2x_f32, winograd4_filter};
+pub use winograd4::winograd4_filter;
 
 /// What `grid_sample` returns for sample points outside the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -1331,7 +1331,7 @@ mod tests {
             let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / (9.0 * c as f64).sqrt())
                 .unwrap();
             let reference = f64_conv(&x, &wt, pad, 1);
-            let f4 = conv3x3_winograd4(&x, &winograd4_filter(&wt).unwrap(), pad, None).unwrap();
+            let f4 = conv3x3_winograd(&x, &winograd4_filter(&wt).unwrap(), pad, None).unwrap();
             let f2 = conv3x3_winograd(&x, &winograd_filter(&wt).unwrap(), pad, None).unwrap();
             assert_eq!(f4.dims(), reference.dims());
             let (e4, e2) = (rel_err(&f4, &reference), rel_err(&f2, &reference));
@@ -1351,19 +1351,66 @@ mod tests {
         let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
         let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / 20.0).unwrap();
         let u = winograd4_filter(&wt).unwrap();
-        let convs: [(&str, EpiConv); 1] =
-            [("F(4x4)", Box::new(|e| conv3x3_winograd4(&x, &u, 1, e).unwrap()))];
+        let convs: [(&str, EpiConv); 1] = [("F(4x4)", Box::new(|e| conv3x3_winograd(&x, &u, 1, e).unwrap()))];
         assert_epilogue_matches_the_separate_pass(o, &convs);
     }
 
-    /// A filter of the other Winograd size is refused, not misread.
+    /// The tile is the filter's: a (16, O, C) filter runs the F(2x2) op and a (36, O, C)
+    /// one the F(4x4) op (the bits of each op run directly), plain and upsampled-as-read;
+    /// a filter of any other size is refused, not misread.
     #[test]
-    fn a_winograd_filter_of_the_other_size_is_refused() {
-        let x = Tensor::zeros((1, 4, 8, 8), DType::F32, &Device::Cpu).unwrap();
-        let wt = Tensor::zeros((6, 4, 3, 3), DType::F32, &Device::Cpu).unwrap();
-        let (u2, u4) = (winograd_filter(&wt).unwrap(), winograd4_filter(&wt).unwrap());
-        assert!(conv3x3_winograd4(&x, &u2, 1, None).is_err());
-        assert!(conv3x3_winograd(&x, &u4, 1, None).is_err());
+    fn each_winograd_filter_runs_by_its_own_tile() {
+        let x = Tensor::randn(0f32, 1., (1, 4, 8, 9), &Device::Cpu).unwrap();
+        let low = Tensor::randn(0f32, 1., (1, 4, 4, 5), &Device::Cpu).unwrap();
+        let wt = Tensor::randn(0f32, 1., (6, 4, 3, 3), &Device::Cpu).unwrap();
+        let (u2, u4) = (
+            flat(&winograd_filter(&wt).unwrap()),
+            flat(&winograd4_filter(&wt).unwrap()),
+        );
+        fn direct(op: &impl CustomOp1, x: &Tensor) -> Tensor {
+            x.get(0)
+                .unwrap()
+                .apply_op1_no_bwd(op)
+                .unwrap()
+                .unsqueeze(0)
+                .unwrap()
+        }
+        let f2 = winograd::WinogradConv {
+            u: &u2,
+            o: 6,
+            pad: 1,
+            epi: None,
+            up: None,
+        };
+        let f4 = winograd4::Winograd4Conv {
+            u: &u4,
+            o: 6,
+            pad: 1,
+            epi: None,
+            up: None,
+        };
+        assert!(bits(conv3x3_winograd_f32(&x, &u2, 6, 1, None).unwrap()) == bits(direct(&f2, &x)));
+        assert!(bits(conv3x3_winograd_f32(&x, &u4, 6, 1, None).unwrap()) == bits(direct(&f4, &x)));
+        assert!(
+            bits(direct(&f2, &x)) != bits(direct(&f4, &x)),
+            "the two tiles round differently"
+        );
+        let up = upsample_bilinear2x(&low).unwrap();
+        for u in [&u2, &u4] {
+            let want = conv3x3_winograd_f32(&up, u, 6, 1, None).unwrap();
+            let got = conv3x3_winograd_up2x_f32(&low, None, u, 6, 1, None).unwrap();
+            assert!(
+                bits(got) == bits(want),
+                "{} positions, upsampled as read",
+                u.len() / 24
+            );
+        }
+        for len in [25 * 24, 16 * 24 - 1, 0] {
+            let err = conv3x3_winograd_f32(&x, &vec![0.0; len], 6, 1, None)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("neither F(2x2)"), "{len}: {err}");
+        }
     }
 
     /// The largest |a - b| (a float32, b the float64 reference) relative to max |b|.
@@ -1620,11 +1667,8 @@ mod tests {
             assert_eq!(got.dims(), want.dims(), "{case}");
             assert!(bits(got) == bits(want), "float32 path, {case}");
             let u4 = winograd4_filter(&wt).unwrap();
-            let want = conv3x3_winograd4(&formed, &u4, pad, None).unwrap();
-            let got = with_filter(&u4, |u4, o| {
-                conv3x3_winograd4_up2x_f32(&low, extra, u4, o, pad, None)
-            })
-            .unwrap();
+            let want = conv3x3_winograd(&formed, &u4, pad, None).unwrap();
+            let got = conv3x3_winograd_up2x(&low, extra, &u4, pad, None).unwrap();
             assert!(bits(got) == bits(want), "float32 F(4x4), {case}");
             if crate::amx::available() {
                 let f = WinogradAmxFilter::new(&u).unwrap();

@@ -95,13 +95,13 @@ fn winograd_filter_channel(
 /// 4x4 input patches (`B^T d B`), multiply per transformed position (16 matrix products,
 /// (O x C) x (C x tiles)), transform back (`A^T M A`). 4 multiplications per output
 /// instead of 9. Second operand: [`winograd_filter`]'s (16, O, C).
-struct WinogradConv<'a> {
+pub(super) struct WinogradConv<'a> {
     /// The (16, O, C) filter.
-    u: &'a [f32],
-    o: usize,
-    pad: usize,
-    epi: Option<&'a Epilogue>,
-    up: Option<Up2x<'a>>,
+    pub(super) u: &'a [f32],
+    pub(super) o: usize,
+    pub(super) pad: usize,
+    pub(super) epi: Option<&'a Epilogue>,
+    pub(super) up: Option<Up2x<'a>>,
 }
 
 /// The same with the 16 products on AMX ([`crate::amx`]), the filter packed at load time.
@@ -873,15 +873,17 @@ pub fn conv3x3_winograd_amx_up2x(
     })
 }
 
-/// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` by Winograd F(2x2,3x3), `u`
-/// being [`winograd_filter`] of the weights, and `epi` (bias, BatchNorm, activation)
-/// applied to each output row as it is written, as [`conv3x3_winograd_amx`]. CPU, f32.
+/// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` by Winograd, `u` being
+/// [`winograd_filter`] (16, O, C) of the weights for F(2x2,3x3) or
+/// [`super::winograd4_filter`] (36, O, C) for F(4x4,3x3): the tile is the filter's. `epi`
+/// (bias, BatchNorm, activation) is applied to each output row as it is written, as
+/// [`conv3x3_winograd_amx`]. CPU, f32.
 pub fn conv3x3_winograd(x: &Tensor, u: &Tensor, padding: usize, epi: Option<&Epilogue>) -> Result<Tensor> {
     with_filter(u, |u, o| conv3x3_winograd_f32(x, u, o, padding, epi))
 }
 
-/// [`conv3x3_winograd`] with the filter as a slice, (16, O, C) row-major (e.g. mapped from
-/// a prepared-weights file).
+/// [`conv3x3_winograd`] with the filter as a slice, (16 or 36, O, C) row-major (e.g. mapped
+/// from a prepared-weights file).
 pub fn conv3x3_winograd_f32(
     x: &Tensor,
     u: &[f32],
@@ -892,8 +894,8 @@ pub fn conv3x3_winograd_f32(
     winograd_f32(x, None, u, o, padding, epi)
 }
 
-/// The float32 F(2x2) op on each image of `x`, read upsampled with `up`'s channels
-/// appended when `up` is given (see [`per_image`]).
+/// The float32 op of the filter's tile on each image of `x`, read upsampled with `up`'s
+/// channels appended when `up` is given (see [`per_image`]).
 fn winograd_f32(
     x: &Tensor,
     up: Option<Option<&Tensor>>,
@@ -902,8 +904,16 @@ fn winograd_f32(
     pad: usize,
     epi: Option<&Epilogue>,
 ) -> Result<Tensor> {
-    per_image(x, up, |x, up| {
-        x.apply_op1_no_bwd(&WinogradConv { u, o, pad, epi, up })
+    let c = x.dim(1)? + up.flatten().map_or(Ok(0), |e| e.dim(1))?;
+    let positions = (o * c > 0 && u.len().is_multiple_of(o * c)).then(|| u.len() / (o * c));
+    per_image(x, up, |x, up| match positions {
+        Some(16) => x.apply_op1_no_bwd(&WinogradConv { u, o, pad, epi, up }),
+        Some(36) => x.apply_op1_no_bwd(&super::winograd4::Winograd4Conv { u, o, pad, epi, up }),
+        _ => candle_core::bail!(
+            "winograd conv: a filter of {} floats for {o} outputs and {c} input channels is \
+             neither F(2x2)'s (16, O, C) nor F(4x4)'s (36, O, C)",
+            u.len()
+        ),
     })
 }
 
@@ -950,7 +960,7 @@ pub fn conv3x3_winograd_up2x_f32(
 /// Runs a Winograd op on each image of the batch `x` (contiguous, (C, H, W)) and stacks
 /// the results. `up`: the op reads `x` upsampled, with image b of `extra` appended
 /// (`Some(None)`: nothing appended).
-pub(super) fn per_image(
+fn per_image(
     x: &Tensor,
     up: Option<Option<&Tensor>>,
     op: impl Fn(&Tensor, Option<Up2x>) -> Result<Tensor>,

@@ -20,7 +20,7 @@
 //! and transformed back while it is cache-sized, the bias/BatchNorm/activation applied as
 //! each output row is written.
 
-use super::winograd::{block_rows, per_image, position_products, with_conv_input, ConvInput, Up2x};
+use super::winograd::{block_rows, position_products, with_conv_input, ConvInput, Up2x};
 use super::*;
 
 /// Winograd F(4x4,3x3) positions per tile (6 x 6).
@@ -75,60 +75,15 @@ pub fn winograd4_filter(w: &Tensor) -> Result<Tensor> {
     Tensor::from_vec(u, (POSITIONS, o, c), w.device())
 }
 
-/// Stride-1 3x3 convolution `(N, C, H, W) * (O, C, 3, 3)` by Winograd F(4x4,3x3), `u`
-/// being [`winograd4_filter`] of the weights, `epi` applied to each output row as it is
-/// written (as [`conv3x3_winograd`]). CPU, f32.
-pub fn conv3x3_winograd4(x: &Tensor, u: &Tensor, padding: usize, epi: Option<&Epilogue>) -> Result<Tensor> {
-    super::winograd::with_filter(u, |u, o| conv3x3_winograd4_f32(x, u, o, padding, epi))
-}
-
-/// [`conv3x3_winograd4`] with the filter as a slice, (36, O, C) row-major (e.g. mapped
-/// from a prepared-weights file).
-pub fn conv3x3_winograd4_f32(
-    x: &Tensor,
-    u: &[f32],
-    o: usize,
-    padding: usize,
-    epi: Option<&Epilogue>,
-) -> Result<Tensor> {
-    winograd4(x, None, u, o, padding, epi)
-}
-
-/// [`conv3x3_winograd4_f32`] of `cat([upsample_bilinear2x(low), extra], 1)`, read as it
-/// goes, never formed (as [`super::conv3x3_winograd_up2x_f32`]: the same values).
-pub fn conv3x3_winograd4_up2x_f32(
-    low: &Tensor,
-    extra: Option<&Tensor>,
-    u: &[f32],
-    o: usize,
-    padding: usize,
-    epi: Option<&Epilogue>,
-) -> Result<Tensor> {
-    winograd4(low, Some(extra), u, o, padding, epi)
-}
-
-/// The op on each image of `x`, read upsampled with `up`'s channels appended when `up` is
-/// given (see [`per_image`]).
-fn winograd4(
-    x: &Tensor,
-    up: Option<Option<&Tensor>>,
-    u: &[f32],
-    o: usize,
-    pad: usize,
-    epi: Option<&Epilogue>,
-) -> Result<Tensor> {
-    per_image(x, up, |x, up| {
-        x.apply_op1_no_bwd(&Winograd4Conv { u, o, pad, epi, up })
-    })
-}
-
-struct Winograd4Conv<'a> {
+/// The float32 F(4x4,3x3) op on one image: [`super::conv3x3_winograd_f32`] picks it for a
+/// (36, O, C) filter.
+pub(super) struct Winograd4Conv<'a> {
     /// The (36, O, C) filter.
-    u: &'a [f32],
-    o: usize,
-    pad: usize,
-    epi: Option<&'a Epilogue>,
-    up: Option<Up2x<'a>>,
+    pub(super) u: &'a [f32],
+    pub(super) o: usize,
+    pub(super) pad: usize,
+    pub(super) epi: Option<&'a Epilogue>,
+    pub(super) up: Option<Up2x<'a>>,
 }
 
 impl CustomOp1 for Winograd4Conv<'_> {
