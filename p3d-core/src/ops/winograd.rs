@@ -17,16 +17,29 @@ pub fn winograd_enabled() -> bool {
 /// in f64 and rounded once to f32, laid out (16, O, C): one O x C matrix per transformed
 /// position, the left operand of that position's matrix product. Done once, at load time.
 pub fn winograd_filter(w: &Tensor) -> Result<Tensor> {
+    with_3x3_weights(w, "winograd_filter", |g, o, c| {
+        let u = winograd_filter_of(g, o, c);
+        Tensor::from_vec(u, (16, o, c), w.device())
+    })
+}
+
+/// `f(weights, O, C)` of (O, C, 3, 3) weights on the CPU, as float32 (the filter
+/// transforms' input).
+pub(super) fn with_3x3_weights<R>(
+    w: &Tensor,
+    what: &str,
+    f: impl FnOnce(&[f32], usize, usize) -> Result<R>,
+) -> Result<R> {
     let (o, c, kh, kw) = w.dims4()?;
     if (kh, kw) != (3, 3) {
-        candle_core::bail!("winograd_filter: expected 3x3 weights, got {kh}x{kw}");
+        candle_core::bail!("{what}: expected 3x3 weights, got {kh}x{kw}");
     }
     let w = w.to_dtype(DType::F32)?.contiguous()?;
-    let (storage, layout) = w.storage_and_layout();
-    let g = match &*storage {
-        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "winograd_filter")?,
-        _ => candle_core::bail!("winograd_filter: CPU weights expected"),
-    };
+    with_f32_slice(&w, |g| f(g, o, c))
+}
+
+/// [`winograd_filter`] of the row-major (O, C, 3, 3) weights `g`.
+fn winograd_filter_of(g: &[f32], o: usize, c: usize) -> Vec<f32> {
     let oc = o * c;
     let mut u = vec![0f32; 16 * oc];
     let dst = SharedMut(u.as_mut_ptr());
@@ -38,7 +51,7 @@ pub fn winograd_filter(w: &Tensor) -> Result<Tensor> {
         || (vec![0f64; 9 * c], vec![0f64; 12 * c]),
         |(k, t), (oi, row)| winograd_filter_channel(row, c, k, t, dst, oc, oi),
     );
-    Tensor::from_vec(u, (16, o, c), w.device())
+    u
 }
 
 /// [`winograd_filter`] of output channel `oi` (`row`: its C x 9 weights) into
@@ -924,11 +937,7 @@ pub(crate) fn with_filter<R>(u: &Tensor, f: impl FnOnce(&[f32], usize) -> Result
         &[16 | 36, o, _] => o,
         d => candle_core::bail!("winograd conv: filter {d:?}, expected (16, O, C) or (36, O, C)"),
     };
-    let (storage, layout) = u.storage_and_layout();
-    match &*storage {
-        candle_core::Storage::Cpu(cpu) => f(f32_slice(cpu, layout, "winograd filter")?, o),
-        _ => candle_core::bail!("winograd conv: CPU filter expected"),
-    }
+    with_f32_slice(u, |u| f(u, o))
 }
 
 /// [`conv3x3_winograd`] of `cat([upsample_bilinear2x(low), extra], 1)`, as

@@ -40,16 +40,14 @@ const G: [[f64; 3]; 6] = [
 /// computed in f64 and rounded once to f32, laid out (36, O, C) as [`winograd_filter`]'s
 /// (16, O, C). Done once, at load time.
 pub fn winograd4_filter(w: &Tensor) -> Result<Tensor> {
-    let (o, c, kh, kw) = w.dims4()?;
-    if (kh, kw) != (3, 3) {
-        candle_core::bail!("winograd4_filter: expected 3x3 weights, got {kh}x{kw}");
-    }
-    let w = w.to_dtype(DType::F32)?.contiguous()?;
-    let (storage, layout) = w.storage_and_layout();
-    let g = match &*storage {
-        candle_core::Storage::Cpu(cpu) => f32_slice(cpu, layout, "winograd4_filter")?,
-        _ => candle_core::bail!("winograd4_filter: CPU weights expected"),
-    };
+    super::winograd::with_3x3_weights(w, "winograd4_filter", |g, o, c| {
+        let u = winograd4_filter_of(g, o, c);
+        Tensor::from_vec(u, (POSITIONS, o, c), w.device())
+    })
+}
+
+/// [`winograd4_filter`] of the row-major (O, C, 3, 3) weights `g`.
+fn winograd4_filter_of(g: &[f32], o: usize, c: usize) -> Vec<f32> {
     let oc = o * c;
     let mut u = vec![0f32; POSITIONS * oc];
     let dst = SharedMut(u.as_mut_ptr());
@@ -72,7 +70,7 @@ pub fn winograd4_filter(w: &Tensor) -> Result<Tensor> {
             }
         }
     });
-    Tensor::from_vec(u, (POSITIONS, o, c), w.device())
+    u
 }
 
 /// The float32 F(4x4,3x3) op on one image: [`super::conv3x3_winograd_f32`] picks it for a
