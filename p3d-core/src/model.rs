@@ -23,10 +23,10 @@ enum ConvWeights {
     Amx1x1(crate::amx::PackedA),
     /// 1x1 stride 1 on CPU/f32 without AMX: the (O x C) weights, for
     /// [`crate::ops::conv1x1_f32`].
-    Matrix(MatrixF32),
+    Matrix(F32Weights),
     /// Any other stride-1 k x k (k > 1) convolution on CPU/f32 without AMX (the decoder's
     /// bottleneck at 1/32): the (O, C, k, k) weights, for [`crate::ops::conv2d_shifted_f32`].
-    Shifted(MatrixF32, usize),
+    Shifted(F32Weights, usize),
     /// Any other convolution on CPU/f32 with AMX, by [`crate::ops::conv2d_amx`]: the
     /// (O, C, k, k) float32 weights, split as they are used.
     AmxIm2col(Tensor),
@@ -35,28 +35,24 @@ enum ConvWeights {
 /// A float32 Winograd filter: made at load time, or mapped from a prepared file.
 struct WinogradF32 {
     tile: Tile,
-    filter: WinogradFilter,
+    filter: F32Weights,
 }
 
-enum WinogradFilter {
-    Made(Tensor),
+/// Float32 weights that the CPU kernels read as a slice, with their output channels O:
+/// made (or copied out of the checkpoint) at load time, or mapped from a prepared file. A
+/// Winograd filter (positions, O, C), or weights used as they are (O, C, k, k).
+enum F32Weights {
+    /// Contiguous.
+    Made(Tensor, usize),
     Mapped(crate::prepared::MappedF32, usize),
 }
 
-/// A float32 convolution's weights as they are, (O, C, k, k): copied out of the
-/// checkpoint, or mapped from a prepared file.
-enum MatrixF32 {
-    /// (O, C, k, k), contiguous.
-    Made(Tensor),
-    Mapped(crate::prepared::MappedF32, usize),
-}
-
-impl MatrixF32 {
+impl F32Weights {
     /// `f(weights, O)`.
     fn with<R>(&self, f: impl FnOnce(&[f32], usize) -> candle_core::Result<R>) -> candle_core::Result<R> {
         match self {
-            MatrixF32::Made(w) => crate::ops::with_f32_slice(w, |s| f(s, w.dim(0)?)),
-            MatrixF32::Mapped(m, o) => f(m.as_slice(), *o),
+            F32Weights::Made(w, o) => crate::ops::with_f32_slice(w, |s| f(s, *o)),
+            F32Weights::Mapped(m, o) => f(m.as_slice(), *o),
         }
     }
 
@@ -111,16 +107,8 @@ impl WinogradF32 {
         };
         Ok(Self {
             tile,
-            filter: WinogradFilter::Made(u),
+            filter: F32Weights::Made(u, w.dim(0)?),
         })
-    }
-
-    /// `f(filter, O)`.
-    fn with<R>(&self, f: impl FnOnce(&[f32], usize) -> candle_core::Result<R>) -> candle_core::Result<R> {
-        match &self.filter {
-            WinogradFilter::Made(u) => crate::ops::with_filter(u, f),
-            WinogradFilter::Mapped(m, o) => f(m.as_slice(), *o),
-        }
     }
 
     /// [`Self::conv`] of `cat([upsample_bilinear2x(low), extra], 1)`, read as it goes.
@@ -131,7 +119,8 @@ impl WinogradF32 {
         pad: usize,
         epi: Option<&crate::ops::Epilogue>,
     ) -> candle_core::Result<Tensor> {
-        self.with(|u, o| crate::ops::conv3x3_winograd_up2x_f32(low, extra, u, o, pad, epi))
+        self.filter
+            .with(|u, o| crate::ops::conv3x3_winograd_up2x_f32(low, extra, u, o, pad, epi))
     }
 
     /// The stride-1 3x3 convolution of `x` with `epi` applied as the rows are written.
@@ -141,7 +130,8 @@ impl WinogradF32 {
         pad: usize,
         epi: Option<&crate::ops::Epilogue>,
     ) -> candle_core::Result<Tensor> {
-        self.with(|u, o| crate::ops::conv3x3_winograd_f32(x, u, o, pad, epi))
+        self.filter
+            .with(|u, o| crate::ops::conv3x3_winograd_f32(x, u, o, pad, epi))
     }
 }
 
@@ -197,7 +187,7 @@ impl Conv2d {
                     Ok(f) => ConvWeights::WinogradAmx(f),
                     Err(_) => ConvWeights::Winograd(WinogradF32 {
                         tile: Tile::F2x2,
-                        filter: WinogradFilter::Made(u),
+                        filter: F32Weights::Made(u, dims[0]),
                     }),
                 },
                 Err(_) => ConvWeights::Direct(w),
@@ -214,7 +204,7 @@ impl Conv2d {
             }
         } else if cpu_f32 && !amx && Self::as_is(&dims, &cfg) {
             match w.contiguous() {
-                Ok(w) => Self::float_as_is(MatrixF32::Made(w), &dims),
+                Ok(w) => Self::float_as_is(F32Weights::Made(w, dims[0]), &dims),
                 Err(_) => ConvWeights::Direct(w),
             }
         } else if amx && dims[2] == dims[3] {
@@ -260,7 +250,7 @@ impl Conv2d {
     }
 
     /// The [`Self::as_is`] weights `m` of shape `dims` as the op that uses them.
-    fn float_as_is(m: MatrixF32, dims: &[usize]) -> ConvWeights {
+    fn float_as_is(m: F32Weights, dims: &[usize]) -> ConvWeights {
         if dims[2] == 1 {
             ConvWeights::Matrix(m)
         } else {
@@ -302,7 +292,7 @@ impl Conv2d {
                 let cols = c * dims[2] * dims[3];
                 if let Some(m) = prepared.matrix_f32(key, o, cols) {
                     return Ok(Self {
-                        w: Self::float_as_is(MatrixF32::Mapped(m, o), &dims),
+                        w: Self::float_as_is(F32Weights::Mapped(m, o), &dims),
                         b,
                         cfg,
                     });
@@ -324,7 +314,7 @@ impl Conv2d {
                 return Ok(Self {
                     w: ConvWeights::Winograd(WinogradF32 {
                         tile,
-                        filter: WinogradFilter::Mapped(u, o),
+                        filter: F32Weights::Mapped(u, o),
                     }),
                     b,
                     cfg,
@@ -332,7 +322,7 @@ impl Conv2d {
             }
             let conv = Self::new(weight()?, b, cfg, kernel);
             if let ConvWeights::Winograd(u) = &conv.w {
-                let _ = u.with(|u, o| {
+                let _ = u.filter.with(|u, o| {
                     prepared.record_winograd_f32(key, o, c, u);
                     Ok(())
                 });

@@ -25,7 +25,6 @@ mod winograd4;
 
 pub use amx_conv::{amx_1x1_weights, conv1x1_amx, conv2d_amx};
 pub use conv1x1::conv1x1_f32;
-pub(crate) use winograd::with_filter;
 pub use winograd::{
     conv3x3_winograd, conv3x3_winograd_amx, conv3x3_winograd_amx_up2x, conv3x3_winograd_f32,
     conv3x3_winograd_up2x, conv3x3_winograd_up2x_f32, winograd_enabled, winograd_filter, WinogradAmxFilter,

@@ -932,7 +932,7 @@ fn winograd_f32(
 
 /// `f(data, O)` for a float32 Winograd filter tensor on the CPU: (16, O, C) for
 /// F(2x2,3x3), (36, O, C) for F(4x4,3x3).
-pub(crate) fn with_filter<R>(u: &Tensor, f: impl FnOnce(&[f32], usize) -> Result<R>) -> Result<R> {
+fn with_filter<R>(u: &Tensor, f: impl FnOnce(&[f32], usize) -> Result<R>) -> Result<R> {
     let o = match u.dims() {
         &[16 | 36, o, _] => o,
         d => candle_core::bail!("winograd conv: filter {d:?}, expected (16, O, C) or (36, O, C)"),
