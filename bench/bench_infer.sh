@@ -25,7 +25,9 @@
 #
 # EVICT=1 drops the checkpoint (and the prepared files) from the page cache before each
 # cold-start run (posix_fadvise DONTNEED), for the first run after a download or a reboot;
-# SIZES="" skips the forward benchmark.
+# SIZES="" skips the forward benchmark; FORMATS (default "safetensors ckpt ckpt+adam") picks
+# the checkpoints of the cold start, e.g. SIZES="" FORMATS=safetensors COLD=4 FIRST=8 for many
+# one-image processes of the format with the tightest goal.
 #
 # The two implementations alternate for ROUNDS rounds; the summary takes, per size and
 # implementation, the fastest single forward (min) and the median of the per-round medians,
@@ -109,6 +111,16 @@ CKPT_ADAM="$OUT/testweights-r101-adam.ckpt"
 [ -f "$CKPT" ] || "$PY" bench/p3depth_torch.py write-ckpt "$WEIGHTS" "$CKPT"
 [ -f "$CKPT_ADAM" ] || "$PY" bench/p3depth_torch.py write-ckpt "$WEIGHTS" "$CKPT_ADAM" --optimizer adam
 COLD="${COLD:-3}"
+FORMATS="${FORMATS:-safetensors ckpt ckpt+adam}"
+CHECKPOINTS=""
+for f in $FORMATS; do
+    case "$f" in
+        safetensors) CHECKPOINTS="$CHECKPOINTS $WEIGHTS" ;;
+        ckpt) CHECKPOINTS="$CHECKPOINTS $CKPT" ;;
+        ckpt+adam) CHECKPOINTS="$CHECKPOINTS $CKPT_ADAM" ;;
+        *) echo "FORMATS: safetensors, ckpt or ckpt+adam, got $f" >&2; exit 2 ;;
+    esac
+done
 FIRST="${FIRST:-3}"
 EVICT="${EVICT:-0}"
 
@@ -164,12 +176,12 @@ infer_once() { # impl weights cache-arg [repeat]
     printf '%s\t%s\t%s\t%s\n' "$1" "$(label "$2")" "$(cat "$OUT/time.txt")" "$(tail -n 1 "$OUT/timings.json")" >> "$COLDRES"
 }
 echo "== cold start (EVICT=$EVICT), load average before: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
-for w in "$WEIGHTS" "$CKPT" "$CKPT_ADAM"; do
+for w in $CHECKPOINTS; do
     # One cache folder per checkpoint: a folder keeps the two most recently used files.
     infer_once candle-write "$w" "$PREP/$(label "$w")"
 done
 for round in $(seq "$COLD"); do
-    for w in "$WEIGHTS" "$CKPT" "$CKPT_ADAM"; do
+    for w in $CHECKPOINTS; do
         infer_once candle "$w" "$PREP/$(label "$w")"
         for _ in $(seq "$FIRST"); do
             infer_once candle-repeat "$w" "$PREP/$(label "$w")" 4

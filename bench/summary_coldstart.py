@@ -12,6 +12,7 @@ def interval(v):
     rng = random.Random(1)
     b = sorted(med(rng.choices(v, k=len(v))) for _ in range(2000))
     return b[50], b[1949]
+
 rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
 best, walls = {}, {}
 around, first_extra = {}, {}
@@ -55,7 +56,8 @@ for fmt, xs in sorted(first_extra.items()):
           f" first - later (n {len(xs)}): wall median {med(dw):+.3f} s (95% interval of the median"
           f" {lo:+.2f} to {hi:+.2f}; range {min(dw):+.2f} to {max(dw):+.2f}),"
           f" system {med(ds):+.3f} s ({min(ds):+.3f} to {max(ds):+.3f}); later forwards {med(x[2] for x in xs):.2f} s")
-    print(f"  .{fmt:<10} overhead = around + first-forward extra: {med(a) + med(dw):+.3f} s by wall,"
+    print(f"  .{fmt:<10} overhead = around + first-forward extra: {med(a) + med(dw):+.3f} s by wall"
+          f" (with the interval of the median: {med(a) + lo:+.2f} to {med(a) + hi:+.2f} s),"
           f" {med(a) + med(ds):+.3f} s counting the extra system time as wall")
 nc = around.get(("candle-nocache", "safetensors"))
 if nc:

@@ -16,8 +16,9 @@ extern "C" {
     fn mi_option_set(option: std::ffi::c_int, value: std::ffi::c_long);
 }
 
-/// `mi_option_purge_delay`'s position in mimalloc 2's `mi_option_e` (the
-/// libmimalloc-sys bindings skip it).
+/// `mi_option_purge_delay`'s position in `mi_option_e`, the same (15) in mimalloc
+/// 2 and in mimalloc 3, which libmimalloc-sys builds by default (its bindings skip
+/// the option).
 const MI_OPTION_PURGE_DELAY: std::ffi::c_int = 15;
 
 /// Never hand freed memory back to the kernel: by default mimalloc purges it

@@ -269,7 +269,10 @@ pub fn run(args: InferArgs) -> Result<Outcome> {
 /// fresh memory, and with transparent huge pages the kernel zeroes (and, memory
 /// being fragmented, compacts) 2 MB at each fault: a one-image run spent
 /// 1.5-2.8 s of system time there, against 0.5-0.7 s with them off for this
-/// process (measured on this project's VMs). A batch keeps them: once the
+/// process (measured on this project's VMs). With the weights mapped from the
+/// prepared file only the activations are fresh, and huge pages still cost
+/// more: the first forward's system time 0.48-0.54 s with them, 0.12-0.25 s
+/// without (6 alternating pairs, AVX2 VM, session 24). A batch keeps them: once the
 /// memory is faulted in, huge pages make each later forward faster (median
 /// 2.28 s against 2.65 s without, 9 forwards each).
 fn no_transparent_huge_pages() {
