@@ -77,6 +77,11 @@
 #   352x1216  candle-f32 6.57 / 8.79 s (830-833 MiB)   torch 13.61 / 14.75 s (1519-1565 MiB) -> 2.07x / 1.68x
 #   cold start, median: infer 4.77 s (.safetensors), 5.41 s (.ckpt), 5.08 s (.ckpt+adam); torch 15.54 / 15.03 / 15.85 s;
 #   around the forward 0.086 / 0.151 / 0.161 s, first forward's extra system time 0.08-0.12 s
+# Session 24, the same VM and code, cold start only (SIZES="" FORMATS=safetensors COLD=4 FIRST=8;
+# FORMATS="ckpt ckpt+adam" COLD=3 FIRST=6 and COLD=2 FIRST=8): one-image overhead by wall
+# (around the forward + first - later forwards, medians) .safetensors +0.09 s (interval to
+# +0.29 s; to +0.21 s with 22 more processes), .ckpt +0.29 s (to +0.51), .ckpt+adam +0.58 s
+# (to +0.77); infer 5.88 / 6.94 / 7.51 s to the first depth (median), torch 15.11 / 19.19 / 16.21 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
