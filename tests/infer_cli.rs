@@ -429,6 +429,39 @@ fn timings_report_each_phase_and_repeat_keeps_the_depth() {
         inside <= total && total < inside + 1.0,
         "phases {inside} s of {total} s: {t}"
     );
+    assert!(t.get("stages").is_none(), "stages only with P3D_PROFILE=1: {t}");
+    // With P3D_PROFILE=1, each forward's stages: the decoder and encoder totals among
+    // them, each within its forward's wall time.
+    let profiled = dir.path().join("profiled.npy");
+    let mut args = vec![
+        "infer",
+        "--quiet",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        p(&img),
+    ];
+    args.extend_from_slice(&[
+        "--out",
+        p(&profiled),
+        "--prepared-cache",
+        "off",
+        "--repeat",
+        "2",
+        "--timings",
+    ]);
+    let o = command().args(&args).env("P3D_PROFILE", "1").output().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let line = stderr(&o);
+    let t: serde_json::Value = serde_json::from_str(line.trim()).unwrap_or_else(|e| panic!("{e}: {line}"));
+    let stages = t["stages"].as_array().unwrap_or_else(|| panic!("no stages: {t}"));
+    assert_eq!(stages.len(), 2, "{t}");
+    for (s, f) in stages.iter().zip(t["forwards"].as_array().unwrap()) {
+        for key in ["decoder (total)", "encoder (total)"] {
+            let secs = s[key].as_f64().unwrap_or_else(|| panic!("{key} missing: {s}"));
+            assert!(secs > 0.0 && secs <= wall(f), "{key} {secs} s of a {f} forward");
+        }
+    }
     let o = infer(&dir.path().join("none.npy"), &["--repeat", "0"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--repeat"), "{}", stderr(&o));

@@ -93,6 +93,8 @@ pub struct InferArgs {
     /// When done, print what each phase cost (loading the weights, decoding and
     /// framing, each forward, writing, the whole command: wall and CPU seconds, minor
     /// page faults) to standard error as one JSON line, e.g. --timings 2> times.json.
+    /// With P3D_PROFILE=1 in the environment, each forward's wall seconds per stage
+    /// too ("stages", one object per forward).
     #[arg(long)]
     timings: bool,
     /// Run the forward N times on each image and write its output once (the same
@@ -124,6 +126,10 @@ struct Timings {
     decode: Usage,
     /// One entry per forward, in order (`--repeat` forwards per image).
     forwards: Vec<Usage>,
+    /// With `P3D_PROFILE=1`: per forward, the wall seconds of each stage of the network
+    /// (`p3d_core::profile`), to see where a first forward loses its time.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    stages: Vec<std::collections::BTreeMap<String, f64>>,
     write: Usage,
     /// From the start of the command to its end (process start and exit excluded).
     total: Usage,
@@ -377,6 +383,7 @@ fn predict(
     let cut = place.cut(&rgb)?;
     let decode = clock.stop();
     let mut forwards = Vec::with_capacity(args.repeat as usize);
+    let mut stages = Vec::new();
     let mut result = None;
     for _ in 0..args.repeat {
         let clock = Clock::start();
@@ -387,6 +394,12 @@ fn predict(
         // asynchronously until then).
         let depth = map_to_vec(&out.depth_final)?;
         forwards.push(clock.stop());
+        if p3d_core::profile::enabled() {
+            let stage = p3d_core::profile::take()
+                .into_iter()
+                .map(|(name, (secs, _))| (name, secs));
+            stages.push(stage.collect());
+        }
         result = Some((out, depth));
     }
     let (out, (h, w, depth)) = result.expect("--repeat is at least 1");
@@ -434,6 +447,7 @@ fn predict(
     let mut t = timings.lock().unwrap_or_else(|e| e.into_inner());
     t.decode += decode;
     t.forwards.extend(forwards);
+    t.stages.extend(stages);
     t.write += clock.stop();
     Ok(())
 }
