@@ -21,7 +21,9 @@
 # the forward's own run-to-run spread. And per round and format FIRST more processes run the
 # forward four times (--repeat 4): the first forward against the later ones of the same
 # process, in wall seconds and in system seconds (the page faults of first touching the
-# activations and the mapped weights). One-image overhead = around + (first - later).
+# activations and the mapped weights). One-image overhead = around + (first - later); and,
+# directly, each one-image run (after each --repeat run) against the later forwards of the
+# process just before it.
 #
 # EVICT=1 drops the checkpoint (and the prepared files) from the page cache before each
 # cold-start run (posix_fadvise DONTNEED), for the first run after a download or a reboot;
@@ -81,7 +83,11 @@
 # FORMATS="ckpt ckpt+adam" COLD=3 FIRST=6 and COLD=2 FIRST=8): one-image overhead by wall
 # (around the forward + first - later forwards, medians) .safetensors +0.09 s (interval to
 # +0.29 s; to +0.21 s with 22 more processes), .ckpt +0.29 s (to +0.51), .ckpt+adam +0.58 s
-# (to +0.77); infer 5.88 / 6.94 / 7.51 s to the first depth (median), torch 15.11 / 19.19 / 16.21 s
+# (to +0.77), noisy; a quiet run (COLD=2 FIRST=6) .ckpt +0.14 s (to +0.25), .ckpt+adam +0.15 s
+# (to +0.36). On 1faaadf, forward ROUNDS=2 COLD=0: 426x560 3.69 / 4.71 s against 6.96 / 7.33 s
+# (1.88x / 1.56x), 352x1216 6.36 / 6.42 s against 12.45 / 13.02 s (1.96x / 2.03x); then, one-image
+# runs paired with the --repeat run before them (FORMATS=safetensors COLD=2 FIRST=6): +0.139 s
+# (interval to +0.26 s), infer 4.24 s to the first depth (median), torch 12.07 s
 # BENCHMARKS.md, section "P3Depth forward", has the tables and the earlier runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -187,9 +193,12 @@ for w in $CHECKPOINTS; do
 done
 for round in $(seq "$COLD"); do
     for w in $CHECKPOINTS; do
-        infer_once candle "$w" "$PREP/$(label "$w")"
+        # Each one-image run right after a --repeat run: its whole wall against the later
+        # forwards of the process just before it (the VM's slow and fast spells last
+        # minutes, so neighbours are compared; the summary pairs them).
         for _ in $(seq "$FIRST"); do
             infer_once candle-repeat "$w" "$PREP/$(label "$w")" 4
+            infer_once candle "$w" "$PREP/$(label "$w")"
         done
         infer_once candle-nocache "$w" off
         evict "$w"

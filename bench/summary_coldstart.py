@@ -16,6 +16,8 @@ def interval(v):
 rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
 best, walls = {}, {}
 around, first_extra = {}, {}
+# One-image runs against the later forwards of the --repeat run just before them.
+direct, last_later = {}, {}
 for r in rows:
     wall, user, sys_s, rss = (float(v) for v in r[2].split())
     extra = json.loads(r[3]) if len(r) > 3 and r[3].startswith("{") else {}
@@ -24,7 +26,10 @@ for r in rows:
         f = extra["forwards"]
         # Everything but the forwards: exec, loading, decoding, writing, exit.
         around.setdefault((r[0], r[1]), []).append(wall - sum(x["wall_s"] for x in f))
+        if r[0] == "candle" and r[1] in last_later:
+            direct.setdefault(r[1], []).append(wall - last_later.pop(r[1]))
         if r[0] == "candle-repeat":
+            last_later[r[1]] = med(x["wall_s"] for x in f[1:])
             later = f[1:]
             first_extra.setdefault(r[1], []).append((
                 f[0]["wall_s"] - med(x["wall_s"] for x in later),
@@ -62,3 +67,8 @@ for fmt, xs in sorted(first_extra.items()):
 nc = around.get(("candle-nocache", "safetensors"))
 if nc:
     print(f"  (--prepared-cache off, .safetensors: around the forward median {med(nc):.3f} s)")
+for fmt, d in sorted(direct.items()):
+    lo, hi = interval(d)
+    print(f"  .{fmt:<10} directly: one-image process - the previous --repeat run's later forwards"
+          f" (n {len(d)}): median {med(d):+.3f} s (95% interval of the median {lo:+.2f} to {hi:+.2f};"
+          f" range {min(d):+.2f} to {max(d):+.2f})")
