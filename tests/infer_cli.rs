@@ -389,7 +389,8 @@ fn timings_report_each_phase_and_repeat_keeps_the_depth() {
     let dir = tempfile::tempdir().unwrap();
     let img = dir.path().join("room.png");
     image(&img, 140, 106);
-    let infer = |out: &Path, extra: &[&str]| {
+    // `env`: one variable set for this run (P3D_PROFILE).
+    let infer_env = |out: &Path, extra: &[&str], env: (&str, &str)| {
         let mut args = vec![
             "infer",
             "--quiet",
@@ -403,8 +404,9 @@ fn timings_report_each_phase_and_repeat_keeps_the_depth() {
             "off",
         ];
         args.extend_from_slice(extra);
-        run(&args)
+        command().args(&args).env(env.0, env.1).output().unwrap()
     };
+    let infer = |out: &Path, extra: &[&str]| infer_env(out, extra, ("P3D_PROFILE", "0"));
     let once = dir.path().join("once.npy");
     let o = infer(&once, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
@@ -433,24 +435,7 @@ fn timings_report_each_phase_and_repeat_keeps_the_depth() {
     // With P3D_PROFILE=1, each forward's stages: the decoder and encoder totals among
     // them, each within its forward's wall time.
     let profiled = dir.path().join("profiled.npy");
-    let mut args = vec![
-        "infer",
-        "--quiet",
-        "--checkpoint",
-        p(weights()),
-        "--input",
-        p(&img),
-    ];
-    args.extend_from_slice(&[
-        "--out",
-        p(&profiled),
-        "--prepared-cache",
-        "off",
-        "--repeat",
-        "2",
-        "--timings",
-    ]);
-    let o = command().args(&args).env("P3D_PROFILE", "1").output().unwrap();
+    let o = infer_env(&profiled, &["--repeat", "2", "--timings"], ("P3D_PROFILE", "1"));
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let line = stderr(&o);
     let t: serde_json::Value = serde_json::from_str(line.trim()).unwrap_or_else(|e| panic!("{e}: {line}"));
