@@ -29,12 +29,12 @@ for r in rows:
         if r[0] == "candle" and r[1] in last_later:
             direct.setdefault(r[1], []).append(wall - last_later.pop(r[1]))
         if r[0] == "candle-repeat":
-            last_later[r[1]] = med(x["wall_s"] for x in f[1:])
-            later = f[1:]
+            later = med(x["wall_s"] for x in f[1:])
+            last_later[r[1]] = later
             first_extra.setdefault(r[1], []).append((
-                f[0]["wall_s"] - med(x["wall_s"] for x in later),
-                f[0]["sys_s"] - med(x["sys_s"] for x in later),
-                med(x["wall_s"] for x in later)))
+                f[0]["wall_s"] - later,
+                f[0]["sys_s"] - med(x["sys_s"] for x in f[1:]),
+                later))
             continue
     walls.setdefault(k, []).append(wall)
     if k not in best or wall < best[k][0]:
