@@ -3,6 +3,9 @@
 
 use crate::error::{P3dError, Result};
 
+/// Smallest input height/width the network accepts (the encoder's stride).
+pub const MIN_INPUT_SIZE: usize = 32;
+
 /// ResNet encoder depth (`MODEL.BACKBONE: resnet50 | resnet101 | resnet152`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Backbone {

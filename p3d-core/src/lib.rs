@@ -33,6 +33,7 @@
 pub mod amx;
 pub mod config;
 pub mod error;
+mod hash;
 pub mod model;
 pub mod ops;
 pub mod prepared;

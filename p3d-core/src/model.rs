@@ -529,8 +529,7 @@ use crate::prepared::Prepared;
 pub const PLANE_EPS: f64 = 1e-6;
 /// PyTorch's BatchNorm2d default eps.
 pub const BN_EPS: f64 = 1e-5;
-/// Smallest input height/width the network accepts (the encoder's stride).
-pub const MIN_INPUT_SIZE: usize = 32;
+pub use crate::config::MIN_INPUT_SIZE;
 
 fn conv_cfg(stride: usize, padding: usize) -> Conv2dConfig {
     Conv2dConfig {

@@ -181,7 +181,7 @@ impl Prepared {
         );
         let path = dir.join(format!(
             "{:016x}.p3dprep",
-            crate::weights::fnv1a64(identity.as_bytes())
+            crate::hash::fnv1a64(identity.as_bytes())
         ));
         if let Some((map, entries)) = Self::read(&path, &identity) {
             // Marked as used, for the eviction of the least recently used files.
@@ -489,7 +489,7 @@ fn layout_fingerprint() -> u64 {
             bytes.extend_from_slice(kind.name().as_bytes());
         }
         bytes.extend_from_slice(b"matrix-f32: 1x1 stride 1 and k x k stride 1, off Winograd and AMX");
-        crate::weights::fnv1a64(&bytes)
+        crate::hash::fnv1a64(&bytes)
     })
 }
 

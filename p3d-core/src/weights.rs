@@ -949,15 +949,7 @@ impl P3Depth {
 /// Name of the deterministic test-weight spec.
 pub const TESTWEIGHTS_SPEC: &str = "p3d-testweights-v1";
 
-/// FNV-1a 64 of `bytes`.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x100000001b3);
-    }
-    h
-}
+pub use crate::hash::fnv1a64;
 
 /// The spec's value stream for `key` (with its `net.` prefix): element i (0-based) is
 /// `2u - 1` from SplitMix64 at counter i+1.
@@ -1048,12 +1040,6 @@ pub fn testweights_from_file(path: impl AsRef<Path>, cfg: &P3DepthConfig) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn fnv_known_values() {
-        assert_eq!(fnv1a64(b""), 0xcbf29ce484222325);
-        assert_eq!(fnv1a64(b"a"), 0xaf63dc4c8601ec8c);
-    }
 
     #[test]
     fn splitmix_in_range() {
