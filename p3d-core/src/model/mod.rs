@@ -1,0 +1,2 @@
+mod conv;
+pub use conv::*;

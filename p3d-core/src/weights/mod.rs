@@ -1,0 +1,2 @@
+mod torch;
+pub use torch::*;
