@@ -13,7 +13,8 @@ fn main() {
     let mut best = f64::MAX;
     for _ in 0..5 {
         let t = Instant::now();
-        let ci = p3d_tools::stats::bootstrap_mean_ci(&rows, n, 95.0, p3d_tools::stats::DEFAULT_SEED);
+        let ci =
+            p3d_tools::eval::stats::bootstrap_mean_ci(&rows, n, 95.0, p3d_tools::eval::stats::DEFAULT_SEED);
         best = best.min(t.elapsed().as_secs_f64());
         assert!(ci[0].0 <= ci[0].1);
     }

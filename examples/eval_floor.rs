@@ -4,10 +4,10 @@
 //! decoded pairs on one thread, to split eval's time into its two halves.
 //!
 //!   cargo run --release --example eval_floor -- GT_DIR PRED_DIR [PROTOCOL]
+use p3d_tools::eval::pairs::pair_directories;
+use p3d_tools::eval::protocol::{protocol, Dataset, EvalConfig, Overrides};
 use p3d_tools::eval::score;
 use p3d_tools::io::{read_depth, DepthScale};
-use p3d_tools::pairs::pair_directories;
-use p3d_tools::protocol::{protocol, Dataset, EvalConfig, Overrides};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -21,7 +21,7 @@ fn main() {
     let name = args.get(3).map(String::as_str).unwrap_or("bts");
     let pairing = pair_directories(gt, pred).expect("pairs");
     let scale = DepthScale::png(1000.0);
-    let decode = |p: &p3d_tools::pairs::Pair| {
+    let decode = |p: &p3d_tools::eval::pairs::Pair| {
         (
             read_depth(&p.gt, scale).unwrap(),
             read_depth(&p.pred, scale).unwrap(),

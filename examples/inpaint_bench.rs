@@ -17,7 +17,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use p3d_tools::inpaint::{ColorizationSystem, FillOptions, FillSolver};
+use p3d_tools::prep::inpaint::{ColorizationSystem, FillOptions, FillSolver};
 use rayon::prelude::*;
 
 struct Frame {

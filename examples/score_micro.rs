@@ -1,9 +1,9 @@
 //! Scoring one decoded pair many times: best-of timings of the scoring stages.
 //!   cargo run --release --example score_micro -- GT.png PRED.png [PROTOCOL]
+use p3d_tools::eval::metrics::Metrics;
+use p3d_tools::eval::protocol::{protocol, Dataset, EvalConfig, Overrides};
 use p3d_tools::eval::score;
 use p3d_tools::io::{read_depth, DepthScale};
-use p3d_tools::metrics::Metrics;
-use p3d_tools::protocol::{protocol, Dataset, EvalConfig, Overrides};
 use std::time::Instant;
 
 #[global_allocator]

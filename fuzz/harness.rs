@@ -796,15 +796,15 @@ fn exec_split_list(dir: &Path, data: &[u8]) -> bool {
     let p = exec_file(dir, "list.txt", data);
     let a = p3d_tools::batch::read_list(&p).is_ok();
     // Pairing checks that files exist; none do here, so only the parse counts.
-    let _ = p3d_tools::pairs::pair_from_list(&p, Some(&dir.join("gt")), Some(&dir.join("pred")));
+    let _ = p3d_tools::eval::pairs::pair_from_list(&p, Some(&dir.join("gt")), Some(&dir.join("pred")));
     a
 }
 
 fn exec_manifest(dir: &Path, data: &[u8]) -> bool {
     let p = exec_file(dir, "manifest.csv", data);
-    let a = p3d_tools::adapt::manifest::read_manifest(&p).is_ok();
+    let a = p3d_tools::prep::adapt::manifest::read_manifest(&p).is_ok();
     let b = p3d_tools::batch::read_list(&p).is_ok();
-    let c = p3d_tools::pairs::pair_from_list(&p, None, None).is_ok();
+    let c = p3d_tools::eval::pairs::pair_from_list(&p, None, None).is_ok();
     a || b || c
 }
 
@@ -813,17 +813,17 @@ fn exec_eth3d_raw(dir: &Path, data: &[u8]) -> bool {
     let f = split_files(data, 2);
     let rgb = exec_file(dir, "image.JPG", f[0]);
     let depth = exec_file(dir, "depth.JPG", f[1]);
-    let item = p3d_tools::adapt::Item {
+    let item = p3d_tools::prep::adapt::Item {
         id: "s/a".into(),
         rgb,
         depth,
         ..Default::default()
     };
-    p3d_tools::adapt::eth3d::load(&Default::default(), &item).is_ok()
+    p3d_tools::prep::adapt::eth3d::load(&Default::default(), &item).is_ok()
 }
 
-fn opts(root: &Path) -> p3d_tools::adapt::Options {
-    p3d_tools::adapt::Options {
+fn opts(root: &Path) -> p3d_tools::prep::adapt::Options {
+    p3d_tools::prep::adapt::Options {
         root: root.to_path_buf(),
         ..Default::default()
     }
@@ -831,12 +831,15 @@ fn opts(root: &Path) -> p3d_tools::adapt::Options {
 
 /// Discovers a layout and loads every item it finds: true when all of it read.
 fn discover_and_load(
-    source: p3d_tools::adapt::Source,
+    source: p3d_tools::prep::adapt::Source,
     root: &Path,
-    load: fn(&p3d_tools::adapt::Options, &p3d_tools::adapt::Item) -> Result<p3d_tools::adapt::Frame, String>,
+    load: fn(
+        &p3d_tools::prep::adapt::Options,
+        &p3d_tools::prep::adapt::Item,
+    ) -> Result<p3d_tools::prep::adapt::Frame, String>,
 ) -> bool {
     let o = opts(root);
-    match p3d_tools::adapt::discover(source, &o) {
+    match p3d_tools::prep::adapt::discover(source, &o) {
         Ok(d) => {
             let mut ok = d.failed.is_empty() && !d.items.is_empty();
             for item in d.items.iter().take(4) {
@@ -871,9 +874,9 @@ fn exec_eth3d_colmap(dir: &Path, data: &[u8]) -> bool {
     put(&calib.join("cameras.txt"), f[0]);
     put(&calib.join("images.txt"), f[1]);
     discover_and_load(
-        p3d_tools::adapt::Source::Eth3d,
+        p3d_tools::prep::adapt::Source::Eth3d,
         &dir.join("eth3d"),
-        p3d_tools::adapt::eth3d::load,
+        p3d_tools::prep::adapt::eth3d::load,
     )
 }
 
@@ -890,9 +893,9 @@ fn exec_sunrgbd(dir: &Path, data: &[u8]) -> bool {
     put(&scene.join("intrinsics.txt"), f[0]);
     put(&scene.join("depth/NYU0001.png"), f[1]);
     discover_and_load(
-        p3d_tools::adapt::Source::Sunrgbd,
+        p3d_tools::prep::adapt::Source::Sunrgbd,
         &dir.join("sun"),
-        p3d_tools::adapt::sunrgbd::load,
+        p3d_tools::prep::adapt::sunrgbd::load,
     )
 }
 
@@ -911,9 +914,9 @@ fn exec_scannet(dir: &Path, data: &[u8]) -> bool {
     put(&scene.join("intrinsic/intrinsic_color.txt"), f[1]);
     put(&scene.join("depth/0.png"), f[2]);
     discover_and_load(
-        p3d_tools::adapt::Source::Scannet,
+        p3d_tools::prep::adapt::Source::Scannet,
         &dir.join("scannet"),
-        p3d_tools::adapt::scannet::load,
+        p3d_tools::prep::adapt::scannet::load,
     )
 }
 
@@ -929,14 +932,14 @@ fn exec_diode(dir: &Path, data: &[u8]) -> bool {
     put(&scan.join("a_depth.npy"), f[0]);
     put(&scan.join("a_depth_mask.npy"), f[1]);
     discover_and_load(
-        p3d_tools::adapt::Source::Diode,
+        p3d_tools::prep::adapt::Source::Diode,
         &dir.join("diode"),
-        p3d_tools::adapt::diode::load,
+        p3d_tools::prep::adapt::diode::load,
     )
 }
 
 fn exec_nyu_mat(dir: &Path, data: &[u8]) -> bool {
-    use p3d_tools::nyu::{DepthKind, LabeledSet};
+    use p3d_tools::prep::nyu::{DepthKind, LabeledSet};
     let p = exec_file(dir, "input.mat", data);
     let Ok(set) = LabeledSet::open(&p) else {
         return false;

@@ -2,7 +2,7 @@
 //! official test scripts (which part of the image goes in, where the output
 //! goes), and the files the extra outputs are saved as. The network itself is
 //! `p3d-core`, which knows nothing of datasets.
-use crate::crop::{kb_window, Crop};
+use crate::depth::crop::{kb_window, Crop};
 use crate::depth::{DepthMap, Rect};
 use crate::error::{Error, Result};
 use crate::io::{write_atomically, write_npy_f32};
@@ -98,7 +98,7 @@ impl Placement {
     }
 
     pub fn cut(&self, rgb: &RgbImage) -> Result<RgbImage> {
-        crate::resize::crop_rgb(rgb, self.input)
+        crate::depth::resize::crop_rgb(rgb, self.input)
     }
 }
 

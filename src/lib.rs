@@ -1,29 +1,43 @@
 //! p3d-tools: data preparation, evaluation and inference for supervised
 //! monocular depth estimation in the setting of P3Depth (CVPR 2022).
 //!
-//! Data flows one way: files -> [`io`] decoders -> [`DepthMap`] in memory ->
-//! an operation ([`crop`], [`inpaint`], [`eval`]) -> [`report`] / [`io`] encoders.
-pub mod adapt;
+//! The library is laid out by stage; data flows one way, from files through
+//! the depth maps in memory to an operation and back to files:
+//!
+//! ```text
+//! io (decode) -> depth::DepthMap -> prep | infer | eval | viz -> io (encode, atomically)
+//! ```
+//!
+//! | module | stage |
+//! |---|---|
+//! | [`error`], [`progress`], [`batch`] | shared plumbing: errors that name the file, progress bars, the parallel batch runner |
+//! | [`depth`] | [`DepthMap`] and its geometry: [`depth::crop`] (Eigen/Garg/KB windows), [`depth::resize`] (depth nearest, RGB area/bilinear, intrinsics) |
+//! | [`io`] | file formats (PNG, EXR, NPY, PFM, JPEG) and the atomic writer |
+//! | [`prep`] | data preparation: [`prep::nyu`] (the labeled `.mat`), [`prep::inpaint`] (the toolbox fill), [`prep::adapt`] (zero-shot test sets) |
+//! | [`infer`] | the framing around the network (crops, canvases); the network is `p3d-core` |
+//! | [`eval`] | the protocol pipeline: protocol -> pairs -> score -> metrics -> report -> tables / HTML |
+//! | [`viz`] | pictures of depth and point clouds |
+//!
+//! A lower module never imports a higher one: `depth` and `io` know nothing of
+//! the stages, and no stage imports `cmd/` (the binary's subcommands).
+//!
+//! ```
+//! use p3d_tools::DepthMap;
+//!
+//! // 2 x 3 metres; 0 is "no measurement", as in the files.
+//! let map = DepthMap::new(3, 2, vec![1.0, 0.0, 2.0, 3.0, 4.0, 0.0])?;
+//! assert_eq!((map.width(), map.height()), (3, 2));
+//! assert_eq!(map.get(1, 0), 0.0);
+//! # Ok::<(), p3d_tools::Error>(())
+//! ```
 pub mod batch;
-pub mod crop;
 pub mod depth;
 pub mod error;
 pub mod eval;
-pub mod html_report;
 pub mod infer;
-pub mod inpaint;
 pub mod io;
-pub mod metrics;
-pub mod nyu;
-pub mod pairs;
-pub mod paper_table;
-pub mod pointcloud;
+pub mod prep;
 pub mod progress;
-pub mod protocol;
-pub mod report;
-pub mod resize;
-pub mod scaling;
-pub mod stats;
 pub mod viz;
 
 pub use depth::{DepthMap, Rect};

@@ -477,7 +477,7 @@ fn help_says_where_each_default_comes_from() {
 #[test]
 fn the_readme_matrix_is_the_code() {
     let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
-    let matrix = p3d_tools::protocol::matrix_markdown();
+    let matrix = p3d_tools::eval::protocol::matrix_markdown();
     assert!(
         readme.contains(&matrix),
         "README's preset x dataset matrix differs from the code:\n{matrix}"

@@ -1,9 +1,9 @@
 //! Properties every protocol must have, on random depth maps.
-use p3d_tools::crop::Crop;
+use p3d_tools::depth::crop::Crop;
+use p3d_tools::eval::protocol::{protocol, Dataset, EvalConfig, Overrides, Split, PROTOCOLS};
+use p3d_tools::eval::scaling::Scaling;
+use p3d_tools::eval::scaling::Scaling::LstsqDisparity;
 use p3d_tools::eval::score;
-use p3d_tools::protocol::{protocol, Dataset, EvalConfig, Overrides, Split, PROTOCOLS};
-use p3d_tools::scaling::Scaling;
-use p3d_tools::scaling::Scaling::LstsqDisparity;
 use p3d_tools::DepthMap;
 use proptest::prelude::*;
 

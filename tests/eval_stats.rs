@@ -94,7 +94,7 @@ fn bootstrap_intervals_are_reported_and_do_not_depend_on_threads() {
     assert_eq!(one["metrics_ci"], two["metrics_ci"]);
     assert_eq!(
         one["bootstrap"],
-        serde_json::json!({"n": 500, "ci": 95.0, "seed": p3d_tools::stats::DEFAULT_SEED})
+        serde_json::json!({"n": 500, "ci": 95.0, "seed": p3d_tools::eval::stats::DEFAULT_SEED})
     );
     let mean = one["metrics"]["abs_rel"].as_f64().unwrap();
     let ci = &one["metrics_ci"]["abs_rel"];
@@ -161,7 +161,7 @@ fn bootstrap_matches_an_independent_implementation_on_golden_values() {
         means[i] * (1.0 - f) + means[(i + 1).min(means.len() - 1)] * f
     };
     let rows: Vec<[f64; 1]> = values.iter().map(|&v| [v]).collect();
-    let (lo, hi) = p3d_tools::stats::bootstrap_mean_ci(&rows, replicates, 95.0, seed)[0];
+    let (lo, hi) = p3d_tools::eval::stats::bootstrap_mean_ci(&rows, replicates, 95.0, seed)[0];
     assert!(
         (lo - pct(2.5)).abs() < 1e-12 && (hi - pct(97.5)).abs() < 1e-12,
         "{lo} {hi} vs {} {}",

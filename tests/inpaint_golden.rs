@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
-use p3d_tools::inpaint::{fill_depth_colorization, ColorizationSystem, FillOptions, FillSolver};
+use p3d_tools::prep::inpaint::{fill_depth_colorization, ColorizationSystem, FillOptions, FillSolver};
 
 struct Frame {
     rgb: Vec<u8>,

@@ -158,7 +158,7 @@ fn header_sizes_that_wrap_around_are_refused() {
     assert!(DepthMap::new(1 << 32, 1 << 32, Vec::new()).is_err());
     let raw = dir.path().join("wrap.raw");
     std::fs::write(&raw, b"").unwrap();
-    assert!(p3d_tools::adapt::eth3d::read_raw_f32(&raw, 1 << 31, 1 << 33).is_err());
+    assert!(p3d_tools::prep::adapt::eth3d::read_raw_f32(&raw, 1 << 31, 1 << 33).is_err());
 }
 
 #[test]

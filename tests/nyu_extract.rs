@@ -730,7 +730,7 @@ fn rgb_png_holds_the_pixels_before_jpeg() {
     );
     let frame = {
         let _no_fork = FORK.write().unwrap_or_else(|e| e.into_inner());
-        let set = p3d_tools::nyu::LabeledSet::open(&mat).unwrap();
+        let set = p3d_tools::prep::nyu::LabeledSet::open(&mat).unwrap();
         set.read_rgb(1).unwrap()
     };
     let png = read_rgb(&out.join("test/office/rgb_00000.png"));
@@ -910,7 +910,7 @@ fn shipped_test_list() -> (String, HashMap<usize, String>, Vec<usize>) {
 /// the final newline.)
 #[test]
 fn test_list_of_the_complete_file_is_btss_shipped_list() {
-    use p3d_tools::nyu::{write_bts_list, BtsEntry, RgbFormat};
+    use p3d_tools::prep::nyu::{write_bts_list, BtsEntry, RgbFormat};
     let (shipped, scenes, official) = shipped_test_list();
     assert_eq!((official.len(), scenes.len()), (654, 654));
     let entries: Vec<BtsEntry> = official
@@ -980,7 +980,7 @@ fn full_size_file_with_default_flags_gives_btss_test_list() {
 /// frames carry other scenes gets a plainly sorted list.
 #[test]
 fn other_scenes_give_a_plainly_sorted_list() {
-    use p3d_tools::nyu::{bts_list_lines, BtsEntry, RgbFormat};
+    use p3d_tools::prep::nyu::{bts_list_lines, BtsEntry, RgbFormat};
     let (_, _, official) = shipped_test_list();
     let entries: Vec<BtsEntry> = official
         .iter()

@@ -226,7 +226,7 @@ fn crop_is_lossless_and_knows_the_windows() {
     assert_eq!(kb.shape(), (352, 1216));
     assert_eq!(
         kb,
-        full.crop(p3d_tools::crop::Crop::Kb.rect(375, 1242).unwrap())
+        full.crop(p3d_tools::depth::crop::Crop::Kb.rect(375, 1242).unwrap())
             .unwrap()
     );
     // RGB, NYU Eigen crop, with intrinsics.

@@ -107,7 +107,7 @@ fn main() -> ExitCode {
     // the library itself; only then, so that no other command starts HDF5 here.
     let mut command = Cli::command();
     if std::env::args_os().skip(1).any(|a| a == "--version") {
-        let (major, minor, release) = p3d_tools::nyu::hdf5_version();
+        let (major, minor, release) = p3d_tools::prep::nyu::hdf5_version();
         command = command.long_version(format!(
             "{}\nHDF5 {major}.{minor}.{release} (built from hdf5-metno-src, linked statically)",
             env!("CARGO_PKG_VERSION")

@@ -1,12 +1,12 @@
 //! `p3d-tools adapt`: zero-shot test sets (ScanNet, SUN RGB-D, DIODE, ETH3D)
 //! and NYU/KITTI from their native layouts to one normalized layout that
-//! `eval` and `infer` take directly. The rules live in [`p3d_tools::adapt`].
+//! `eval` and `infer` take directly. The rules live in [`p3d_tools::prep::adapt`].
 use crate::cmd::Outcome;
 use anyhow::{Context, Result};
 use clap::Args;
-use p3d_tools::adapt::{self, sunrgbd::Encoding, Options, RunConfig, Source};
 use p3d_tools::batch::BatchFlags;
-use p3d_tools::resize::{parse_size, Intrinsics};
+use p3d_tools::depth::resize::{parse_size, Intrinsics};
+use p3d_tools::prep::adapt::{self, sunrgbd::Encoding, Options, RunConfig, Source};
 use std::path::PathBuf;
 
 const AFTER_HELP: &str = "\

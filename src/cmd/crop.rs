@@ -3,9 +3,9 @@ use crate::cmd::Outcome;
 use anyhow::Result;
 use clap::Args;
 use p3d_tools::batch::{map_tree, BatchFlags, PICTURE_EXTENSIONS};
-use p3d_tools::crop::Crop;
+use p3d_tools::depth::crop::Crop;
+use p3d_tools::depth::resize::{crop_rgb, Intrinsics};
 use p3d_tools::io::{read_picture, write_picture, DepthScale, Picture};
-use p3d_tools::resize::{crop_rgb, Intrinsics};
 use std::path::PathBuf;
 
 const AFTER_HELP: &str = "\

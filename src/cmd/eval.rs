@@ -3,15 +3,16 @@
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use p3d_tools::crop::Crop;
+use p3d_tools::depth::crop::Crop;
+use p3d_tools::eval::html::{render_html, ReportInput};
+use p3d_tools::eval::pairs::{pair_directories, pair_from_list, Pair, Pairing};
+use p3d_tools::eval::paper_table::{self, Format};
+use p3d_tools::eval::protocol::{presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split};
+use p3d_tools::eval::report;
+use p3d_tools::eval::scaling::Scaling;
 use p3d_tools::eval::score_sets;
-use p3d_tools::html_report::{render_html, ReportInput};
+use p3d_tools::eval::{Failure, ProtocolResult};
 use p3d_tools::io::{write_atomically, DepthScale};
-use p3d_tools::pairs::{pair_directories, pair_from_list, Pair, Pairing};
-use p3d_tools::paper_table::{self, Format};
-use p3d_tools::protocol::{presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split};
-use p3d_tools::report::{self, Failure, ProtocolResult};
-use p3d_tools::scaling::Scaling;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -94,7 +95,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 95.0, value_name = "PERCENT", value_parser = parse_ci)]
     ci: f64,
     /// Seed of the bootstrap's random stream (fixed by default, so reruns agree), e.g. --seed 7.
-    #[arg(long, default_value_t = p3d_tools::stats::DEFAULT_SEED, value_name = "S")]
+    #[arg(long, default_value_t = p3d_tools::eval::stats::DEFAULT_SEED, value_name = "S")]
     seed: u64,
     /// The summary as papers print it (A.Rel, S.Rel, RMSE, RMSElog, Log10,
     /// δ<1.25, δ<1.25², δ<1.25³), one row per protocol and --pred set, instead
@@ -474,7 +475,7 @@ fn single_id(path: &Path) -> String {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    p3d_tools::pairs::last_digits(path).unwrap_or(stem)
+    p3d_tools::eval::pairs::last_digits(path).unwrap_or(stem)
 }
 
 fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {

@@ -2,7 +2,7 @@
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use p3d_tools::nyu::{
+use p3d_tools::prep::nyu::{
     bts_target, extract, flat_targets, official_split, split_of, write_bts_list, write_list, BtsEntry,
     DepthKind, Encoding, ExtractStamp, FrameResult, FrameStatus, LabeledSet, Layout, Numbering, RgbFormat,
     Split, Target, OFFICIAL_FRAMES,

@@ -3,11 +3,11 @@
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use p3d_tools::adapt::{read_manifest, ManifestRow};
 use p3d_tools::batch::{self, BatchFlags, Done};
+use p3d_tools::depth::resize::Intrinsics;
 use p3d_tools::io::{read_depth, read_rgb, DepthScale};
-use p3d_tools::pointcloud::{back_project, write_ply_file, Options};
-use p3d_tools::resize::Intrinsics;
+use p3d_tools::prep::adapt::{read_manifest, ManifestRow};
+use p3d_tools::viz::pointcloud::{back_project, write_ply_file, Options};
 use std::path::{Path, PathBuf};
 
 const AFTER_HELP: &str = "\

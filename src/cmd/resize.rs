@@ -3,8 +3,8 @@ use crate::cmd::Outcome;
 use anyhow::Result;
 use clap::Args;
 use p3d_tools::batch::{map_tree, BatchFlags, PICTURE_EXTENSIONS};
+use p3d_tools::depth::resize::{parse_size, resize_depth, resize_rgb, Intrinsics, RgbFilter};
 use p3d_tools::io::{read_picture, write_picture, DepthScale, Picture};
-use p3d_tools::resize::{parse_size, resize_depth, resize_rgb, Intrinsics, RgbFilter};
 use std::path::PathBuf;
 
 const AFTER_HELP: &str = "\

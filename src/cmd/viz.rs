@@ -6,8 +6,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use image::Rgb;
 use p3d_tools::batch::{self, map_tree, BatchFlags, BatchReport, Done, PICTURE_EXTENSIONS};
+use p3d_tools::eval::pairs::{last_digits, DEPTH_EXTENSIONS};
 use p3d_tools::io::{list_files, read_depth, read_rgb, DepthScale};
-use p3d_tools::pairs::{last_digits, DEPTH_EXTENSIONS};
 use p3d_tools::viz::{
     self, colourise, colourise_error, error_map, parse_hex_colour, percentile_range, range_text,
     with_colour_bar, write_png, Cmap, Range, StripStyle,

@@ -1,7 +1,7 @@
 //! Reading the adapt layout's `manifest.csv` (written by [`super::run`]): what
 //! `pointcloud --manifest` and other consumers of an adapted set read back.
+use crate::depth::resize::Intrinsics;
 use crate::error::{Error, Result};
-use crate::resize::Intrinsics;
 use std::path::{Path, PathBuf};
 
 /// One row of an adapt-layout `manifest.csv`

@@ -15,9 +15,9 @@
 //! - points are in row-major pixel order;
 //! - RGB and depth must have the same size (an error otherwise, naming both
 //!   files: resizing silently would need the intrinsics of the RGB too).
+use crate::depth::resize::Intrinsics;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
-use crate::resize::Intrinsics;
 use image::RgbImage;
 use std::io::Write;
 use std::path::Path;

@@ -15,8 +15,8 @@
 //! image's actual size; COLMAP's pixel-corner origin is converted to the
 //! pixel-centre convention (cx, cy - 0.5). Ids are `<scene>/<name stem>`.
 use super::{read_rgb, Discovery, Frame, Item, Options};
+use crate::depth::resize::Intrinsics;
 use crate::error::{Error, Result};
-use crate::resize::Intrinsics;
 use crate::DepthMap;
 use std::collections::HashMap;
 use std::path::Path;

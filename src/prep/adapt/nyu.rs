@@ -8,8 +8,8 @@
 //! image's actual size.
 use super::{read_png_depth, read_rgb, Discovery, Frame, Item, Options};
 use crate::batch::read_list;
+use crate::depth::resize::Intrinsics;
 use crate::error::{Error, Result};
-use crate::resize::Intrinsics;
 use std::path::Path;
 
 pub const INTRINSICS: Intrinsics = Intrinsics {

@@ -8,10 +8,10 @@
 //! Intrinsics are DIODE's published fx = 886.81, fy = 927.06, cx = 512,
 //! cy = 384 at 1024x768, scaled to the image's actual size.
 use super::{read_rgb, Discovery, Frame, Item, Options};
+use crate::depth::resize::Intrinsics;
 use crate::error::{Error, Result};
 use crate::io::read_depth;
 use crate::io::DepthScale;
-use crate::resize::Intrinsics;
 use std::path::Path;
 
 pub const INTRINSICS: Intrinsics = Intrinsics {

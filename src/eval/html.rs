@@ -2,13 +2,14 @@
 //! script from elsewhere): the summary table, per-scene means as a bar chart,
 //! histograms of the per-image abs_rel and delta1, and the worst images as
 //! RGB | GT | prediction | error strips (PNG, inline) when RGB is given.
+use crate::depth::resize::{resize_rgb, RgbFilter};
 use crate::error::Result;
+use crate::eval::metrics::METRIC_NAMES;
+use crate::eval::pairs::{last_digits, Pair};
+use crate::eval::paper_table::{render, rows_of, Format, Row};
+use crate::eval::report::scene_summary;
+use crate::eval::result::ProtocolResult;
 use crate::io::{read_depth, read_rgb, DepthScale};
-use crate::metrics::METRIC_NAMES;
-use crate::pairs::{last_digits, Pair};
-use crate::paper_table::{render, rows_of, Format, Row};
-use crate::report::{scene_summary, ProtocolResult};
-use crate::resize::{resize_rgb, RgbFilter};
 use crate::viz::{strip, StripStyle};
 use base64::Engine;
 use image::ImageEncoder;
@@ -71,7 +72,7 @@ pub fn render_html(input: &ReportInput) -> Result<String> {
     page += &histogram("δ<1.25", &d1, 20);
     page += "</div>\n";
 
-    let mut worst: Vec<&(String, crate::eval::ImageScore)> = first.images.iter().collect();
+    let mut worst: Vec<&(String, crate::eval::result::ImageScore)> = first.images.iter().collect();
     worst.sort_by(|a, b| b.1.metrics.abs_rel.total_cmp(&a.1.metrics.abs_rel));
     worst.truncate(WORST);
     page += &format!("<h2>The {} worst images by abs_rel</h2>\n", worst.len());

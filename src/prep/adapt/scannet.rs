@@ -18,8 +18,8 @@
 //! resized together to the output size (depth nearest, colour by area), and
 //! the manifest carries K_depth scaled to that size.
 use super::{read_k_matrix, read_png_depth, read_rgb, Discovery, Frame, Item, Options};
+use crate::depth::resize::Intrinsics;
 use crate::error::{Error, Result};
-use crate::resize::Intrinsics;
 use image::RgbImage;
 
 const EXPECTED: &str =

@@ -2,82 +2,15 @@
 //! JSON and per-image CSV for machines, and a per-scene summary (CSV or
 //! Parquet through polars).
 use crate::error::{Error, Result};
-use crate::eval::ImageScore;
+use crate::eval::metrics::{Metrics, METRIC_NAMES};
+use crate::eval::result::{Failure, ImageScore, ProtocolResult};
 use crate::io::write_atomically;
-use crate::metrics::{Metrics, METRIC_NAMES};
-use crate::protocol::EvalConfig;
-use serde::Serialize;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::{Path, PathBuf};
-
-/// An item left out of the mean, with the reason.
-#[derive(Clone, Debug, Serialize)]
-pub struct Failure {
-    pub id: String,
-    /// The prediction set (`eval --pred A --pred B`), when there are several.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub set: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub protocol: Option<String>,
-    pub gt: Option<PathBuf>,
-    pub pred: Option<PathBuf>,
-    pub reason: String,
-}
-
-/// One protocol's scores over the dataset.
-#[derive(Clone, Debug)]
-pub struct ProtocolResult {
-    /// The prediction set's name, when `eval` scores several.
-    pub set: Option<String>,
-    pub config: EvalConfig,
-    /// (image id, score), sorted by id.
-    pub images: Vec<(String, ImageScore)>,
-    /// Percentile bootstrap intervals of the means, when asked for.
-    pub ci: Option<Bootstrap>,
-}
-
-/// `--bootstrap N --ci C --seed S` and the interval it gave for each metric.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Bootstrap {
-    pub replicates: usize,
-    pub ci: f64,
-    pub seed: u64,
-    pub bounds: [(f64, f64); 9],
-}
+use std::path::Path;
 
 impl ProtocolResult {
-    pub fn new(config: EvalConfig) -> Self {
-        ProtocolResult {
-            set: None,
-            config,
-            images: Vec::new(),
-            ci: None,
-        }
-    }
-
-    /// Adds the percentile bootstrap interval of every metric's mean.
-    pub fn bootstrap(&mut self, replicates: usize, ci: f64, seed: u64) {
-        if self.images.is_empty() {
-            return;
-        }
-        let rows: Vec<[f64; 9]> = self.images.iter().map(|(_, s)| s.metrics.values()).collect();
-        self.ci = Some(Bootstrap {
-            replicates,
-            ci,
-            seed,
-            bounds: crate::stats::bootstrap_mean_ci(&rows, replicates, ci, seed),
-        });
-    }
-
-    pub fn mean(&self) -> Option<Metrics> {
-        Metrics::mean(self.images.iter().map(|(_, s)| &s.metrics))
-    }
-    pub fn valid_pixels(&self) -> usize {
-        self.images.iter().map(|(_, s)| s.valid_pixels).sum()
-    }
-
     /// The JSON object of one protocol (the schema of `--json`).
     pub fn to_json(&self, failed: &[Failure]) -> Value {
         let c = &self.config;
@@ -219,7 +152,7 @@ pub fn table(results: &[ProtocolResult]) -> String {
 }
 
 /// The caps for the table: `1e-3-80`, plus the ground-truth range where it differs.
-fn caps(c: &crate::protocol::EvalConfig) -> String {
+fn caps(c: &crate::eval::protocol::EvalConfig) -> String {
     let mut s = format!("{}-{}", c.min_depth, c.max_depth);
     if (c.gt_min, c.gt_max) != (c.min_depth, c.max_depth) {
         s += &format!(" (gt {}-{})", c.gt_min, c.gt_max);

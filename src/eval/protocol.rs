@@ -10,10 +10,10 @@
 //! `EvalConfig` is a protocol bound to a dataset with the user's overrides.
 //! The README's preset x dataset matrix is [`matrix_markdown`]; a test keeps
 //! them in step.
-use crate::crop::Crop;
+use crate::depth::crop::Crop;
 use crate::error::{Error, Result};
-use crate::metrics::Precision;
-use crate::scaling::Scaling;
+use crate::eval::metrics::Precision;
+use crate::eval::scaling::Scaling;
 use serde::Serialize;
 
 /// Where the ground truth is evaluated before the crop is applied.

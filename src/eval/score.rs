@@ -10,34 +10,17 @@
 //!    disparity);
 //! 5. clip again (protocols that clip after scaling);
 //! 6. metrics on the valid pixels.
-use crate::crop::{KB_HEIGHT, KB_WIDTH};
+use crate::depth::crop::{KB_HEIGHT, KB_WIDTH};
+use crate::depth::resize::{resize_bilinear_align_corners, resize_bilinear_cv2};
 use crate::depth::{DepthMap, Rect};
+use crate::eval::metrics::{aligned, masked_f32, Aligned, PixelRule, Precision};
+use crate::eval::pairs::{Pair, Pairing};
+use crate::eval::protocol::{EvalConfig, GtWindow, ResizeRule};
+use crate::eval::result::{Failure, ImageScore, ProtocolResult, ScoreError};
+use crate::eval::scaling::Scaling;
 use crate::io::{read_depth, DepthScale};
-use crate::metrics::{aligned, masked_f32, Aligned, Metrics, PixelRule, Precision};
-use crate::pairs::{Pair, Pairing};
-use crate::protocol::{EvalConfig, GtWindow, ResizeRule};
-use crate::report::{Failure, ProtocolResult};
-use crate::resize::{resize_bilinear_align_corners, resize_bilinear_cv2};
-use crate::scaling::Scaling;
 use rayon::prelude::*;
-use serde::Serialize;
 use std::borrow::Cow;
-
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct ImageScore {
-    pub valid_pixels: usize,
-    pub metrics: Metrics,
-    /// The prediction's size when the protocol resized it (worth a note: it is
-    /// rarely what the user meant).
-    #[serde(skip)]
-    pub resized_from: Option<(usize, usize)>,
-    /// The crop was applied to a size it was not made for (numpy-clamped).
-    #[serde(skip)]
-    pub crop_off_size: bool,
-}
-
-/// Why one image could not be scored (the image is reported, not averaged).
-pub type ScoreError = String;
 
 /// The two maps on a common frame, plus the window where the prediction exists.
 struct Frame<'a> {
@@ -90,7 +73,7 @@ fn match_frames<'a>(gt: &'a DepthMap, pred: &'a DepthMap, cfg: &EvalConfig) -> R
         && h >= KB_HEIGHT
         && w >= KB_WIDTH
     {
-        let kb = crate::crop::kb_window(h, w).map_err(err)?;
+        let kb = crate::depth::crop::kb_window(h, w).map_err(err)?;
         // Pixels outside the pasted window have no prediction; with the
         // standard crops they lie outside the crop anyway.
         let pasted = pred.paste_into(h, w, kb.top, kb.left).map_err(err)?;

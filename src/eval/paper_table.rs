@@ -2,7 +2,7 @@
 //! three delta accuracies, in that order, one row per prediction set (or
 //! protocol), as an aligned table, Markdown, LaTeX (booktabs, best value per
 //! column in bold) or CSV; with a bootstrap, the interval under each value.
-use crate::metrics::Metrics;
+use crate::eval::metrics::Metrics;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
@@ -38,7 +38,7 @@ const CSV_NAMES: [&str; 8] = ["abs_rel", "sq_rel", "rmse", "rmse_log", "log10", 
 
 /// One row per protocol result (label: the protocol, or the prediction set), with its bootstrap
 /// interval when there is one; results without a scored image are left out.
-pub fn rows_of(results: &[crate::report::ProtocolResult]) -> Vec<Row> {
+pub fn rows_of(results: &[crate::eval::result::ProtocolResult]) -> Vec<Row> {
     // Rows are named by prediction set when there are several, by protocol
     // otherwise, by both when there are several of each.
     let several_protocols = results

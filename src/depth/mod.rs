@@ -1,9 +1,26 @@
-//! `DepthMap`: a row-major H x W grid of depths in metres (f32).
+//! `DepthMap`: a row-major H x W grid of depths in metres (f32), and the
+//! geometry every stage shares: [`crop`] (the Eigen, Garg and KITTI-benchmark
+//! windows) and [`resize`] (depth by nearest neighbour, RGB by area or
+//! bilinear, intrinsics scaled with the image).
 //!
 //! Zero means "no measurement", as in every dataset file format we read; the
 //! validity rule (`> min` and `< max`) is applied explicitly by the protocol,
 //! never hidden in arithmetic.
+//!
+//! ```
+//! use p3d_tools::depth::crop::Crop;
+//! use p3d_tools::DepthMap;
+//!
+//! let map = DepthMap::zeros(640, 480);
+//! let eigen = Crop::EigenNyu.rect(map.height(), map.width())?; // rows 45:471, cols 41:601
+//! let cut = map.crop(eigen)?;
+//! assert_eq!((cut.height(), cut.width()), (426, 560));
+//! # Ok::<(), p3d_tools::Error>(())
+//! ```
 use crate::error::{Error, Result};
+
+pub mod crop;
+pub mod resize;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct DepthMap {

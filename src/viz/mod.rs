@@ -1,5 +1,6 @@
 //! Pictures of depth: colour-mapped depth maps, per-pixel error maps, a
-//! vertical colour bar, and side-by-side strips (`RGB | GT | prediction | error`).
+//! vertical colour bar, and side-by-side strips (`RGB | GT | prediction | error`);
+//! [`pointcloud`] turns a depth map with its RGB into a coloured PLY.
 //!
 //! Everything here is a pure function from maps to [`RgbImage`]s; the only
 //! I/O is [`write_png`] (atomic, with the colour range in the PNG's `tEXt`
@@ -15,11 +16,24 @@
 //!   map) maps every valid value to `t = 0.5`;
 //! - the error map is abs_rel, `|g - p| / g`, wherever the ground truth is
 //!   valid; a non-finite prediction there counts as an infinite error.
+//!
+//! ```
+//! use p3d_tools::viz::{colourise, percentile_range, Cmap, NEUTRAL};
+//! use p3d_tools::DepthMap;
+//!
+//! let map = DepthMap::new(2, 1, vec![1.0, 0.0])?; // one valid pixel, one hole
+//! let range = percentile_range(&map, 2.0, 98.0).expect("one valid pixel");
+//! let img = colourise(&map, range, Cmap::Turbo, NEUTRAL);
+//! assert_eq!(*img.get_pixel(1, 0), NEUTRAL); // holes never get a map colour
+//! # Ok::<(), p3d_tools::Error>(())
+//! ```
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use image::{Rgb, RgbImage};
 use std::path::Path;
 use std::str::FromStr;
+
+pub mod pointcloud;
 
 /// The colour maps offered (all perceptually ordered, low to high).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

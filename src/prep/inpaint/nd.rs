@@ -335,7 +335,7 @@ mod tests {
                 // neighbours of a pivot: in the front, or eliminated earlier in the subtree
                 for &p in &nd.front[..nd.npiv] {
                     let (r, c) = ((p as usize / w) as isize, (p as usize % w) as isize);
-                    for &(dr, dc) in &crate::inpaint::system::NEIGHBOURS {
+                    for &(dr, dc) in &crate::prep::inpaint::system::NEIGHBOURS {
                         let (rr, cc) = (r + dr, c + dc);
                         if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
                             continue;

@@ -47,8 +47,8 @@ pub const FOCAL: &str = "518.8579";
 /// Depth PNGs store millimetres.
 pub const DEPTH_PNG_SCALE: f32 = 1000.0;
 
-const TEST_1BASED: &str = include_str!("../fixtures/splits/nyu_labeled_test_1based.txt");
-const TRAIN_1BASED: &str = include_str!("../fixtures/splits/nyu_labeled_train_1based.txt");
+const TEST_1BASED: &str = include_str!("../../../fixtures/splits/nyu_labeled_test_1based.txt");
+const TRAIN_1BASED: &str = include_str!("../../../fixtures/splits/nyu_labeled_train_1based.txt");
 
 /// One half of the official split (`testNdxs` / `trainNdxs` of the toolbox's `splits.mat`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -29,11 +29,11 @@
 //! against several seconds for SciPy's `spsolve` (see `bench/bench_inpaint.sh`).
 //!
 //! ```no_run
-//! use p3d_tools::inpaint::{FillOptions, FillSolver};
+//! use p3d_tools::prep::inpaint::{FillOptions, FillSolver};
 //! # let (rgb, depth): (Vec<u8>, Vec<f32>) = (vec![], vec![]);
 //! let solver = FillSolver::new(640, 480)?;
 //! let filled_m: Vec<f64> = solver.fill(&rgb, &depth, &FillOptions::default())?;
-//! # Ok::<(), p3d_tools::inpaint::FillError>(())
+//! # Ok::<(), p3d_tools::prep::inpaint::FillError>(())
 //! ```
 
 mod dense;

@@ -13,7 +13,7 @@
 //! per-scene summary). Rules shared by every source:
 //!
 //! - **Resizing.** Depth is resized by nearest neighbour with the centre-aligned
-//!   rule of [`crate::resize::resize_depth`], so a valid depth is never blended
+//!   rule of [`crate::depth::resize::resize_depth`], so a valid depth is never blended
 //!   with an invalid one (or across an edge); RGB by area averaging
 //!   ([`RgbFilter::Area`]); intrinsics by [`Intrinsics::scaled`] with the
 //!   per-axis size ratio. Every source goes to `--size` (default 640x480)
@@ -48,10 +48,10 @@ pub mod sunrgbd;
 pub use manifest::{read_manifest, ManifestRow};
 
 use crate::batch::{self, BatchReport, Done, Shard};
+use crate::depth::resize::{resize_depth, resize_rgb, Intrinsics, RgbFilter};
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::io::{write_atomically, write_depth, write_rgb, DepthScale};
-use crate::resize::{resize_depth, resize_rgb, Intrinsics, RgbFilter};
 use image::RgbImage;
 use std::collections::HashMap;
 use std::io::Write;

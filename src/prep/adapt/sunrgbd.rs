@@ -82,7 +82,7 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
         let dir = root.join(&rel);
         let scene = rel.to_string_lossy().replace('\\', "/");
         let k = match read_k_matrix(&dir.join("intrinsics.txt")) {
-            Ok(k) => crate::resize::Intrinsics {
+            Ok(k) => crate::depth::resize::Intrinsics {
                 cx: k.cx - 1.0,
                 cy: k.cy - 1.0,
                 ..k

@@ -16,8 +16,8 @@
 //! LiDAR depth passes 65.535 m, the most a uint16 millimetre PNG holds.
 use super::{read_png_depth, read_rgb, Discovery, Frame, Item, Options};
 use crate::batch::read_list;
+use crate::depth::resize::Intrinsics;
 use crate::error::{Error, Result};
-use crate::resize::Intrinsics;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 

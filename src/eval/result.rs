@@ -1,0 +1,91 @@
+//! What scoring produces and every report reads: one image's score, one
+//! protocol's scores over a dataset, and the items left out. These types sit
+//! below both [`super::score`] (which fills them) and [`super::report`] (which
+//! prints them), so neither imports the other.
+use crate::eval::metrics::Metrics;
+use crate::eval::protocol::EvalConfig;
+use serde::Serialize;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ImageScore {
+    pub valid_pixels: usize,
+    pub metrics: Metrics,
+    /// The prediction's size when the protocol resized it (worth a note: it is
+    /// rarely what the user meant).
+    #[serde(skip)]
+    pub resized_from: Option<(usize, usize)>,
+    /// The crop was applied to a size it was not made for (numpy-clamped).
+    #[serde(skip)]
+    pub crop_off_size: bool,
+}
+
+/// Why one image could not be scored (the image is reported, not averaged).
+pub type ScoreError = String;
+
+/// An item left out of the mean, with the reason.
+#[derive(Clone, Debug, Serialize)]
+pub struct Failure {
+    pub id: String,
+    /// The prediction set (`eval --pred A --pred B`), when there are several.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub set: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<String>,
+    pub gt: Option<PathBuf>,
+    pub pred: Option<PathBuf>,
+    pub reason: String,
+}
+
+/// One protocol's scores over the dataset.
+#[derive(Clone, Debug)]
+pub struct ProtocolResult {
+    /// The prediction set's name, when `eval` scores several.
+    pub set: Option<String>,
+    pub config: EvalConfig,
+    /// (image id, score), sorted by id.
+    pub images: Vec<(String, ImageScore)>,
+    /// Percentile bootstrap intervals of the means, when asked for.
+    pub ci: Option<Bootstrap>,
+}
+
+/// `--bootstrap N --ci C --seed S` and the interval it gave for each metric.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bootstrap {
+    pub replicates: usize,
+    pub ci: f64,
+    pub seed: u64,
+    pub bounds: [(f64, f64); 9],
+}
+
+impl ProtocolResult {
+    pub fn new(config: EvalConfig) -> Self {
+        ProtocolResult {
+            set: None,
+            config,
+            images: Vec::new(),
+            ci: None,
+        }
+    }
+
+    /// Adds the percentile bootstrap interval of every metric's mean.
+    pub fn bootstrap(&mut self, replicates: usize, ci: f64, seed: u64) {
+        if self.images.is_empty() {
+            return;
+        }
+        let rows: Vec<[f64; 9]> = self.images.iter().map(|(_, s)| s.metrics.values()).collect();
+        self.ci = Some(Bootstrap {
+            replicates,
+            ci,
+            seed,
+            bounds: crate::eval::stats::bootstrap_mean_ci(&rows, replicates, ci, seed),
+        });
+    }
+
+    pub fn mean(&self) -> Option<Metrics> {
+        Metrics::mean(self.images.iter().map(|(_, s)| &s.metrics))
+    }
+    pub fn valid_pixels(&self) -> usize {
+        self.images.iter().map(|(_, s)| s.valid_pixels).sum()
+    }
+}

@@ -1,0 +1,3 @@
+//! The official NYU Depth v2 labeled set (moved here whole; split by stage next).
+mod labeled;
+pub use labeled::*;
