@@ -1,2 +1,3 @@
+#[path = "ops/elementwise.rs"]
 mod elementwise;
 pub use elementwise::*;
