@@ -5,6 +5,7 @@ use std::io::Write;
 use std::path::Path;
 
 mod fast;
+mod filter;
 mod wavefront;
 
 /// The stored integers, each divided by `scale` (1 keeps them as they are):

@@ -44,7 +44,7 @@ pub(super) fn unfilter(raw: &[u8], width: usize, height: usize, emit: &mut dyn F
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use crate::io::png::fast::unfilter_row;
+    use crate::io::png::filter::unfilter_row;
     use std::arch::x86_64::*;
 
     /// Lane groups per register: 8 rows x 2 bytes in 16-bit lanes.
