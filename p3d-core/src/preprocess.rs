@@ -2,8 +2,8 @@
 
 use candle_core::{Device, Tensor};
 
-use crate::error::{P3dError, Result};
 use crate::config::MIN_INPUT_SIZE;
+use crate::error::{P3dError, Result};
 
 /// `DATA.NORMALIZE_MEAN` of the official configs (ImageNet).
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
