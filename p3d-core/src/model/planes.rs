@@ -1,7 +1,7 @@
 //! The plane-coefficient head (`parameterized_disparity`, `pqrs2depth`): the depth
 //! branch's 4 channels as one plane per pixel, (p, q, r) normalised to unit length and the
-//! scale s, evaluated at the pixel's coordinates ([`get_coords`]) as a disparity clamped to
-//! >= 1/MAX_DEPTH, and the depth as its inverse; and the same planes read at the offset
+//! scale s, evaluated at the pixel's coordinates ([`get_coords`]) as a disparity of at
+//! least 1/MAX_DEPTH, and the depth as its inverse; and the same planes read at the offset
 //! seed pixels ([`Planes::depth_at`]).
 
 use candle_core::{Device, Tensor};

@@ -1,8 +1,17 @@
 //! Convolutions whose matrix products run on AMX ([`crate::amx`]) without a Winograd
 //! transform: the 1x1 convolutions (weights packed at load time) and any other kernel by
 //! im2col formed block by block (weights split as they are used).
+//!
+//! They replace float32 `gemm` products (candle's matrix product, [`super::conv1x1_f32`],
+//! the direct convolution) where the CPU has AMX: 1.5-2.9x per 1x1 layer from 1/2 to 1/32
+//! resolution on 2 threads (`examples/conv_bench.rs`), and for the decoder's bottleneck and
+//! the encoder's stride-2 layers 82 ms instead of 159 ms per 426x560 forward (`P3D_PROFILE`).
 
-use super::*;
+use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+use super::elementwise::{apply_block_epilogue, Epilogue};
+use super::{chw_input, f32_slice, stack_batch, SharedMut};
 
 /// A 1x1 convolution's (O, C, 1, 1) weights packed for [`conv1x1_amx`], read in place
 /// from the tensor's storage (no row vectors or flat copy on the way).
@@ -266,4 +275,124 @@ pub fn conv1x1_amx(x: &Tensor, w: &crate::amx::PackedA, epi: Option<&Epilogue>) 
         .map(|b| x.get(b)?.contiguous()?.apply_op1_no_bwd(&Conv1x1Amx { w, epi }))
         .collect::<Result<Vec<_>>>()?;
     stack_batch(outs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::testutil::*;
+    use crate::ops::*;
+    use candle_core::{Device, Tensor};
+
+    /// The AMX paths against float64 direct convolutions, as close as the float32 ones:
+    /// Winograd (edge tiles, channel counts off the 16/32 blocks, one and several blocks)
+    /// and 1x1 (column blocks with a tail).
+    #[test]
+    fn amx_convolutions_match_float64() {
+        if !crate::amx::available() {
+            eprintln!("AMX convolutions not exercised: {}", crate::amx::describe());
+            return;
+        }
+        for (c, h, w, o, pad) in [
+            (37, 9, 8, 40, 1),
+            (64, 41, 23, 130, 1),
+            (33, 6, 7, 32, 0),
+            (260, 30, 34, 130, 1),
+        ] {
+            let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu)
+                .unwrap()
+                .relu()
+                .unwrap();
+            let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / (9.0 * c as f64).sqrt())
+                .unwrap();
+            let reference = f64_conv(&x, &wt, pad, 1);
+            let u = winograd_filter(&wt).unwrap();
+            assert_amx_as_close(
+                &format!("winograd {c}->{o} {h}x{w} pad {pad}"),
+                &conv3x3_winograd_amx(&x, &WinogradAmxFilter::new(&u).unwrap(), pad, None).unwrap(),
+                &conv3x3_winograd(&x, &u, pad, None).unwrap(),
+                &reference,
+                2.0,
+            );
+
+            let w1 =
+                (Tensor::randn(0f32, 1., (o, c, 1, 1), &Device::Cpu).unwrap() / (c as f64).sqrt()).unwrap();
+            let reference = f64_conv(&x, &w1, 0, 1);
+            let flat: Vec<f32> = w1.flatten_all().unwrap().to_vec1().unwrap();
+            let packed = crate::amx::PackedA::new(&flat, o, c, c);
+            assert_amx_as_close(
+                &format!("1x1 {c}->{o} {h}x{w}"),
+                &conv1x1_amx(&x, &packed, None).unwrap(),
+                &conv2d(&x, &w1, 1, 0).unwrap(),
+                &reference,
+                2.0,
+            );
+        }
+    }
+
+    /// The im2col convolution on AMX against float64, as close as the float32 one: 3x3
+    /// stride 1 and 2, 1x1 stride 2, 7x7 stride 2 (the layers it serves), K over several
+    /// 512-row chunks, one and several column blocks with tails.
+    #[test]
+    fn amx_im2col_convolution_matches_float64() {
+        if !crate::amx::available() {
+            eprintln!("AMX im2col convolution not exercised: {}", crate::amx::describe());
+            return;
+        }
+        for (c, h, w, o, k, st, pad) in [
+            (300, 9, 11, 40, 3, 1, 1),
+            (64, 23, 30, 64, 3, 2, 1),
+            (96, 13, 17, 128, 1, 2, 0),
+            (3, 41, 37, 64, 7, 2, 3),
+            (130, 5, 4, 33, 3, 1, 0),
+        ] {
+            let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu)
+                .unwrap()
+                .relu()
+                .unwrap();
+            let wt = (Tensor::randn(0f32, 1., (o, c, k, k), &Device::Cpu).unwrap()
+                / ((k * k * c) as f64).sqrt())
+            .unwrap();
+            let reference = f64_conv(&x, &wt, pad, st);
+            // The six part products of a k step round into one float32 accumulator, so over
+            // long K the error grows about sqrt(6) times a float32 dot product's: measured
+            // 0.6-3x the float32 path here (K = 147 to 2700). A wrong index or a lost chunk
+            // gives errors of order 1.
+            assert_amx_as_close(
+                &format!("im2col {c}->{o} {k}x{k}/{st} pad {pad} at {h}x{w}"),
+                &conv2d_amx(&x, &wt, st, pad, None).unwrap(),
+                &conv2d(&x, &wt, st, pad).unwrap(),
+                &reference,
+                4.0,
+            );
+        }
+    }
+
+    /// The bias/BatchNorm/activation applied as the AMX convolutions' output is written
+    /// (Winograd, 1x1, im2col) gives the same bits as the separate pass after it.
+    #[test]
+    fn amx_epilogue_matches_the_separate_pass() {
+        if !crate::amx::available() {
+            eprintln!("AMX epilogue not exercised: {}", crate::amx::describe());
+            return;
+        }
+        let (c, o, h, w) = (40, 48, 13, 11);
+        let x = Tensor::randn(0f32, 1., (2, c, h, w), &Device::Cpu).unwrap();
+        let wt = (Tensor::randn(0f32, 1., (o, c, 3, 3), &Device::Cpu).unwrap() / 20.0).unwrap();
+        let w1 = (Tensor::randn(0f32, 1., (o, c, 1, 1), &Device::Cpu).unwrap() / 6.0).unwrap();
+        let f = WinogradAmxFilter::new(&winograd_filter(&wt).unwrap()).unwrap();
+        let flat: Vec<f32> = w1.flatten_all().unwrap().to_vec1().unwrap();
+        let packed = crate::amx::PackedA::new(&flat, o, c, c);
+        let convs: [(&str, EpiConv); 3] = [
+            (
+                "Winograd",
+                Box::new(|e| conv3x3_winograd_amx(&x, &f, 1, e).unwrap()),
+            ),
+            ("1x1", Box::new(|e| conv1x1_amx(&x, &packed, e).unwrap())),
+            (
+                "im2col 3x3/2",
+                Box::new(|e| conv2d_amx(&x, &wt, 2, 1, e).unwrap()),
+            ),
+        ];
+        assert_epilogue_matches_the_separate_pass(o, &convs);
+    }
 }

@@ -6,7 +6,7 @@
 //! transforms scale by up to 8 and cancel). So the model uses it only where the golden
 //! test's float64 reference shows it costs little: the decoder's FFMs at 1/4 resolution
 //! and the heads' first convolutions (14 layers, 55% of a 426x560 forward on CPUs without
-//! AMX); see `model.rs`, `Kernel::Winograd4`. Like the F(2x2) op it reads an upsampled
+//! AMX); see `model/conv.rs`, `Kernel::Winograd4`. Like the F(2x2) op it reads an upsampled
 //! input as it goes ([`ConvInput::Up2x`]).
 //!
 //! The interpolation points are 0, 1, -1, 1/2, -2 (and infinity), not Lavin & Gray's 0,
@@ -15,13 +15,18 @@
 //! against 6.4e-6; `shared/notes/winograd.md` measured the same in numpy). The matrices
 //! follow from the points by the Toom-Cook construction; all but G's are exact in float32.
 //!
-//! Same structure as [`super::winograd`]: the filter transformed once at load time, the
+//! Same structure as [`super::f2x2`]: the filter transformed once at load time, the
 //! output cut into blocks of tile rows that run in parallel, each transformed, multiplied
 //! and transformed back while it is cache-sized, the bias/BatchNorm/activation applied as
 //! each output row is written.
 
-use super::winograd::{block_rows, position_products, with_conv_input, ConvInput, Up2x};
-use super::*;
+use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
+use multiversion::multiversion;
+use rayon::prelude::*;
+
+use super::super::elementwise::Epilogue;
+use super::super::{chw_input, SharedMut};
+use super::common::{block_rows, position_products, with_3x3_weights, with_conv_input, ConvInput, Up2x};
 
 /// Winograd F(4x4,3x3) positions per tile (6 x 6).
 pub const POSITIONS: usize = 36;
@@ -40,7 +45,7 @@ const G: [[f64; 3]; 6] = [
 /// computed in f64 and rounded once to f32, laid out (36, O, C) as [`winograd_filter`]'s
 /// (16, O, C). Done once, at load time.
 pub fn winograd4_filter(w: &Tensor) -> Result<Tensor> {
-    super::winograd::with_3x3_weights(w, "winograd4_filter", |g, o, c| {
+    with_3x3_weights(w, "winograd4_filter", |g, o, c| {
         let u = winograd4_filter_of(g, o, c);
         Tensor::from_vec(u, (POSITIONS, o, c), w.device())
     })

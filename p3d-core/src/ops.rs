@@ -1,3 +1,0 @@
-#[path = "ops/elementwise.rs"]
-mod elementwise;
-pub use elementwise::*;
