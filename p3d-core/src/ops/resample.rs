@@ -104,6 +104,18 @@ impl CustomOp2 for GridSample {
 /// `input` is (N, C, H, W), `grid` is (N, H_out, W_out, 2) with x (width) first, in
 /// normalised coordinates where -1 and +1 are the centres of the corner pixels.
 /// Returns (N, C, H_out, W_out).
+///
+/// ```rust
+/// use p3d_core::ops::{grid_sample, Padding};
+/// use p3d_core::{Device, Tensor};
+///
+/// // A 2x2 image sampled at its centre (the mean of the 4 pixels) and its top-left corner.
+/// let x = Tensor::new(&[[[[1f32, 2.], [3., 4.]]]], &Device::Cpu)?;
+/// let grid = Tensor::new(&[[[[0f32, 0.], [-1., -1.]]]], &Device::Cpu)?; // (1, 1, 2, 2), x first
+/// let y = grid_sample(&x, &grid, Padding::Zeros)?;
+/// assert_eq!(y.flatten_all()?.to_vec1::<f32>()?, [2.5, 1.]);
+/// # Ok::<(), candle_core::Error>(())
+/// ```
 pub fn grid_sample(input: &Tensor, grid: &Tensor, padding: Padding) -> Result<Tensor> {
     crate::profile::time(
         || format!("{} grid_sample", crate::profile::stage_name()),
@@ -162,6 +174,18 @@ impl CustomOp1 for ResizeNearest {
 
 /// `F.interpolate(x, size=(out_h, out_w))` (default `mode="nearest"`, PyTorch's legacy
 /// `floor(dst * in / out)` indexing, not `nearest-exact`). `x` is (N, C, H, W).
+///
+/// ```rust
+/// use p3d_core::ops::{nearest_source_index, resize_nearest};
+/// use p3d_core::{Device, Tensor};
+///
+/// // One row of 5 pixels resized to 3: sources floor(d * 5/3) = 0, 1, 3.
+/// let x = Tensor::new(&[[[[10f32, 11., 12., 13., 14.]]]], &Device::Cpu)?;
+/// let y = resize_nearest(&x, 1, 3)?;
+/// assert_eq!(y.flatten_all()?.to_vec1::<f32>()?, [10., 11., 13.]);
+/// assert_eq!((0..3).map(|d| nearest_source_index(d, 5, 3)).collect::<Vec<_>>(), [0, 1, 3]);
+/// # Ok::<(), candle_core::Error>(())
+/// ```
 pub fn resize_nearest(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
     crate::profile::time(
         || format!("{} nearest resize", crate::profile::stage_name()),
