@@ -2,6 +2,23 @@
 //! official test scripts (which part of the image goes in, where the output
 //! goes), and the files the extra outputs are saved as. The network itself is
 //! `p3d-core`, which knows nothing of datasets.
+//!
+//! The NYU framing: the Eigen crop goes in, and the network's output (here a
+//! stand-in of the model's 428x560 output size for a 426x560 input) comes back
+//! on the 480x640 canvas that `eval --dataset nyu` scores:
+//!
+//! ```
+//! use p3d_tools::infer::Framing;
+//! use p3d_tools::DepthMap;
+//!
+//! let placement = Framing::Nyu.placement(480, 640)?;
+//! assert_eq!((placement.input.height(), placement.input.width()), (426, 560));
+//! let output = DepthMap::new(560, 428, vec![3.0; 560 * 428])?;
+//! let canvas = placement.place(&output)?;
+//! assert_eq!(canvas.shape(), (480, 640));
+//! assert_eq!((canvas.get(0, 0), canvas.get(100, 100)), (0.0, 3.0)); // 0: no prediction
+//! # Ok::<(), p3d_tools::Error>(())
+//! ```
 use crate::depth::crop::{kb_window, Crop};
 use crate::depth::{DepthMap, Rect};
 use crate::error::{Error, Result};

@@ -27,7 +27,7 @@
 //! // 2 x 3 metres; 0 is "no measurement", as in the files.
 //! let map = DepthMap::new(3, 2, vec![1.0, 0.0, 2.0, 3.0, 4.0, 0.0])?;
 //! assert_eq!((map.width(), map.height()), (3, 2));
-//! assert_eq!(map.get(1, 0), 0.0);
+//! assert_eq!(map.get(0, 1), 0.0); // row 0, column 1
 //! # Ok::<(), p3d_tools::Error>(())
 //! ```
 pub mod batch;

@@ -452,7 +452,7 @@ fn masked_body(rows: &[(&[f32], &[f32])], rule: &PixelRule) -> Option<(Sums, usi
 #[derive(Default)]
 struct MaskCounts {
     valid: [u32; LANES],
-    /// Valid pixels the float32 pass cannot take (see [`masked_body`]).
+    /// Valid pixels the float32 pass cannot take (see `masked_body`).
     anomalies: [u32; LANES],
 }
 
@@ -506,7 +506,7 @@ fn masked_avx2(rows: &[(&[f32], &[f32])], rule: &PixelRule) -> Option<(Sums, usi
 
 /// The float32 suite (as [`Metrics::compute_f32`]) over the valid pixels of
 /// `rows` under `rule`, in one pass without gathering them; with the count of
-/// valid pixels. `None`: take the general path (see [`masked_body`]). At most
+/// valid pixels. `None`: take the general path (see `masked_body`). At most
 /// 2^32 pixels per lane, i.e. 34 G pixels per image.
 pub fn masked_f32(rows: &[(&[f32], &[f32])], rule: &PixelRule) -> Option<(Metrics, usize)> {
     #[cfg(target_arch = "x86_64")]

@@ -10,7 +10,7 @@
 //!   [`protocol::EvalConfig`];
 //! - [`pairs`]: which prediction goes with which ground truth (directories or
 //!   a split file);
-//! - [`score`]: one pair under one config, and whole sets in parallel;
+//! - [`score`](mod@score): one pair under one config, and whole sets in parallel;
 //! - [`metrics`] with [`scaling`]: the error metrics on the valid pixels, in
 //!   the code base's precision and order;
 //! - [`result`]: what scoring produces ([`ImageScore`], [`ProtocolResult`],

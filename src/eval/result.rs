@@ -1,6 +1,6 @@
 //! What scoring produces and every report reads: one image's score, one
 //! protocol's scores over a dataset, and the items left out. These types sit
-//! below both [`super::score`] (which fills them) and [`super::report`] (which
+//! below both [`super::score`](mod@super::score) (which fills them) and [`super::report`] (which
 //! prints them), so neither imports the other.
 use crate::eval::metrics::Metrics;
 use crate::eval::protocol::EvalConfig;

@@ -7,7 +7,22 @@
 //! | `.npy` | float32/float64, H x W or H x W x 1, C or Fortran order | value / scale |
 //! | `.pfm` | `Pf` grayscale float32 | value / scale |
 //!
-//! Every reader names the file and the reason when it refuses one; none panics.
+//! Every reader names the file and the reason when it refuses one; none panics,
+//! and none allocates for a size it has not checked against the file. Every
+//! writer goes through [`write_atomically`] (a temporary file, then a rename).
+//!
+//! ```
+//! use p3d_tools::io::{read_depth, write_depth, DepthScale};
+//! use p3d_tools::DepthMap;
+//!
+//! let dir = tempfile::tempdir()?;
+//! let path = dir.path().join("depth.png");
+//! let map = DepthMap::new(2, 1, vec![1.234, 0.0])?;
+//! write_depth(&path, &map, DepthScale::png(1000.0))?; // uint16 millimetres, as NYU's files
+//! let back = read_depth(&path, DepthScale::png(1000.0))?;
+//! assert_eq!(back.data(), &[1.234, 0.0]);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 mod atomic;
 mod exr;
 pub mod jpeg;

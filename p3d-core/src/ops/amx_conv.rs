@@ -230,7 +230,7 @@ impl CustomOp1 for ConvAmx<'_> {
 }
 
 /// Square-kernel convolution `(N, C, H, W) * (O, C, k, k)` (no bias), any stride and
-/// padding, with its matrix products on AMX ([`ConvAmx`]), then `epi` (bias, BatchNorm,
+/// padding, with its matrix products on AMX (`ConvAmx`), then `epi` (bias, BatchNorm,
 /// activation: [`Epilogue`]) as each block is done. CPU, f32; requires
 /// [`crate::amx::available`].
 pub fn conv2d_amx(

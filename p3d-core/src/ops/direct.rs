@@ -170,7 +170,7 @@ impl CustomOp1 for ShiftedConv<'_> {
 
 /// Stride-1 square-kernel convolution `(N, C, H, W) * (O, C, k, k)` (no bias) of
 /// [`conv2d`] on CPU/f32, `w` the weights row-major (so they may be mapped from a prepared
-/// file), then `epi` with the arithmetic of [`channel_affine`] after it.
+/// file), then `epi` with the arithmetic of [`channel_affine`](crate::ops::channel_affine) after it.
 pub fn conv2d_shifted_f32(
     x: &Tensor,
     w: &[f32],

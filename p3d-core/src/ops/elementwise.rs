@@ -158,7 +158,7 @@ impl InplaceOp1 for ChannelAffine {
 }
 
 /// A convolution's bias, eval-mode BatchNorm (`x * alpha + beta`) and activation, for
-/// [`conv3x3_winograd_amx`] to apply as it writes its output.
+/// [`conv3x3_winograd_amx`](crate::ops::conv3x3_winograd_amx) to apply as it writes its output.
 pub struct Epilogue(pub(super) ChannelAffine);
 
 impl Epilogue {

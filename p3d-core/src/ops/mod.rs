@@ -1,8 +1,8 @@
-//! The CPU kernels of the network, each a candle [`CustomOp1`]/[`CustomOp2`] on `f32`, one
-//! file per family: [`direct`] (the direct convolution: shifted or im2col products),
-//! [`winograd`] (stride-1 3x3 by Winograd F(2x2,3x3) and F(4x4,3x3)), [`conv1x1`] (1x1 as
-//! one matrix product), [`amx_conv`] (1x1 and im2col products on AMX), [`resample`]
-//! (`grid_sample`, the PyTorch-exact resizes), [`elementwise`] (bias/BatchNorm/activation,
+//! The CPU kernels of the network, each a candle [`CustomOp1`](candle_core::CustomOp1)/[`CustomOp2`](candle_core::CustomOp2) on `f32`, one
+//! file per family: `direct` (the direct convolution: shifted or im2col products),
+//! `winograd` (stride-1 3x3 by Winograd F(2x2,3x3) and F(4x4,3x3)), `conv1x1` (1x1 as
+//! one matrix product), `amx_conv` (1x1 and im2col products on AMX), `resample`
+//! (`grid_sample`, the PyTorch-exact resizes), `elementwise` (bias/BatchNorm/activation,
 //! residual adds, ELU). On another device the resampling ops copy the operands to the CPU,
 //! run the kernel and copy the result back; the convolutions defer to candle's there.
 //!

@@ -107,7 +107,7 @@ impl Mapped {
 }
 
 /// A weights file, memory-mapped, each tensor read out of the mapping only when it is
-/// taken: building the network from it ([`model_from_weights_file`]) holds one layer's
+/// taken: building the network from it ([`model_from_weights_file`](crate::weights::model_from_weights_file)) holds one layer's
 /// float32 copy at a time instead of a copy of the whole model (338 MB for ResNet-101),
 /// which on a VM costs a page fault per 4 KiB. `.safetensors` or a PyTorch zip, recognised
 /// by content (see [`read_state_dict`]); the file's structure is checked when opened.

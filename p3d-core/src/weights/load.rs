@@ -127,7 +127,7 @@ pub fn load_model(path: impl AsRef<Path>, cfg: &P3DepthConfig, device: &Device) 
 }
 
 /// As [`load_model`], with the backbone and MULTISCALE_ADJUSTMENT taken from the weights
-/// ([`infer_architecture`]); the numeric settings (MAX_DEPTH, ...) come from `base`.
+/// ([`infer_architecture`](crate::weights::infer_architecture)); the numeric settings (MAX_DEPTH, ...) come from `base`.
 pub fn load_model_auto(path: impl AsRef<Path>, base: &P3DepthConfig, device: &Device) -> Result<P3Depth> {
     let file = WeightsFile::open(path)?.canonicalize();
     let cfg = infer_from_keys(|k| file.shape(k).is_some(), file.keys(), base);

@@ -93,7 +93,7 @@ const BTS_TEST_LIST_DISORDER: [(&str, usize, usize); 19] = [
 /// The lines of a BTS list in BTS's order: `scene/rgb_%05d.jpg
 /// scene/sync_depth_%05d.png 518.8579` (0-based numbers; `.png` RGB names with
 /// [`RgbFormat::Png`]), sorted by path as BTS's lists are, with the shipped test
-/// list's out-of-order lines ([`BTS_TEST_LIST_DISORDER`]) moved where BTS has
+/// list's out-of-order lines (`BTS_TEST_LIST_DISORDER`) moved where BTS has
 /// them when both frames of a pair are listed in BTS's scene for them.
 pub fn bts_list_lines(entries: &[BtsEntry], rgb: RgbFormat) -> Vec<String> {
     let mut rows: Vec<(String, usize, String)> = entries

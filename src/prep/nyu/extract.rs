@@ -70,7 +70,7 @@ pub enum Encoding {
     /// [`Layout::Flat`]: the whole frame as PNG; `round(metres * 1000)` of the chosen depths.
     Flat(DepthKind),
     /// [`Layout::Bts`]: the black boundary, JPEG (as OpenCV) or PNG; `rawDepths`
-    /// by [`bts_depth_mm`].
+    /// by [`bts_depth_mm`](crate::prep::nyu::bts::bts_depth_mm).
     Bts(RgbFormat),
 }
 

@@ -380,7 +380,7 @@ impl LabeledSet {
 
     /// Frame `index` (1-based) of `depths` or `rawDepths` in whole millimetres,
     /// `round(metres * 1000)` computed in float64 (exact for float32 files);
-    /// [`write_depth`] with scale 1 then clamps to 0..=65535, non-finite -> 0.
+    /// [`write_depth`](crate::io::write_depth) with scale 1 then clamps to 0..=65535, non-finite -> 0.
     pub fn read_depth_mm(&self, index: usize, kind: DepthKind) -> Result<DepthMap> {
         let k = self.check_index(index)?;
         let ds = self.depth_dataset(kind)?;

@@ -19,7 +19,7 @@
 //! `sceneTypes` (and `scenes`) are MATLAB cells, 1 x N in HDF5: object
 //! references to `uint16` char columns (`kitchen`, `living_room`, ...).
 //!
-//! [`extract`] writes one frame's two files for a list of frames, in parallel,
+//! [`extract`](fn@extract) writes one frame's two files for a list of frames, in parallel,
 //! each file atomically, skipping files that already exist, in one of two layouts:
 //!
 //! - [`Layout::Bts`], BTS's `utils/extract_official_train_test_set_from_mat.py`,
@@ -34,7 +34,7 @@
 //!
 //! The modules, in the order a frame passes through them: [`split`] (the
 //! official split and the naming conventions), [`labeled`] (reading the file),
-//! [`bts`] (BTS's quirks, copied here in one place) and [`extract`] (writing
+//! [`bts`] (BTS's quirks, copied here in one place) and [`extract`](mod@extract) (writing
 //! the trees).
 pub mod bts;
 pub mod extract;

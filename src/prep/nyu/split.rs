@@ -66,7 +66,7 @@ pub fn split_of(index: usize) -> Option<Split> {
     }
 }
 
-/// The folder layout and conventions of [`extract`]'s output.
+/// The folder layout and conventions of [`extract`](crate::prep::nyu::extract::extract)'s output.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Layout {

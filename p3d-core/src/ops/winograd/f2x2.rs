@@ -685,9 +685,9 @@ fn winograd_block(
     output_transform(g, &s.m, &mut s.rows, epi, dst);
 }
 
-/// [`conv3x3_winograd`] with the products on AMX, and `epi` (bias, BatchNorm, activation:
+/// [`conv3x3_winograd`](super::conv3x3_winograd) with the products on AMX, and `epi` (bias, BatchNorm, activation:
 /// [`Epilogue`]) applied to each output row as it is written, with the same arithmetic as
-/// [`channel_affine`] after the convolution but without a second pass over the output.
+/// [`channel_affine`](crate::ops::channel_affine) after the convolution but without a second pass over the output.
 pub fn conv3x3_winograd_amx(
     x: &Tensor,
     filter: &WinogradAmxFilter,

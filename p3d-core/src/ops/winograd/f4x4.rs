@@ -42,7 +42,7 @@ const G: [[f64; 3]; 6] = [
 ];
 
 /// The Winograd F(4x4,3x3) filter transform `U = G g G^T` of (O, C, 3, 3) weights,
-/// computed in f64 and rounded once to f32, laid out (36, O, C) as [`winograd_filter`]'s
+/// computed in f64 and rounded once to f32, laid out (36, O, C) as [`winograd_filter`](super::winograd_filter)'s
 /// (16, O, C). Done once, at load time.
 pub fn winograd4_filter(w: &Tensor) -> Result<Tensor> {
     with_3x3_weights(w, "winograd4_filter", |g, o, c| {
