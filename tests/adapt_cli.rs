@@ -416,12 +416,18 @@ fn sunrgbd_toolbox_layout_is_bit_rotated_and_capped_at_8m() {
     assert_eq!(m["kv1/NYUdata/NYU0001"]["source"], "sunrgbd");
 }
 
+/// The flat 5050-image test set, each layout read as the code base that evaluates
+/// on it reads it: ZoeDepth's rgb/rgb + gt/gt as millimetres with > 8 m invalid
+/// (`sun_rgbd_loader.py`), ankurhanda's rgb/img-N + depth/N as 1/10 mm (its README,
+/// Depth-Anything's loader).
 #[test]
-fn sunrgbd_flat_test_layout_is_plain_ten_thousandths() {
+fn sunrgbd_flat_test_layouts_follow_their_code_bases() {
     let t = tmp();
     let (root, out) = (t.path().join("sun_test"), t.path().join("out"));
+    let zoe_raw = |b: usize| if b == 15 { 9000 } else { mm_with_hole(b) };
+    let zoe_mm = |b: usize| if b == 15 { 0 } else { mm_with_hole(b) };
     save_rgb(&root.join("rgb/rgb/0001.jpg"), &rgb_image(W, H));
-    save_png16(&root.join("gt/gt/0001.png"), W, H, |b| mm_with_hole(b) * 10);
+    save_png16(&root.join("gt/gt/0001.png"), W, H, zoe_raw);
     let err = adapt(
         &[
             "sunrgbd",
@@ -436,11 +442,29 @@ fn sunrgbd_flat_test_layout_is_plain_ten_thousandths() {
         0,
     );
     assert!(err.contains("approximation"), "{err}");
-    check_frame(&out, "0001", mm_with_hole, centres, 3);
+    check_frame(&out, "0001", zoe_mm, centres, 3);
     assert_k(
         &manifest(&out)["0001"],
         [518.8579 / 2.0, 518.8579 / 2.0, 32.0, 24.0],
     );
+    // ankurhanda/sunrgbd-meta-data: img-000001.jpg pairs with depth/1.png.
+    let (root10k, out10k) = (t.path().join("sunrgbd_meta"), t.path().join("out10k"));
+    save_rgb(&root10k.join("rgb/img-000001.jpg"), &rgb_image(W, H));
+    save_png16(&root10k.join("depth/1.png"), W, H, |b| mm_with_hole(b) * 10);
+    adapt(
+        &[
+            "sunrgbd",
+            "--root",
+            s(&root10k),
+            "--out",
+            s(&out10k),
+            "--size",
+            "64x48",
+            "--quiet",
+        ],
+        0,
+    );
+    check_frame(&out10k, "img-000001", mm_with_hole, centres, 3);
     // --intrinsics replaces the approximation; the forced encoding is used.
     let out2 = t.path().join("out2");
     adapt(
@@ -462,7 +486,7 @@ fn sunrgbd_flat_test_layout_is_plain_ten_thousandths() {
     );
     assert_k(&manifest(&out2)["0001"], [60.0, 61.0, 30.0, 22.0]);
     let d = read_depth_png(&out2.join("depth/0001.png"));
-    let raw: u16 = depth_mm(0) * 10;
+    let raw: u16 = zoe_raw(0);
     let metres = (((raw >> 3) | raw.wrapping_shl(13)) as f32 / 1000.0).min(8.0);
     assert_eq!(d.get_pixel(8, 6)[0], (metres * 1000.0).round() as u16);
 }

@@ -235,7 +235,8 @@ fn every_cell_of_the_preset_matrix_has_its_code_bases_defaults() {
         ("marigold", "nyu", "eigen-nyu", 1e-3, 10.0, 10.0, "full"),
         ("marigold", "kitti", "eigen-kitti", 1e-5, 80.0, 80.0, "cut-kb"),
         ("marigold", "scannet", "none", 1e-3, 10.0, 10.0, "full"),
-        ("marigold", "diode", "none", 0.6, 350.0, 350.0, "full"),
+        // Marigold on DIODE: the mask alone is the valid set (gt > 0); 0.6..350 clips.
+        ("marigold", "diode", "none", 0.0, 350.0, inf, "full"),
         ("marigold", "eth3d", "none", 1e-5, inf, inf, "full"),
         ("marigold-disparity", "nyu", "eigen-nyu", 1e-3, 10.0, 10.0, "full"),
         (
@@ -248,7 +249,7 @@ fn every_cell_of_the_preset_matrix_has_its_code_bases_defaults() {
             "cut-kb",
         ),
         ("marigold-disparity", "scannet", "none", 1e-3, 10.0, 10.0, "full"),
-        ("marigold-disparity", "diode", "none", 0.6, 350.0, 350.0, "full"),
+        ("marigold-disparity", "diode", "none", 0.0, 350.0, inf, "full"),
         ("marigold-disparity", "eth3d", "none", 1e-5, inf, inf, "full"),
     ];
     let root = fixtures().join("eval");

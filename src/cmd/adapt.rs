@@ -6,18 +6,31 @@ use anyhow::{Context, Result};
 use clap::Args;
 use p3d_tools::batch::BatchFlags;
 use p3d_tools::depth::resize::{parse_size, Intrinsics};
-use p3d_tools::prep::adapt::{self, sunrgbd::Encoding, Options, RunConfig, Source};
+use p3d_tools::io::DepthFormat;
+use p3d_tools::prep::adapt::{self, diode::MaskRule, sunrgbd::Encoding, Options, RunConfig, Source};
 use std::path::PathBuf;
+
+/// `--depth-format`: the depth files `adapt` can write.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum DepthFileFormat {
+    Png,
+    Npy,
+}
 
 const AFTER_HELP: &str = "\
 Examples:
   # ScanNet SensReader exports (<scene>/color, depth, intrinsic) at 640x480:
   p3d-tools adapt scannet --root scannet/scans_test --out zs/scannet
-  # SUN RGB-D toolbox release; the flat 5050-image test set (rgb/ + gt/) is detected too:
+  # SUN RGB-D toolbox release; the flat 5050-image test set is detected too
+  # (ZoeDepth's rgb/rgb + gt/gt in mm; ankurhanda's rgb/ + depth/ in 1/10 mm):
   p3d-tools adapt sunrgbd --root SUNRGBD --out zs/sunrgbd
   p3d-tools adapt sunrgbd --root sunrgbd_test --out zs/sunrgbd --sunrgbd-encoding plain10k
   # DIODE validation split, indoor scans (add --diode-outdoor for outdoor):
   p3d-tools adapt diode --root diode/val --out zs/diode
+  # DIODE as each code base scores it: Marigold (indoor + outdoor, native size, mask
+  # applied, exact far depth) and ZoeDepth (indoor, native size, mask ignored):
+  p3d-tools adapt diode --root diode/val --out zs/diode-marigold --size 1024x768 --diode-outdoor --depth-format npy
+  p3d-tools adapt diode --root diode/val --out zs/diode-zoedepth --size 1024x768 --diode-mask ignore
   # ETH3D high-res DSLR scenes with ground-truth depth, 4 jobs, split over 2 machines:
   p3d-tools adapt eth3d --root eth3d --out zs/eth3d -j 4 --shard 0/2
   # NYU (BTS layout) with the BTS test split; KITTI Eigen test split at its own size:
@@ -87,13 +100,28 @@ pub struct AdaptArgs {
     /// train/ and val/ are tried too), e.g. --depth-root data_depth_annotated.
     #[arg(long, value_name = "DIR")]
     depth_root: Option<PathBuf>,
-    /// SUN RGB-D depth PNG encoding (default: rotated for the toolbox's scene
-    /// folders, plain10k for the flat rgb/ + gt/ test layout).
+    /// SUN RGB-D depth PNG encoding. Default: rotated for the toolbox's scene
+    /// folders; plain1k (mm, > 8 m invalid, as ZoeDepth's sun_rgbd_loader.py
+    /// reads it) for the flat rgb/rgb + gt/gt test layout; plain10k (1/10 mm,
+    /// as its release ankurhanda/sunrgbd-meta-data says) for rgb/ + depth/,
+    /// e.g. --sunrgbd-encoding plain10k.
     #[arg(long, value_enum, value_name = "ENC")]
     sunrgbd_encoding: Option<Encoding>,
-    /// DIODE: include outdoor scans (indoors only by default).
+    /// DIODE: include outdoor scans (indoors only by default). Marigold's
+    /// data_diode_all is indoor and outdoor; ZoeDepth's diode_indoor is not.
     #[arg(long)]
     diode_outdoor: bool,
+    /// DIODE: apply its depth mask (masked pixels written as 0: Marigold's
+    /// valid set), or ignore it (the depth as DIODE stores it, the mask in
+    /// mask/<id>.png: ZoeDepth reads the mask and never uses it), e.g.
+    /// --diode-mask ignore.
+    #[arg(long, value_enum, value_name = "RULE", default_value = "apply")]
+    diode_mask: MaskRule,
+    /// Depth file format: png (16-bit: mm, KITTI 1/256 m) or npy (float32
+    /// metres, exact; DIODE outdoor depth reaches 350 m, past the 65.535 m a
+    /// uint16 mm PNG holds), e.g. --depth-format npy.
+    #[arg(long, value_enum, value_name = "FMT", default_value = "png")]
+    depth_format: DepthFileFormat,
     /// Intrinsics fx,fy,cx,cy at the native size, replacing the dataset's
     /// (for the flat SUN RGB-D layout, which has none), e.g. --intrinsics 529.5,529.5,365,265.
     #[arg(long, value_name = "FX,FY,CX,CY")]
@@ -109,6 +137,9 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
     if args.diode_outdoor && args.dataset != Source::Diode {
         anyhow::bail!("--diode-outdoor applies to diode only");
     }
+    if args.diode_mask != MaskRule::Apply && args.dataset != Source::Diode {
+        anyhow::bail!("--diode-mask applies to diode only");
+    }
     if args.depth_root.is_some() && args.dataset != Source::Kitti {
         anyhow::bail!("--depth-root applies to kitti only");
     }
@@ -119,12 +150,24 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
         depth_root: args.depth_root,
         sunrgbd_encoding: args.sunrgbd_encoding,
         diode_outdoor: args.diode_outdoor,
+        diode_mask: args.diode_mask,
         intrinsics: args.intrinsics,
     };
+    let depth_format = match args.depth_format {
+        DepthFileFormat::Png => DepthFormat::Png,
+        DepthFileFormat::Npy => DepthFormat::Npy,
+    };
+    if args.diode_outdoor && depth_format == DepthFormat::Png && !args.batch.quiet {
+        eprintln!(
+            "note: DIODE outdoor depth beyond 65.535 m is stored as 65.535 m in uint16 mm PNGs \
+             (Marigold scores up to 350 m): --depth-format npy keeps it exact"
+        );
+    }
     p3d_tools::batch::check_output_dir(&args.out)?;
     let cfg = RunConfig {
         out: args.out.clone(),
         size: args.size,
+        depth_format,
         shard: args.batch.shard,
         overwrite: args.batch.overwrite,
         quiet: args.batch.quiet,

@@ -263,6 +263,19 @@ fn print_notes(results: &[ProtocolResult]) {
                 c.protocol.resize.describe()
             );
         }
+        if let Some(((nh, nw), how)) = c.native {
+            let other: Vec<_> = r.images.iter().filter(|(_, s)| s.gt_size != (nh, nw)).collect();
+            if let Some((id, s)) = other.first() {
+                eprintln!(
+                    "note [{}]: {} ground truth(s) are not {nh}x{nw} (e.g. {id}: {}x{}), so these are not \
+                     the code base's numbers: {how}",
+                    c.protocol.name,
+                    other.len(),
+                    s.gt_size.0,
+                    s.gt_size.1
+                );
+            }
+        }
         let off = r.images.iter().filter(|(_, s)| s.crop_off_size).count();
         if off > 0 {
             eprintln!(
@@ -315,6 +328,13 @@ pub struct ProtocolFlags {
     /// Per-image scaling (overrides the preset), e.g. --scale median.
     #[arg(long, value_enum)]
     pub scale: Option<Scaling>,
+    /// Fit the least-squares scaling (lstsq, lstsq-disparity) on a nearest-subsampled
+    /// copy when the frame is larger than N pixels, as Marigold's --alignment_max_res
+    /// does (its columns only, every row kept, then applied at full size); 0 fits on
+    /// every pixel. Default: the preset's (marigold on eth3d: 1024, as its
+    /// 32_eval_eth3d.sh), e.g. --alignment-max-res 0.
+    #[arg(long, value_name = "N")]
+    pub alignment_max_res: Option<usize>,
     /// Ground-truth values per metre (PNG: dataset default 1000 or 256; float files: 1).
     #[arg(long, value_name = "S")]
     pub gt_scale: Option<f32>,
@@ -335,6 +355,7 @@ impl ProtocolFlags {
             gt_max: self.gt_max,
             crop: self.crop,
             scaling: self.scale,
+            alignment_max_res: self.alignment_max_res,
         }
     }
 

@@ -249,6 +249,8 @@ pub fn resize_bilinear_align_corners(map: &DepthMap, width: usize, height: usize
 
 /// `cv2.resize(x, (width, height))` with the default INTER_LINEAR on a float32
 /// map: half-pixel centres, edges clamped (monodepth2 resizes its disparities so).
+/// This is OpenCV's own code path; pip's `opencv-python` wheels route float32
+/// bilinear resizes through Intel IPP, whose weights differ from it by ~1e-5.
 pub fn resize_bilinear_cv2(map: &DepthMap, width: usize, height: usize) -> DepthMap {
     bilinear_depth(map, width, height, false)
 }

@@ -33,6 +33,13 @@ pub const METRIC_NAMES: [&str; 9] = [
 pub enum Precision {
     F32,
     F64,
+    /// ZoeDepth's SUN RGB-D loader: the ground truth is the file's uint16
+    /// divided by 1000.0 in float64 (`np.asarray(..., dtype='uint16') / 1000.0`)
+    /// and the prediction stays float32, so every term with the ground truth
+    /// is float64 (numpy promotes) while `np.log(pred)` is float32. A ground
+    /// truth decoded as f32(mm / 1000) is taken back to mm / 1000 in f64
+    /// ([`millimetres_f64`]).
+    Mixed,
 }
 
 impl Metrics {
@@ -110,8 +117,55 @@ impl Metrics {
                 Metrics::compute_f32(&g, &p)
             }
             Precision::F64 => accumulate_f64(gt, pred),
+            Precision::Mixed => {
+                let g: Vec<f32> = gt.iter().map(|&v| v as f32).collect();
+                let p: Vec<f32> = pred.iter().map(|&v| v as f32).collect();
+                accumulate_mixed(&g, &p).finish(g.len())
+            }
         }
     }
+}
+
+/// The float64 value a ground truth decoded from a millimetre PNG had in
+/// ZoeDepth's SUN RGB-D loader: `g` = f32(mm / 1000) gives back mm / 1000 in
+/// f64 (exact: mm < 2^16); a value that is no such quotient (a float file) is
+/// widened as it is.
+pub fn millimetres_f64(g: f32) -> f64 {
+    let v = (f64::from(g) * 1000.0).round() / 1000.0;
+    if v as f32 == g {
+        v
+    } else {
+        f64::from(g)
+    }
+}
+
+/// [`Precision::Mixed`]'s sums: float32 predictions against float64 ground
+/// truth, one pixel after another (numpy's `np.maximum(gt / pred, pred / gt)`,
+/// `np.abs(gt - pred) / gt`, ... in float64; `np.log(pred)` in float32).
+fn accumulate_mixed(gt: &[f32], pred: &[f32]) -> Sums {
+    let mut s = Sums::default();
+    for (&g32, &p32) in gt.iter().zip(pred) {
+        let (g, p) = (millimetres_f64(g32), f64::from(p32));
+        let ratio = (g / p).max(p / g);
+        for (k, t) in [1.25f64, 1.5625, 1.953125].into_iter().enumerate() {
+            s.within[k] += (ratio < t) as u64;
+        }
+        let d = g - p;
+        s.abs_rel += d.abs() / g;
+        s.sq_rel += d * d / g;
+        s.sq += d * d;
+        // ln_f32 takes positive normal numbers; a subnormal goes through f64.
+        let ln_p = if positive_normal(p32) {
+            ln_f32(p32)
+        } else {
+            f64::from(p32).ln() as f32
+        };
+        let e = f64::from(ln_p) - ln(g);
+        s.e += e;
+        s.e_sq += e * e;
+        s.e_abs += e.abs();
+    }
+    s
 }
 
 /// The per-image sums every metric is built from, accumulated in f64.
@@ -598,6 +652,15 @@ impl Aligned {
 pub fn aligned(gt: &[f32], pred: &[f32], align: &Aligned, precision: Precision) -> Result<Metrics, f64> {
     assert_eq!(gt.len(), pred.len());
     assert!(!gt.is_empty(), "metrics need at least one valid pixel");
+    if precision == Precision::Mixed {
+        // The prediction is aligned and clipped in float32, as the float32
+        // array it is; the terms then meet the float64 ground truth.
+        let q: Vec<f32> = pred.iter().map(|&p| align.f32(p)).collect();
+        if let Some(bad) = q.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+            return Err(f64::from(*bad));
+        }
+        return Ok(accumulate_mixed(gt, &q).finish(gt.len()));
+    }
     let sums = match precision {
         Precision::F32 => {
             let mut pass = Aligned32 {
@@ -615,6 +678,7 @@ pub fn aligned(gt: &[f32], pred: &[f32], align: &Aligned, precision: Precision) 
             let sums = run_pass(gt, pred, &mut pass);
             (pass.anomalies == 0).then_some(sums)
         }
+        Precision::Mixed => unreachable!("handled above"),
     };
     if let Some(sums) = sums {
         let m = sums.finish(gt.len());
@@ -625,7 +689,7 @@ pub fn aligned(gt: &[f32], pred: &[f32], align: &Aligned, precision: Precision) 
                 d3: m.d3,
                 ..m.rounded_to_f32()
             },
-            Precision::F64 => m,
+            Precision::F64 | Precision::Mixed => m,
         });
     }
     // Something is not a positive normal number: name a bad value, or (a
@@ -638,7 +702,7 @@ pub fn aligned(gt: &[f32], pred: &[f32], align: &Aligned, precision: Precision) 
             }
             Ok(Metrics::compute_f32(gt, &q))
         }
-        Precision::F64 => {
+        Precision::F64 | Precision::Mixed => {
             let q: Vec<f64> = pred.iter().map(|&p| align.f64(p)).collect();
             if let Some(bad) = q.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
                 return Err(*bad);

@@ -89,6 +89,18 @@ pub struct DatasetDefaults {
     pub gt_min: Option<f64>,
     pub gt_max: Option<f64>,
     pub window: GtWindow,
+    /// The arithmetic where this dataset's loader differs from the code
+    /// base's others (ZoeDepth's SUN RGB-D loader: float64 ground truth);
+    /// `None`: the protocol's.
+    pub precision: Option<Precision>,
+    /// Marigold's `--alignment_max_res`: the least-squares fit sees a
+    /// nearest-subsampled copy when the frame exceeds this (see
+    /// [`alignment_columns`](crate::eval::scaling::alignment_columns)); `None`: every valid pixel.
+    pub alignment_max_res: Option<usize>,
+    /// The ground-truth frame (height, width) the code base scores this dataset
+    /// at, where its loader fixes one, with what to run to get it: `eval` notes
+    /// a ground truth of another size (the number is then not the code base's).
+    pub native: Option<((usize, usize), &'static str)>,
     /// The code base's file and flag these defaults come from.
     pub source: &'static str,
 }
@@ -112,6 +124,9 @@ const fn cell(
         gt_min: None,
         gt_max: None,
         window,
+        precision: None,
+        alignment_max_res: None,
+        native: None,
         source,
     }
 }
@@ -154,17 +169,36 @@ const KB: GtWindow = GtWindow::Cut(Crop::Kb);
 const P3DEPTH_ZERO_SHOT: &str =
     "the P3Depth paper, Sec. 4.4: no crop, 10 m cap, median scaling on all four zero-shot sets";
 
+/// The DIODE trees that reproduce each code base (`adapt diode` writes 640x480 with
+/// the mask applied unless told otherwise).
+const DIODE_FOR_MARIGOLD: &str = "Marigold's data_diode_all scores the 771 indoor and outdoor \
+     scans at 768x1024 with DIODE's mask: adapt diode --size 1024x768 --diode-outdoor --depth-format npy";
+const DIODE_FOR_ZOEDEPTH: &str = "ZoeDepth's diode_indoor scores the 325 indoor scans at \
+     768x1024 and ignores DIODE's mask: adapt diode --size 1024x768 --diode-mask ignore";
+
 const MARIGOLD_DATASETS: [DatasetDefaults; 5] = [
     cell(Nyu, Split::Eigen, MIN_DEPTH, 10.0, GtWindow::Full,
-        "Marigold config/dataset/data_nyu_test.yaml: eigen_valid_mask true, min_depth 1e-3, max_depth 10"),
+        "Marigold config/dataset_depth/data_nyu_test.yaml: eigen_valid_mask true; src/dataset/nyu_dataset.py: min_depth 1e-3, max_depth 10"),
     cell(Kitti, Split::Eigen, 1e-5, 80.0, KB,
-        "Marigold config/dataset/data_kitti_eigen_test.yaml: kitti_bm_crop true, valid_mask_crop eigen, min_depth 1e-5, max_depth 80"),
+        "Marigold config/dataset_depth/data_kitti_eigen_test.yaml: kitti_bm_crop true, valid_mask_crop eigen; src/dataset/kitti_dataset.py: min_depth 1e-5, max_depth 80"),
     cell(Scannet, Split::None, MIN_DEPTH, 10.0, GtWindow::Full,
-        "Marigold config/dataset/data_scannet_val.yaml: min_depth 1e-3, max_depth 10, no crop"),
-    cell(Diode, Split::None, 0.6, 350.0, GtWindow::Full,
-        "Marigold config/dataset/data_diode_all.yaml: min_depth 0.6, max_depth 350, DIODE's mask (the adapter writes it as 0)"),
-    cell(Eth3d, Split::None, 1e-5, f64::INFINITY, GtWindow::Full,
-        "Marigold config/dataset/data_eth3d.yaml: min_depth 1e-5, max_depth inf (inf in the ground truth is invalid)"),
+        "Marigold config/dataset_depth/data_scannet_val.yaml: no crop; src/dataset/scannet_dataset.py: min_depth 1e-3, max_depth 10"),
+    // Marigold's DIODE loader replaces the base class's valid mask
+    // (min < gt < max) by DIODE's own *_depth_mask.npy; 0.6..350 only clips
+    // the prediction (script/depth/eval.py). `adapt diode` writes masked
+    // pixels as 0, so the mask is gt > 0.
+    DatasetDefaults {
+        gt_min: Some(0.0),
+        gt_max: Some(f64::INFINITY),
+        native: Some(((768, 1024), DIODE_FOR_MARIGOLD)),
+        ..cell(Diode, Split::None, 0.6, 350.0, GtWindow::Full,
+            "Marigold config/dataset_depth/data_diode_all.yaml (indoor and outdoor, native 768x1024); src/dataset/diode_dataset.py: valid = DIODE's depth mask only (written as 0 by adapt diode), min_depth 0.6, max_depth 350 clip the prediction")
+    },
+    DatasetDefaults {
+        alignment_max_res: Some(1024),
+        ..cell(Eth3d, Split::None, 1e-5, f64::INFINITY, GtWindow::Full,
+            "Marigold config/dataset_depth/data_eth3d.yaml; src/dataset/eth3d_dataset.py: min_depth 1e-5, max_depth inf (inf in the ground truth is invalid); script/depth/eval/32_eval_eth3d.sh: --alignment_max_res 1024")
+    },
 ];
 
 /// Every preset, in the order `--protocol all` prints them.
@@ -207,9 +241,9 @@ pub const PROTOCOLS: [Protocol; 8] = [
         float32_results: false,
         datasets: &[
             cell(Nyu, Split::Eigen, MIN_DEPTH, 10.0, GtWindow::Cut(Crop::EigenNyu),
-                "P3Depth src/data/NYU_dataset.py: depth_gt.crop((41, 45, 601, 471)); src/metrics.py: min_depth_eval 1e-3, MAX_DEPTH 10"),
+                "P3Depth src/data/NYU_dataset.py: depth_gt.crop((41, 45, 601, 471)); src/metrics.py: min_depth_eval 1e-3; configs/datasets/NYU_Depth_v2.yaml: DATA.MAX_DEPTH 10"),
             cell(Kitti, Split::Eigen, MIN_DEPTH, 80.0, KB,
-                "P3Depth src/data/KITTI_dataset.py: do_kb_crop; src/metrics.py: Eigen fractions of the cut frame, MAX_DEPTH 80"),
+                "P3Depth src/data/KITTI_dataset.py: do_kb_crop; src/metrics.py: Eigen fractions of the cut frame, min_depth_eval 1e-3; configs/datasets/KITTI_eigen.yaml: DATA.MAX_DEPTH 80"),
         ],
     },
     Protocol {
@@ -246,10 +280,19 @@ pub const PROTOCOLS: [Protocol; 8] = [
                 "ZoeDepth zoedepth/utils/config.py \"nyu\": eigen_crop, min_depth_eval 1e-3, max_depth_eval 10"),
             cell(Kitti, Split::Garg, MIN_DEPTH, 80.0, KB,
                 "ZoeDepth zoedepth/utils/config.py \"kitti\": do_kb_crop, garg_crop, min_depth_eval 1e-3, max_depth_eval 80"),
-            cell(Sunrgbd, Split::Eigen, 0.0, 8.0, GtWindow::Full,
-                "ZoeDepth zoedepth/utils/config.py \"sunrgbd\": eigen_crop, min_depth_eval 0, max_depth_eval 8"),
-            cell(Diode, Split::Eigen, MIN_DEPTH, 10.0, GtWindow::Full,
-                "ZoeDepth zoedepth/utils/config.py \"diode_indoor\": eigen_crop, min_depth_eval 1e-3, max_depth_eval 10"),
+            // ZoeDepth's SUN RGB-D loader divides the uint16 PNG by 1000.0 into
+            // float64 (its other loaders stay float32), so every term with
+            // the ground truth is float64 there.
+            DatasetDefaults {
+                precision: Some(Precision::Mixed),
+                ..cell(Sunrgbd, Split::Eigen, 0.0, 8.0, GtWindow::Full,
+                    "ZoeDepth zoedepth/utils/config.py \"sunrgbd\": eigen_crop, min_depth_eval 0, max_depth_eval 8; zoedepth/data/sun_rgbd_loader.py: uint16 / 1000.0 (float64), > 8 m invalid")
+            },
+            DatasetDefaults {
+                native: Some(((768, 1024), DIODE_FOR_ZOEDEPTH)),
+                ..cell(Diode, Split::Eigen, MIN_DEPTH, 10.0, GtWindow::Full,
+                "ZoeDepth zoedepth/utils/config.py \"diode_indoor\": eigen_crop, min_depth_eval 1e-3, max_depth_eval 10; zoedepth/data/diode.py: indoor scans at the native 768x1024, DIODE's mask read and not used")
+            },
         ],
     },
     Protocol {
@@ -405,6 +448,8 @@ pub struct Overrides {
     pub gt_max: Option<f64>,
     pub crop: Option<Crop>,
     pub scaling: Option<Scaling>,
+    /// `--alignment-max-res N`; `Some(0)` turns the preset's subsampling off.
+    pub alignment_max_res: Option<usize>,
 }
 
 impl Overrides {
@@ -428,6 +473,11 @@ pub struct EvalConfig {
     pub gt_min: f64,
     pub gt_max: f64,
     pub window: GtWindow,
+    /// The least-squares fit's subsampling (Marigold's `--alignment_max_res`).
+    pub alignment_max_res: Option<usize>,
+    /// [`DatasetDefaults::native`].
+    #[serde(skip)]
+    pub native: Option<((usize, usize), &'static str)>,
     /// Where the defaults came from (the code base's file and flag), or "command line".
     pub source: &'static str,
 }
@@ -472,6 +522,14 @@ impl EvalConfig {
         if let Some(s) = ov.scaling {
             protocol.scaling = s;
         }
+        if let Some(p) = defaults.precision {
+            protocol.precision = p;
+        }
+        let alignment_max_res = match ov.alignment_max_res {
+            Some(0) => None,
+            Some(n) => Some(n),
+            None => defaults.alignment_max_res,
+        };
         let cfg = EvalConfig {
             protocol,
             dataset,
@@ -482,6 +540,8 @@ impl EvalConfig {
             gt_min: ov.gt_min.or(defaults.gt_min).unwrap_or(min_depth),
             gt_max: ov.gt_max.or(defaults.gt_max).unwrap_or(max_depth),
             window: defaults.window,
+            alignment_max_res,
+            native: defaults.native,
             source: defaults.source,
         };
         if !(cfg.min_depth >= 0.0 && cfg.min_depth < cfg.max_depth) {
@@ -584,6 +644,15 @@ fn describe_cell(p: &Protocol, c: &DatasetDefaults) -> String {
     }
     if p.scaling != Scaling::None {
         parts.push(p.scaling.name().to_string());
+    }
+    if let Some(n) = c.alignment_max_res {
+        parts.push(format!("fit on columns subsampled to {n} px"));
+    }
+    if c.precision == Some(Precision::Mixed) {
+        parts.push("float64 gt".to_string());
+    }
+    if let Some(((h, w), _)) = c.native {
+        parts.push(format!("native {h}x{w}"));
     }
     parts.join(", ")
 }

@@ -40,6 +40,9 @@ impl ProtocolResult {
             "metrics": self.mean(),
             "failed": failed,
         });
+        if let (Some(n), Value::Object(map)) = (c.alignment_max_res, &mut doc) {
+            map.insert("alignment_max_res".into(), json!(n));
+        }
         if let (Some(b), Value::Object(map)) = (&self.ci, &mut doc) {
             let ci: serde_json::Map<String, Value> = METRIC_NAMES
                 .iter()

@@ -18,6 +18,9 @@ pub struct ImageScore {
     /// The crop was applied to a size it was not made for (numpy-clamped).
     #[serde(skip)]
     pub crop_off_size: bool,
+    /// The ground truth's (height, width) as scored (after the protocol's window).
+    #[serde(skip)]
+    pub gt_size: (usize, usize),
 }
 
 /// Why one image could not be scored (the image is reported, not averaged).

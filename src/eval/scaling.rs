@@ -86,6 +86,31 @@ pub fn mean<T: Sample>(values: &[T]) -> Option<f64> {
     (!values.is_empty()).then(|| values.iter().map(|&v| v.into()).sum::<f64>() / values.len() as f64)
 }
 
+/// Marigold's `--alignment_max_res N` (`src/util/alignment.py`,
+/// `align_depth_least_square`): the fit runs on `torch.nn.Upsample(scale_factor=s,
+/// mode="nearest")` of the ground truth, prediction and valid mask, with
+/// `s = min(N/H, N/W)`, and the scale and shift it finds are applied at full size.
+/// The arrays are `[1, H, W]` there, which torch reads as (batch, channel, length):
+/// only the last axis, the columns, is resampled and every row is kept (a quirk,
+/// copied here). Output column `j < floor(W s)` takes source column
+/// `min(floor(j * f32(1/s)), W - 1)`, torch's legacy `nearest` index in float32.
+/// Returns which source columns the fit sees, or `None` where `s >= 1` (torch
+/// does not resample then).
+pub fn alignment_columns(height: usize, width: usize, max_res: usize) -> Option<Vec<bool>> {
+    let s = (max_res as f64 / height as f64).min(max_res as f64 / width as f64);
+    if !(s < 1.0) || width == 0 {
+        return None;
+    }
+    let out = (width as f64 * s).floor() as usize;
+    let step = (1.0 / s) as f32;
+    let mut keep = vec![false; width];
+    for j in 0..out {
+        let src = ((j as f32 * step).floor() as usize).min(width - 1);
+        keep[src] = true;
+    }
+    Some(keep)
+}
+
 /// Scale and shift by least squares, solved on centred data (the normal
 /// equations on raw sums lose digits when depths are large).
 fn lstsq<T: Sample>(gt: &[T], pred: &[T]) -> Option<(f64, f64)> {
@@ -126,6 +151,23 @@ mod tests {
             assert_eq!(median(&v), median(&widened));
         }
         assert_eq!(median(&[4.0f32, 1.0, 3.0, 2.0]), Some(2.5));
+    }
+
+    #[test]
+    fn alignment_keeps_every_row_and_subsamples_the_columns_as_torch_does() {
+        // ETH3D's 4032x6048 under --alignment_max_res 1024: s = 1024/6048, 1024
+        // columns, 1/s = 5.90625 = 189/32 exactly, so column j is floor(189 j / 32).
+        let keep = alignment_columns(4032, 6048, 1024).unwrap();
+        let cols: Vec<usize> = (0..6048).filter(|&c| keep[c]).collect();
+        let want: Vec<usize> = (0..1024).map(|j| 189 * j / 32).collect();
+        assert_eq!(cols, want);
+        // A frame inside the limit is not resampled (s >= 1), whatever its shape.
+        assert_eq!(alignment_columns(480, 640, 1024), None);
+        assert_eq!(alignment_columns(1024, 1024, 1024), None);
+        // The longer side sets s; the rows still all count.
+        let keep = alignment_columns(2000, 100, 1000).unwrap();
+        assert_eq!(keep.iter().filter(|&&k| k).count(), 50);
+        assert!(keep[0] && keep[2] && !keep[1] && keep[98]);
     }
 
     #[test]

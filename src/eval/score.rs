@@ -17,7 +17,7 @@ use crate::eval::metrics::{aligned, masked_f32, Aligned, PixelRule, Precision};
 use crate::eval::pairs::{Pair, Pairing};
 use crate::eval::protocol::{EvalConfig, GtWindow, ResizeRule};
 use crate::eval::result::{Failure, ImageScore, ProtocolResult, ScoreError};
-use crate::eval::scaling::Scaling;
+use crate::eval::scaling::{alignment_columns, Scaling};
 use crate::io::{read_depth, DepthScale};
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -159,31 +159,43 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
                 },
                 resized_from: frame.resized_from,
                 crop_off_size,
+                gt_size: (h, w),
             });
         }
     }
 
+    // Marigold's --alignment_max_res: the columns of the frame the
+    // least-squares fit sees (every pixel where None).
+    let fit_columns = match (p.scaling, cfg.alignment_max_res) {
+        (Scaling::Lstsq | Scaling::LstsqDisparity, Some(n)) => alignment_columns(h, w, n),
+        _ => None,
+    };
     // Branch-free compaction: every pixel is written at the next free slot,
     // which only advances for a valid one.
     let cap = crop.height() * crop.width();
     let (mut g, mut pr) = (vec![0.0f32; cap + 1], vec![0.0f32; cap + 1]);
+    let mut in_fit = vec![true; if fit_columns.is_some() { cap + 1 } else { 0 }];
     let (mut n, mut nan) = (0usize, 0usize);
     let (clip_first, nan_to_min) = (p.clip_before_scaling, p.nan_to_min);
     for r in crop.top..crop.bottom {
         let grow = &frame.gt.row(r)[crop.left..crop.right];
         let prow = &frame.pred.row(r)[crop.left..crop.right];
-        for (&gv, &pv) in grow.iter().zip(prow) {
+        for (i, (&gv, &pv)) in grow.iter().zip(prow).enumerate() {
             let valid = gv > gt_min && gv < gt_max;
             let pv = if clip_first { clip(pv, min, max) } else { pv };
             let pv = if nan_to_min && pv.is_nan() { min } else { pv };
             nan += (valid && pv.is_nan()) as usize;
             g[n] = gv;
             pr[n] = pv;
+            if let Some(cols) = &fit_columns {
+                in_fit[n] = cols[crop.left + i];
+            }
             n += valid as usize;
         }
     }
     g.truncate(n);
     pr.truncate(n);
+    in_fit.truncate(n);
     if g.is_empty() {
         return Err(format!(
             "no valid pixels: no ground truth in ({}, {}) m inside the {} crop ({crop})",
@@ -200,22 +212,35 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         ));
     }
 
-    // The per-image fit, in f64 on the gathered f32 values.
+    // The per-image fit, in f64 on the gathered f32 values (on the
+    // subsampled columns' pixels only, with --alignment-max-res).
+    let (fit_g, fit_p): (Cow<[f32]>, Cow<[f32]>) = if fit_columns.is_some() {
+        let keep = |v: &[f32]| {
+            v.iter()
+                .zip(&in_fit)
+                .filter(|(_, k)| **k)
+                .map(|(x, _)| *x)
+                .collect()
+        };
+        (Cow::Owned(keep(&g)), Cow::Owned(keep(&pr)))
+    } else {
+        (Cow::Borrowed(&g[..]), Cow::Borrowed(&pr[..]))
+    };
     let disparity = p.scaling == Scaling::LstsqDisparity;
     let fit = match p.scaling {
         Scaling::None => Some((1.0, 0.0)),
         // Marigold's least_square_disparity: gt disparity = 1/gt (float32)
         // where gt > 0, fitted over the valid pixels where pred > 0 too.
         Scaling::LstsqDisparity => {
-            let (gd, pd): (Vec<f64>, Vec<f64>) = g
+            let (gd, pd): (Vec<f64>, Vec<f64>) = fit_g
                 .iter()
-                .zip(&pr)
+                .zip(fit_p.iter())
                 .filter(|(gv, pv)| **gv > 0.0 && **pv > 0.0)
                 .map(|(gv, pv)| ((1.0 / gv) as f64, *pv as f64))
                 .unzip();
             p.scaling.fit(&gd, &pd)
         }
-        s => s.fit(&g, &pr),
+        s => s.fit(&fit_g, &fit_p),
     };
     let (scale, shift) = fit.ok_or_else(|| {
         format!(
@@ -248,6 +273,7 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         },
         resized_from: frame.resized_from,
         crop_off_size,
+        gt_size: (h, w),
     })
 }
 

@@ -12,6 +12,7 @@ use crate::depth::resize::Intrinsics;
 use crate::error::{Error, Result};
 use crate::io::read_depth;
 use crate::io::DepthScale;
+use crate::DepthMap;
 use std::path::Path;
 
 pub const INTRINSICS: Intrinsics = Intrinsics {
@@ -21,6 +22,18 @@ pub const INTRINSICS: Intrinsics = Intrinsics {
     cy: 384.0,
 };
 pub const INTRINSICS_SIZE: (usize, usize) = (1024, 768);
+
+/// What becomes of DIODE's `<name>_depth_mask.npy`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum MaskRule {
+    /// Masked pixels are written as 0 (invalid): Marigold's DIODE loader,
+    /// whose valid set is the mask.
+    #[default]
+    Apply,
+    /// The depth is written as DIODE stores it and the mask beside it
+    /// (`mask/<id>.png`): ZoeDepth's loader reads the mask and never uses it.
+    Ignore,
+}
 
 const EXPECTED: &str = "expected DIODE scans <split>/indoors/scene_*/scan_*/<name>.png with <name>_depth.npy and <name>_depth_mask.npy";
 
@@ -77,7 +90,7 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
     Ok(d)
 }
 
-pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> {
+pub fn load(opts: &Options, item: &Item) -> std::result::Result<Frame, String> {
     let mut depth = read_depth(&item.depth, DepthScale::png(1.0)).map_err(|e| e.to_string())?;
     let mask_path = item.mask.as_ref().expect("discovery sets the mask");
     let mask = read_mask(mask_path)?;
@@ -90,13 +103,22 @@ pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> 
             depth.width()
         ));
     }
+    let apply = opts.diode_mask == MaskRule::Apply;
     for (v, &m) in depth.data_mut().iter_mut().zip(&mask) {
-        if !m || !v.is_finite() || *v <= 0.0 {
+        if (apply && !m) || !v.is_finite() || *v <= 0.0 {
             *v = 0.0;
         }
     }
+    let kept_mask = (!apply).then(|| {
+        let ones = mask.iter().map(|&m| f32::from(u8::from(m))).collect();
+        DepthMap::new(depth.width(), depth.height(), ones).expect("sizes checked")
+    });
     let rgb = read_rgb(&item.rgb)?;
-    Ok(Frame { rgb, depth })
+    Ok(Frame {
+        rgb,
+        depth,
+        mask: kept_mask,
+    })
 }
 
 /// A validity mask from `.npy`: nonzero = valid. float32/64, bool or uint8,

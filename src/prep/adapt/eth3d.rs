@@ -174,7 +174,11 @@ pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> 
         .map_err(|e| format!("{}: not a readable image: {e}", item.rgb.display()))?;
     let depth = read_raw_f32(&item.depth, w, h)?;
     let rgb = read_rgb(&item.rgb)?;
-    Ok(Frame { rgb, depth })
+    Ok(Frame {
+        rgb,
+        depth,
+        mask: None,
+    })
 }
 
 /// ETH3D's raw depth: `w * h` little-endian float32, row-major; non-finite

@@ -126,5 +126,9 @@ fn read_calib(path: &Path, cam: &str) -> Option<(Intrinsics, Option<(usize, usiz
 pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> {
     let depth = read_png_depth(&item.depth, 256.0)?;
     let rgb = read_rgb(&item.rgb)?;
-    Ok(Frame { rgb, depth })
+    Ok(Frame {
+        rgb,
+        depth,
+        mask: None,
+    })
 }

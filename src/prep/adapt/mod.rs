@@ -51,7 +51,7 @@ use crate::batch::{self, BatchReport, Done, Shard};
 use crate::depth::resize::{resize_depth, resize_rgb, Intrinsics, RgbFilter};
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
-use crate::io::{write_atomically, write_depth, write_rgb, DepthScale};
+use crate::io::{write_atomically, write_depth, write_rgb, DepthFormat, DepthScale};
 use image::RgbImage;
 use std::collections::HashMap;
 use std::io::Write;
@@ -118,6 +118,9 @@ pub struct Options {
     pub sunrgbd_encoding: Option<sunrgbd::Encoding>,
     /// DIODE: include outdoor scans.
     pub diode_outdoor: bool,
+    /// DIODE: apply its validity mask to the depth, or keep the depth as it
+    /// is and write the mask beside it.
+    pub diode_mask: diode::MaskRule,
     /// Native-size intrinsics replacing the dataset's.
     pub intrinsics: Option<Intrinsics>,
 }
@@ -159,6 +162,9 @@ pub struct Discovery {
 pub struct Frame {
     pub rgb: RgbImage,
     pub depth: DepthMap,
+    /// A validity mask kept apart from the depth (1 valid, 0 not), written as
+    /// `mask/<id>.png`.
+    pub mask: Option<DepthMap>,
 }
 
 /// Output settings of one run.
@@ -167,6 +173,9 @@ pub struct RunConfig {
     pub out: PathBuf,
     /// `None`: the source's default ([`Source::default_size`]).
     pub size: Option<(usize, usize)>,
+    /// The depth files' format: 16-bit PNG (`Source::depth_scale` values per
+    /// metre) or float32 `.npy` metres.
+    pub depth_format: DepthFormat,
     pub shard: Option<Shard>,
     pub overwrite: bool,
     pub quiet: bool,
@@ -322,8 +331,12 @@ pub fn rgb_rel(id: &str) -> String {
     format!("rgb/{id}.png")
 }
 
-pub fn depth_rel(id: &str) -> String {
-    format!("depth/{id}.png")
+pub fn depth_rel(id: &str, format: DepthFormat) -> String {
+    format!("depth/{id}.{}", format.extension())
+}
+
+pub fn mask_rel(id: &str) -> String {
+    format!("mask/{id}.png")
 }
 
 fn output_k(k: Intrinsics, native: (usize, usize), out: (usize, usize)) -> Intrinsics {
@@ -340,17 +353,21 @@ fn convert(source: Source, opts: &Options, cfg: &RunConfig, item: &Item) -> std:
     let native = (frame.depth.width(), frame.depth.height());
     let k = native_k(opts, item, native.0, native.1)?;
     let size = cfg.size.or(source.default_size()).unwrap_or(native);
-    let (rgb, depth) = if size == native {
-        (frame.rgb, frame.depth)
+    let (rgb, depth, mask) = if size == native {
+        (frame.rgb, frame.depth, frame.mask)
     } else {
         (
             resize_rgb(&frame.rgb, size.0, size.1, RgbFilter::Area),
             resize_depth(&frame.depth, size.0, size.1),
+            frame.mask.map(|m| resize_depth(&m, size.0, size.1)),
         )
     };
+    if let Some(mask) = &mask {
+        write_mask(&cfg.out.join(mask_rel(&item.id)), mask).map_err(|e| e.to_string())?;
+    }
     write_rgb(&cfg.out.join(rgb_rel(&item.id)), &rgb).map_err(|e| e.to_string())?;
     write_depth(
-        &cfg.out.join(depth_rel(&item.id)),
+        &cfg.out.join(depth_rel(&item.id, cfg.depth_format)),
         &depth,
         DepthScale::png(source.depth_scale()),
     )
@@ -375,8 +392,25 @@ fn describe(
     })
 }
 
-fn outputs_exist(out: &Path, id: &str) -> bool {
-    out.join(rgb_rel(id)).is_file() && out.join(depth_rel(id)).is_file()
+/// A mask as an 8-bit PNG: 255 where valid, 0 elsewhere.
+fn write_mask(path: &Path, mask: &DepthMap) -> Result<()> {
+    let bytes: Vec<u8> = mask
+        .data()
+        .iter()
+        .map(|&v| if v > 0.0 { 255 } else { 0 })
+        .collect();
+    let img = image::GrayImage::from_raw(mask.width() as u32, mask.height() as u32, bytes)
+        .expect("one byte per pixel");
+    write_atomically(path, |f| {
+        img.write_to(f, image::ImageFormat::Png)
+            .map_err(std::io::Error::other)
+    })
+}
+
+fn outputs_exist(opts: &Options, cfg: &RunConfig, id: &str) -> bool {
+    let out = &cfg.out;
+    let mask_ok = opts.diode_mask != diode::MaskRule::Ignore || out.join(mask_rel(id)).is_file();
+    out.join(rgb_rel(id)).is_file() && out.join(depth_rel(id, cfg.depth_format)).is_file() && mask_ok
 }
 
 /// Discovers, converts and writes the manifest and list.
@@ -393,7 +427,7 @@ pub fn run(source: Source, opts: &Options, cfg: &RunConfig) -> Result<Summary> {
         &format!("adapt {}", source.name()),
         cfg.quiet,
         |item| {
-            if !cfg.overwrite && outputs_exist(&cfg.out, &item.id) {
+            if !cfg.overwrite && outputs_exist(opts, cfg, &item.id) {
                 return Ok(Done::Skipped);
             }
             let row = convert(source, opts, cfg, item)?;
@@ -426,7 +460,7 @@ fn write_manifest(
 ) -> Result<usize> {
     let mut rows = Vec::new();
     for item in items {
-        if !outputs_exist(&cfg.out, &item.id) {
+        if !outputs_exist(opts, cfg, &item.id) {
             continue;
         }
         let row = match written.get(&item.id) {
@@ -443,7 +477,10 @@ fn write_manifest(
         };
         rows.push((item.id.as_str(), row));
     }
-    let scale = source.depth_scale();
+    let scale = match cfg.depth_format {
+        DepthFormat::Png => source.depth_scale(),
+        _ => 1.0,
+    };
     let csv_err = |e: csv::Error| std::io::Error::other(e.to_string());
     write_atomically(&cfg.out.join("manifest.csv"), |f| {
         let mut w = csv::Writer::from_writer(&mut *f);
@@ -464,7 +501,7 @@ fn write_manifest(
             w.write_record([
                 id.to_string(),
                 rgb_rel(id),
-                depth_rel(id),
+                depth_rel(id, cfg.depth_format),
                 r.k.fx.to_string(),
                 r.k.fy.to_string(),
                 r.k.cx.to_string(),
@@ -479,7 +516,13 @@ fn write_manifest(
     })?;
     write_atomically(&cfg.out.join("list.txt"), |f| {
         for (id, r) in &rows {
-            writeln!(f, "{} {} {}", rgb_rel(id), depth_rel(id), r.k.fx)?;
+            writeln!(
+                f,
+                "{} {} {}",
+                rgb_rel(id),
+                depth_rel(id, cfg.depth_format),
+                r.k.fx
+            )?;
         }
         Ok(())
     })?;

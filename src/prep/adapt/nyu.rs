@@ -76,5 +76,9 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
 pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> {
     let depth = read_png_depth(&item.depth, 1000.0)?;
     let rgb = read_rgb(&item.rgb)?;
-    Ok(Frame { rgb, depth })
+    Ok(Frame {
+        rgb,
+        depth,
+        mask: None,
+    })
 }

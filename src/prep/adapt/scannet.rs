@@ -72,7 +72,11 @@ pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> 
         item.k_color.expect("discovery sets k_color"),
     );
     let rgb = warp_to_depth(&color, &kc, &kd, depth.width(), depth.height());
-    Ok(Frame { rgb, depth })
+    Ok(Frame {
+        rgb,
+        depth,
+        mask: None,
+    })
 }
 
 /// Resamples `color` (camera `kc`) into a `width` x `height` image of camera `kd`.

@@ -12,14 +12,24 @@
 //!   (`kv1/NYUdata/NYU0001`), with `/<name>` added where a folder holds
 //!   several images. The toolbox back-projects with 1-based pixel
 //!   coordinates (`meshgrid(1:W)`), so cx, cy are converted to 0-based (-1).
-//! - **The flat 5050-image test set** (`ROOT/rgb/[rgb/]<n>.jpg` with
-//!   `ROOT/gt/[gt/]<n>.png` or `ROOT/depth/<n>.png`, paired by name): plain
-//!   PNGs, metres = raw / 10000, no cap. It carries no intrinsics: give
+//! - **The flat 5050-image test set**, in the two layouts its users keep it in,
+//!   each read as the code base that evaluates on it reads it:
+//!   - ZoeDepth's `ROOT/rgb/rgb/<n>.jpg` with `ROOT/gt/gt/<n>.png` (also
+//!     `rgb/` + `gt/`), paired by name: metres = raw / 1000, > 8 m invalid
+//!     (`zoedepth/data/sun_rgbd_loader.py`: `uint16 / 1000.0`,
+//!     `depth[depth > 8] = -1`);
+//!   - the release of `ankurhanda/sunrgbd-meta-data`, `ROOT/rgb/img-<N>.jpg`
+//!     with `ROOT/depth/<N>.png` (`img-000001.jpg` <-> `1.png`; files of the
+//!     same name also pair): metres = raw / 10000, no cap (its README: "divide
+//!     the png values by 10,000"; Depth-Anything's `metric_depth` loader reads
+//!     it so, and sets > 8 m invalid, as the 0..8 m evaluation caps do anyway).
+//!
+//!   It carries no intrinsics: give
 //!   `--intrinsics`, else fx = fy = 518.8579 (Kinect v1) and cx, cy = W/2, H/2
 //!   are written as an approximation (noted in the summary). Ids are the names.
 //!
-//! The encoding follows the layout (scene folders: rotated; flat: plain10k);
-//! `--sunrgbd-encoding` overrides it.
+//! The encoding follows the layout (scene folders: rotated; `gt/`: plain1k;
+//! `depth/`: plain10k); `--sunrgbd-encoding` overrides it.
 use super::{read_k_matrix, read_rgb, read_u16_png, Discovery, Frame, Item, Options};
 use crate::error::{Error, Result};
 use crate::DepthMap;
@@ -30,7 +40,11 @@ use std::path::PathBuf;
 pub enum Encoding {
     /// The toolbox release: `((raw >> 3) | (raw << 13)) / 1000`, > 8 m set to 8 m.
     Rotated,
-    /// The flat test set: `raw / 10000`.
+    /// The flat test set as ZoeDepth's `rgb/rgb` + `gt/gt` layout holds it:
+    /// `raw / 1000`, > 8 m invalid.
+    Plain1k,
+    /// The flat test set as `ankurhanda/sunrgbd-meta-data` ships it (`rgb/` +
+    /// `depth/`): `raw / 10000`.
     Plain10k,
 }
 
@@ -44,11 +58,19 @@ pub fn decode(raw: u16, encoding: Encoding) -> f32 {
             let d = (raw >> 3) | raw.wrapping_shl(13);
             (d as f32 / 1000.0).min(TOOLBOX_CAP_M)
         }
+        Encoding::Plain1k => {
+            let m = raw as f32 / 1000.0;
+            if m > TOOLBOX_CAP_M {
+                0.0
+            } else {
+                m
+            }
+        }
         Encoding::Plain10k => raw as f32 / 10000.0,
     }
 }
 
-const EXPECTED: &str = "expected SUN RGB-D scene folders <sensor>/<source>/<scene>/{image/<name>.jpg, depth/<name>.png, intrinsics.txt}, or the flat test layout rgb/<n>.jpg + gt/<n>.png";
+const EXPECTED: &str = "expected SUN RGB-D scene folders <sensor>/<source>/<scene>/{image/<name>.jpg, depth/<name>.png, intrinsics.txt}, or the flat test layout rgb/rgb/<n>.jpg + gt/gt/<n>.png (ZoeDepth) or rgb/img-<N>.jpg + depth/<N>.png";
 
 const KINECT_V1_FOCAL: f64 = 518.8579;
 
@@ -128,6 +150,16 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
     Ok(d)
 }
 
+/// The depth file of flat image `name`: `<name>.png`, or for ankurhanda's
+/// `img-000001` the `1.png` of its release.
+fn flat_depth(depth_dir: &std::path::Path, name: &str) -> PathBuf {
+    let same = depth_dir.join(format!("{name}.png"));
+    match name.strip_prefix("img-").and_then(|n| n.parse::<u64>().ok()) {
+        Some(n) if !same.is_file() => depth_dir.join(format!("{n}.png")),
+        _ => same,
+    }
+}
+
 /// The flat test layout, if the root has it.
 fn discover_flat(opts: &Options) -> Result<Option<Discovery>> {
     let root = &opts.root;
@@ -137,14 +169,21 @@ fn discover_flat(opts: &Options) -> Result<Option<Discovery>> {
     else {
         return Ok(None);
     };
-    let encoding = opts.sunrgbd_encoding.unwrap_or(Encoding::Plain10k);
+    // The folder says whose release it is: ZoeDepth's gt/ holds millimetres,
+    // ankurhanda's depth/ tenths of a millimetre.
+    let layout_encoding = if depth_dir.ends_with("depth") {
+        Encoding::Plain10k
+    } else {
+        Encoding::Plain1k
+    };
+    let encoding = opts.sunrgbd_encoding.unwrap_or(layout_encoding);
     let mut d = Discovery::default();
     for img in super::files_with(&rgb_dir, &["jpg", "jpeg", "png"])? {
         let name = super::stem(&img);
         d.items.push(Item {
             id: name.clone(),
             rgb: rgb_dir.join(&img),
-            depth: depth_dir.join(format!("{name}.png")),
+            depth: flat_depth(&depth_dir, &name),
             focal: Some(KINECT_V1_FOCAL),
             encoding: Some(encoding),
             ..Item::default()
@@ -169,7 +208,11 @@ pub fn load(_opts: &Options, item: &Item) -> std::result::Result<Frame, String> 
     let raw = read_u16_png(&item.depth)?;
     let depth = decode_map(&raw, encoding);
     let rgb = read_rgb(&item.rgb)?;
-    Ok(Frame { rgb, depth })
+    Ok(Frame {
+        rgb,
+        depth,
+        mask: None,
+    })
 }
 
 fn decode_map(raw: &DepthMap, encoding: Encoding) -> DepthMap {
@@ -191,5 +234,8 @@ mod tests {
         let far: u16 = 9000;
         assert_eq!(decode(far.rotate_left(3), Encoding::Rotated), 8.0);
         assert_eq!(decode(12345, Encoding::Plain10k), 1.2345);
+        assert_eq!(decode(1234, Encoding::Plain1k), 1.234);
+        assert_eq!(decode(8000, Encoding::Plain1k), 8.0);
+        assert_eq!(decode(8001, Encoding::Plain1k), 0.0, "ZoeDepth: > 8 m invalid");
     }
 }
