@@ -28,6 +28,11 @@ Examples:
   p3d-tools eval --dataset kitti --protocol monodepth2-benchmark --gt kitti/gt --pred out/md2
   # An affine-invariant disparity model (MiDaS, DPT, Depth Anything) on ScanNet:
   p3d-tools eval --dataset scannet --protocol marigold-disparity --gt zs/scannet/depth --pred out/disp
+  # Marigold on ETH3D fits scale and shift on a copy subsampled to 1024 columns, as its
+  # script does; --alignment-max-res 0 fits on every pixel instead:
+  p3d-tools eval --dataset eth3d --protocol marigold --gt zs/eth3d/depth --pred out/eth3d
+  # Marigold and ZoeDepth on DIODE each need their own tree (adapt diode --help):
+  p3d-tools eval --dataset diode --protocol zoedepth --gt zs/diode-zoedepth/depth --pred out/diode
   # A BTS split file, JSON for scripts, one CSV row per image:
   p3d-tools eval --dataset nyu --pairs splits/nyudepthv2_test_files_with_gt.txt \\
       --gt nyu/test --pred out/nyu --json - --per-image scores.csv
