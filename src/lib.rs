@@ -17,6 +17,7 @@
 //! | [`infer`] | the framing around the network (crops, canvases); the network is `p3d-core` |
 //! | [`eval`] | the protocol pipeline: protocol -> pairs -> score -> metrics -> report -> tables / HTML |
 //! | [`viz`] | pictures of depth and point clouds |
+//! | [`submission`] | benchmark uploads: the KITTI depth-prediction zip, checked as the server checks it |
 //!
 //! A lower module never imports a higher one: `depth` and `io` know nothing of
 //! the stages, and no stage imports `cmd/` (the binary's subcommands).
@@ -38,6 +39,7 @@ pub mod infer;
 pub mod io;
 pub mod prep;
 pub mod progress;
+pub mod submission;
 pub mod viz;
 
 pub use depth::{DepthMap, Rect};

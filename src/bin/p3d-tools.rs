@@ -70,6 +70,8 @@ enum Command {
     Pointcloud(cmd::pointcloud::PointcloudArgs),
     /// Colour-mapped depth, error maps and RGB | GT | prediction | error strips.
     Viz(cmd::viz::VizArgs),
+    /// Check KITTI depth-benchmark test predictions as the server does, and zip them for upload.
+    KittiSubmission(cmd::kitti_submission::KittiSubmissionArgs),
     /// Print a shell completion script, e.g. `p3d-tools completions bash > /etc/bash_completion.d/p3d-tools`.
     Completions {
         /// The shell: bash, zsh, fish or powershell.
@@ -126,6 +128,7 @@ fn main() -> ExitCode {
         Command::Adapt(args) => cmd::adapt::run(args),
         Command::Pointcloud(args) => cmd::pointcloud::run(args),
         Command::Viz(args) => cmd::viz::run(args),
+        Command::KittiSubmission(args) => cmd::kitti_submission::run(args),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "p3d-tools", &mut std::io::stdout());
             Ok(cmd::Outcome::Success)
