@@ -50,6 +50,13 @@ pub fn targets() -> Vec<Target> {
             quick: 15000,
         },
         Target {
+            name: "kitti_submission",
+            seeds: seeds_kitti_submission,
+            setup: no_setup,
+            exec: exec_kitti_submission,
+            quick: 3000,
+        },
+        Target {
             name: "jpeg",
             seeds: seeds_jpeg,
             setup: no_setup,
@@ -747,6 +754,47 @@ fn exec_png16(dir: &Path, data: &[u8]) -> bool {
     }
     let p = exec_file(dir, "input.png", data);
     p3d_tools::io::read_depth(&p, p3d_tools::io::DepthScale::png(1000.0)).is_ok()
+}
+
+/// `kitti-submission`'s per-file check: a good 1216x352 prediction, one
+/// with a saturated pixel, an 8-bit one and one of the wrong size.
+fn seeds_kitti_submission(_dir: &Path) -> Vec<Vec<u8>> {
+    let png = |w: u32, h: u32, bits: png::BitDepth, value: &dyn Fn(u32) -> u16| {
+        let samples: Vec<u8> = (0..w * h)
+            .flat_map(|i| match bits {
+                png::BitDepth::Sixteen => value(i).to_be_bytes().to_vec(),
+                _ => vec![value(i) as u8],
+            })
+            .collect();
+        let mut out = Vec::new();
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(bits);
+        enc.write_header().unwrap().write_image_data(&samples).unwrap();
+        out
+    };
+    let (w, h) = (p3d_tools::submission::WIDTH, p3d_tools::submission::HEIGHT);
+    vec![
+        png(w, h, png::BitDepth::Sixteen, &|i| 2560 + (i % 1216 / 64) as u16),
+        png(w, h, png::BitDepth::Sixteen, &|i| {
+            if i == 5 {
+                65535
+            } else {
+                3000
+            }
+        }),
+        png(w, h, png::BitDepth::Eight, &|i| (i % 200) as u16),
+        png(7, 5, png::BitDepth::Sixteen, &|i| i as u16),
+    ]
+}
+
+fn exec_kitti_submission(dir: &Path, data: &[u8]) -> bool {
+    use p3d_tools::submission::{check_file, check_png, Problem};
+    let read = |found: &[(Problem, Option<String>)]| !found.iter().any(|(k, _)| *k == Problem::Unreadable);
+    let in_memory = read(&check_png(std::io::Cursor::new(data)));
+    let p = exec_file(dir, "0000000000.png", data);
+    assert_eq!(read(&check_file(&p)), in_memory, "the file and the bytes agree");
+    in_memory
 }
 
 fn exec_png_rgb(dir: &Path, data: &[u8]) -> bool {

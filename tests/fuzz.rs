@@ -59,6 +59,7 @@ macro_rules! targets {
 targets!(
     png16,
     png_rgb,
+    kitti_submission,
     jpeg,
     npy,
     pfm,
