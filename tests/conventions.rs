@@ -31,7 +31,7 @@ fn code(args: &[&str]) -> Option<i32> {
 
 #[test]
 fn every_command_exits_2_on_bad_arguments_and_missing_input() {
-    let commands: [&[&str]; 14] = [
+    let commands: [&[&str]; 15] = [
         &["eval"],
         &["compare"],
         &["inpaint"],
@@ -44,6 +44,7 @@ fn every_command_exits_2_on_bad_arguments_and_missing_input() {
         &["pointcloud"],
         &["viz", "depth"],
         &["viz", "strip"],
+        &["kitti-submission"],
         &["completions"],
         &["man"],
     ];
@@ -53,7 +54,7 @@ fn every_command_exits_2_on_bad_arguments_and_missing_input() {
         assert_eq!(code(&args), Some(2), "{cmd:?} --no-such-flag");
     }
     let missing = "/nonexistent/input.png";
-    let cases: [&[&str]; 10] = [
+    let cases: [&[&str]; 11] = [
         &["eval", "--dataset", "nyu", "--gt", missing, "--pred", missing],
         &[
             "compare",
@@ -110,6 +111,12 @@ fn every_command_exits_2_on_bad_arguments_and_missing_input() {
             "/tmp/p3d-never.ply",
         ],
         &["viz", "depth", missing, "/tmp/p3d-never.png"],
+        &[
+            "kitti-submission",
+            "/nonexistent/pred",
+            "--out",
+            "/tmp/p3d-never.zip",
+        ],
     ];
     for args in cases {
         let o = run(args);
