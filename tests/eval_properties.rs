@@ -1,5 +1,6 @@
 //! Properties every protocol must have, on random depth maps.
 use p3d_tools::depth::crop::Crop;
+use p3d_tools::eval::metrics::MetricSet;
 use p3d_tools::eval::protocol::{protocol, Dataset, EvalConfig, Overrides, Split, PROTOCOLS};
 use p3d_tools::eval::scaling::Scaling;
 use p3d_tools::eval::scaling::Scaling::LstsqDisparity;
@@ -89,6 +90,12 @@ proptest! {
     fn a_perfect_prediction_is_perfect((gt, _pred) in maps()) {
         let disparity = DepthMap::new(W, H, gt.data().iter().map(|&g| if g > 0.0 { 1.0 / g } else { 0.0 }).collect()).unwrap();
         for p in PROTOCOLS.iter() {
+            if p.metric_set == MetricSet::KittiDevkit {
+                // The devkit's nine errors are all exactly 0.
+                let s = score(&gt, &gt, &config(p.name, None)).unwrap();
+                prop_assert_eq!(s.metrics.values(), [0.0; 9], "{}", p.name);
+                continue;
+            }
             // A disparity protocol's perfect prediction is the disparity.
             let pred = if p.scaling == LstsqDisparity { &disparity } else { &gt };
             let s = score(&gt, pred, &config(p.name, None)).unwrap();

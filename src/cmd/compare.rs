@@ -6,7 +6,6 @@ use crate::cmd::eval::{pairing_of, parse_ci, ProtocolFlags};
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use p3d_tools::eval::metrics::{Metrics, METRIC_NAMES};
 use p3d_tools::eval::pairs::Pair;
 use p3d_tools::eval::paper_table::{self, Format, Row};
 use p3d_tools::eval::report::write_json;
@@ -176,7 +175,9 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
                     let pred = read(&pair.pred, pred_scale).map_err(|e| (Some(set), e))?;
                     both.push(score(&gt, &pred, config).map_err(|e| (Some(set), e))?);
                 }
-                Ok((both[0], both[1]))
+                let b = both.pop().expect("two scores");
+                let a = both.pop().expect("two scores");
+                Ok((a, b))
             })();
             bar.inc(1);
             (pa.id.as_str(), scored)
@@ -202,9 +203,10 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         bail!("the two prediction sets have no scored image in common; nothing to compare");
     }
 
+    let set = configs[0].protocol.metric_set;
     let value = |s: &ImageScore, k: usize| s.metrics.values()[k];
     let mut metrics = serde_json::Map::new();
-    for (k, m) in METRIC_NAMES.iter().enumerate() {
+    for (k, m) in set.names().iter().enumerate() {
         let (va, vb): (Vec<f64>, Vec<f64>) = common
             .iter()
             .map(|id| (value(&a[*id], k), value(&b[*id], k)))
@@ -223,15 +225,19 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
                    "permutation": kind, "b_better": b_better}),
         );
     }
+    // The images ranked by the gap in the set's primary metric (abs_rel; the
+    // devkit's scale_invariant_log, the server's ranking).
+    let primary = set.primary();
+    let primary_name = set.names()[primary];
     let mut by_gap: Vec<(&String, f64, f64)> = common
         .iter()
-        .map(|id| (*id, a[*id].metrics.abs_rel, b[*id].metrics.abs_rel))
+        .map(|id| (*id, value(&a[*id], primary), value(&b[*id], primary)))
         .collect();
     by_gap.sort_by(|x, y| (y.2 - y.1).abs().total_cmp(&(x.2 - x.1).abs()).then(x.0.cmp(y.0)));
     let largest: Vec<Value> = by_gap
         .iter()
         .take(args.top)
-        .map(|(id, x, y)| json!({"id": id, "abs_rel_a": x, "abs_rel_b": y}))
+        .map(|(id, x, y)| json!({"id": id, format!("{primary_name}_a"): x, format!("{primary_name}_b"): y}))
         .collect();
     let config = &configs[0];
     let doc = json!({
@@ -246,18 +252,22 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         "failed": failed.iter().map(|(set, id, reason)| json!({"set": set, "id": id, "reason": reason})).collect::<Vec<_>>(),
     });
 
-    let table = human_table(&doc, &names, args.ci);
+    let table = human_table(&doc, &names, args.ci, set.names());
+    let metric_set = set;
     let to_stdout = args.json.as_deref() == Some("-");
     let paper = args.format.map(|f| {
         let rows: Vec<Row> = [&a, &b]
             .iter()
             .zip(&names)
             .filter_map(|(set, name)| {
-                Metrics::mean(common.iter().map(|id| &set[*id].metrics)).map(|m| Row {
-                    label: name.clone(),
-                    metrics: m,
-                    ci: None,
-                })
+                metric_set
+                    .mean(common.iter().map(|id| &set[*id].metrics))
+                    .map(|m| Row {
+                        label: name.clone(),
+                        set: metric_set,
+                        metrics: m,
+                        ci: None,
+                    })
             })
             .collect();
         paper_table::render(&rows, f, args.decimals as usize)
@@ -287,7 +297,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     })
 }
 
-fn human_table(doc: &Value, names: &[String], ci: f64) -> String {
+fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: [&str; 9]) -> String {
     let mut out = format!(
         "{} vs {} under {} on {}: {} image(s) in common\n",
         names[0],
@@ -306,7 +316,7 @@ fn human_table(doc: &Value, names: &[String], ci: f64) -> String {
         "B better".into(),
     ];
     let mut rows = vec![header.to_vec()];
-    for m in METRIC_NAMES {
+    for m in metric_names {
         let v = &doc["metrics"][m];
         let f = |x: &Value| format!("{:.4}", x.as_f64().unwrap_or(f64::NAN));
         rows.push(vec![

@@ -159,6 +159,9 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     if names.len() > 1 && args.report.is_some() {
         bail!("--report shows one prediction set; give one --pred (or use `p3d-tools compare` for two sets)");
     }
+    if args.report.is_some() && args.protocol.protocol == "kitti-devkit" {
+        bail!("--report draws the papers' metrics (abs_rel, d1); the kitti-devkit protocol reports the devkit's: use --per-image or --json");
+    }
     let mut pairings = Vec::new();
     for (k, name) in names.iter().enumerate() {
         let pairing = pairing_of(
@@ -266,6 +269,21 @@ fn print_notes(results: &[ProtocolResult]) {
                 c.protocol.name,
                 resized.len(),
                 c.protocol.resize.describe()
+            );
+        }
+        let nan: Vec<_> = r
+            .images
+            .iter()
+            .filter_map(|(id, s)| s.nan_reason.as_ref().map(|why| (id, why)))
+            .collect();
+        for (id, why) in nan.iter().take(5) {
+            eprintln!("note [{}]: {id}: {why}", c.protocol.name);
+        }
+        if nan.len() > 5 {
+            eprintln!(
+                "note [{}]: ... and {} more images with a NaN metric",
+                c.protocol.name,
+                nan.len() - 5
             );
         }
         if let Some(((nh, nw), how)) = c.native {

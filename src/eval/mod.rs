@@ -37,6 +37,7 @@
 //! # Ok::<(), p3d_tools::Error>(())
 //! ```
 pub mod html;
+pub mod kitti_devkit;
 pub mod metrics;
 pub mod pairs;
 pub mod paper_table;

@@ -2,7 +2,7 @@
 //! three delta accuracies, in that order, one row per prediction set (or
 //! protocol), as an aligned table, Markdown, LaTeX (booktabs, best value per
 //! column in bold) or CSV; with a bootstrap, the interval under each value.
-use crate::eval::metrics::Metrics;
+use crate::eval::metrics::{MetricSet, Metrics};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
@@ -17,24 +17,57 @@ pub enum Format {
 #[derive(Clone, Debug)]
 pub struct Row {
     pub label: String,
+    /// Which metrics `metrics` holds (the papers' or the KITTI devkit's).
+    pub set: MetricSet,
     pub metrics: Metrics,
     pub ci: Option<[(f64, f64); 9]>,
 }
 
-/// (metric index in `Metrics::values`, plain header, LaTeX header, lower is better).
-const COLUMNS: [(usize, &str, &str, bool); 8] = [
-    (0, "A.Rel ↓", r"A.Rel $\downarrow$", true),
-    (1, "S.Rel ↓", r"S.Rel $\downarrow$", true),
-    (2, "RMSE ↓", r"RMSE $\downarrow$", true),
-    (3, "RMSElog ↓", r"RMSElog $\downarrow$", true),
-    (4, "Log10 ↓", r"Log10 $\downarrow$", true),
-    (6, "δ<1.25 ↑", r"$\delta<1.25$ $\uparrow$", false),
-    (7, "δ<1.25² ↑", r"$\delta<1.25^2$ $\uparrow$", false),
-    (8, "δ<1.25³ ↑", r"$\delta<1.25^3$ $\uparrow$", false),
+/// One printed column: (metric index in `Metrics::values`, plain header, LaTeX
+/// header, lower is better, factor, CSV name).
+type Column = (usize, &'static str, &'static str, bool, f64, &'static str);
+
+/// The papers' columns.
+const COLUMNS: [Column; 8] = [
+    (0, "A.Rel ↓", r"A.Rel $\downarrow$", true, 1.0, "abs_rel"),
+    (1, "S.Rel ↓", r"S.Rel $\downarrow$", true, 1.0, "sq_rel"),
+    (2, "RMSE ↓", r"RMSE $\downarrow$", true, 1.0, "rmse"),
+    (3, "RMSElog ↓", r"RMSElog $\downarrow$", true, 1.0, "rmse_log"),
+    (4, "Log10 ↓", r"Log10 $\downarrow$", true, 1.0, "log10"),
+    (6, "δ<1.25 ↑", r"$\delta<1.25$ $\uparrow$", false, 1.0, "d1"),
+    (7, "δ<1.25² ↑", r"$\delta<1.25^2$ $\uparrow$", false, 1.0, "d2"),
+    (8, "δ<1.25³ ↑", r"$\delta<1.25^3$ $\uparrow$", false, 1.0, "d3"),
 ];
 
-/// The names of the CSV columns, in paper order.
-const CSV_NAMES: [&str; 8] = ["abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "d1", "d2", "d3"];
+/// The KITTI evaluation server's table (the P3Depth paper's "Results of KITTI
+/// Evaluation Server"): SILog, sqErrorRel, absErrorRel (x100), iRMSE (x1000).
+const SERVER_COLUMNS: [Column; 4] = [
+    (6, "SILog ↓", r"SILog $\downarrow$", true, 100.0, "SILog"),
+    (
+        8,
+        "sqErrorRel ↓",
+        r"sqErrorRel $\downarrow$",
+        true,
+        100.0,
+        "sqErrorRel",
+    ),
+    (
+        7,
+        "absErrorRel ↓",
+        r"absErrorRel $\downarrow$",
+        true,
+        100.0,
+        "absErrorRel",
+    ),
+    (3, "iRMSE ↓", r"iRMSE $\downarrow$", true, 1000.0, "iRMSE"),
+];
+
+fn columns(rows: &[Row]) -> &'static [Column] {
+    match rows.first().map_or(MetricSet::Eigen, |r| r.set) {
+        MetricSet::Eigen => &COLUMNS,
+        MetricSet::KittiDevkit => &SERVER_COLUMNS,
+    }
+}
 
 /// One row per protocol result (label: the protocol, or the prediction set), with its bootstrap
 /// interval when there is one; results without a scored image are left out.
@@ -55,6 +88,7 @@ pub fn rows_of(results: &[crate::eval::result::ProtocolResult]) -> Vec<Row> {
             };
             r.mean().map(|m| Row {
                 label,
+                set: r.config.protocol.metric_set,
                 metrics: m,
                 ci: r.ci.as_ref().map(|b| b.bounds),
             })
@@ -63,19 +97,20 @@ pub fn rows_of(results: &[crate::eval::result::ProtocolResult]) -> Vec<Row> {
 }
 
 pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
+    let cols = columns(rows);
     let num = |v: f64| format!("{v:.decimals$}");
-    let interval = |(lo, hi): (f64, f64)| format!("[{}, {}]", num(lo), num(hi));
+    let interval = |(lo, hi): (f64, f64), f: f64| format!("[{}, {}]", num(lo * f), num(hi * f));
     let values = |r: &Row| -> Vec<String> {
         let v = r.metrics.values();
-        COLUMNS.iter().map(|c| num(v[c.0])).collect()
+        cols.iter().map(|c| num(v[c.0] * c.4)).collect()
     };
     let intervals = |r: &Row| -> Option<Vec<String>> {
-        r.ci.map(|ci| COLUMNS.iter().map(|c| interval(ci[c.0])).collect())
+        r.ci.map(|ci| cols.iter().map(|c| interval(ci[c.0], c.4)).collect())
     };
     match format {
         Format::Csv => {
             let mut header = vec!["name".to_string()];
-            for n in CSV_NAMES {
+            for n in cols.iter().map(|c| c.5) {
                 header.push(n.to_string());
                 if rows.iter().any(|r| r.ci.is_some()) {
                     header.extend([format!("{n}_lo"), format!("{n}_hi")]);
@@ -85,10 +120,10 @@ pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
             for r in rows {
                 let v = r.metrics.values();
                 let mut cells = vec![csv_field(&r.label)];
-                for c in COLUMNS {
-                    cells.push(num(v[c.0]));
+                for c in cols {
+                    cells.push(num(v[c.0] * c.4));
                     if let Some(ci) = r.ci {
-                        cells.extend([num(ci[c.0].0), num(ci[c.0].1)]);
+                        cells.extend([num(ci[c.0].0 * c.4), num(ci[c.0].1 * c.4)]);
                     }
                 }
                 out += &(cells.join(",") + "\n");
@@ -97,7 +132,7 @@ pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
         }
         Format::Table | Format::Markdown => {
             let mut grid: Vec<Vec<String>> = vec![std::iter::once(String::new())
-                .chain(COLUMNS.iter().map(|c| c.1.to_string()))
+                .chain(cols.iter().map(|c| c.1.to_string()))
                 .collect()];
             for r in rows {
                 grid.push(std::iter::once(r.label.clone()).chain(values(r)).collect());
@@ -151,12 +186,12 @@ pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
         }
         Format::Latex => {
             // The best printed value per column, bolded when there is a choice.
-            let best: Vec<Option<String>> = COLUMNS
+            let best: Vec<Option<String>> = cols
                 .iter()
                 .map(|c| {
                     let printed = rows
                         .iter()
-                        .map(|r| r.metrics.values()[c.0])
+                        .map(|r| r.metrics.values()[c.0] * c.4)
                         .filter(|v| v.is_finite());
                     let pick = if c.3 {
                         printed.fold(f64::INFINITY, f64::min)
@@ -168,9 +203,9 @@ pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
                 .collect();
             let mut out = format!(
                 "\\begin{{tabular}}{{l{}}}\n\\toprule\nMethod",
-                "c".repeat(COLUMNS.len())
+                "c".repeat(cols.len())
             );
-            for c in COLUMNS {
+            for c in cols {
                 out += &format!(" & {}", c.2);
             }
             out += " \\\\\n\\midrule\n";
@@ -240,6 +275,7 @@ mod tests {
         };
         Row {
             label: label.into(),
+            set: MetricSet::Eigen,
             metrics,
             ci: ci.then_some([(0.0921, 0.0957); 9]),
         }

@@ -12,7 +12,7 @@
 //! them in step.
 use crate::depth::crop::Crop;
 use crate::error::{Error, Result};
-use crate::eval::metrics::Precision;
+use crate::eval::metrics::{MetricSet, Precision};
 use crate::eval::scaling::Scaling;
 use serde::Serialize;
 
@@ -151,6 +151,8 @@ pub struct Protocol {
     pub precision: Precision,
     /// Per-image values (deltas included) stored in float32 arrays (BTS).
     pub float32_results: bool,
+    /// Which metrics it reports (the devkit's are not the papers').
+    pub metric_set: MetricSet,
     /// The datasets the code base has a configuration for.
     #[serde(skip)]
     pub datasets: &'static [DatasetDefaults],
@@ -202,7 +204,7 @@ const MARIGOLD_DATASETS: [DatasetDefaults; 5] = [
 ];
 
 /// Every preset, in the order `--protocol all` prints them.
-pub const PROTOCOLS: [Protocol; 8] = [
+pub const PROTOCOLS: [Protocol; 9] = [
     Protocol {
         name: "p3depth",
         reference: "P3Depth paper (CVPR 2022), Sec. 4: per-image median scaling, then caps",
@@ -214,6 +216,7 @@ pub const PROTOCOLS: [Protocol; 8] = [
         resize: ResizeRule::Refuse,
         precision: Precision::F64,
         float32_results: false,
+        metric_set: MetricSet::Eigen,
         datasets: &[
             cell(Nyu, Split::Eigen, MIN_DEPTH, 10.0, GtWindow::Full,
                 "the P3Depth paper, Sec. 4.1: Eigen crop, 10 m"),
@@ -239,6 +242,7 @@ pub const PROTOCOLS: [Protocol; 8] = [
         resize: ResizeRule::Refuse,
         precision: Precision::F32,
         float32_results: false,
+        metric_set: MetricSet::Eigen,
         datasets: &[
             cell(Nyu, Split::Eigen, MIN_DEPTH, 10.0, GtWindow::Cut(Crop::EigenNyu),
                 "P3Depth src/data/NYU_dataset.py: depth_gt.crop((41, 45, 601, 471)); src/metrics.py: min_depth_eval 1e-3; configs/datasets/NYU_Depth_v2.yaml: DATA.MAX_DEPTH 10"),
@@ -257,6 +261,7 @@ pub const PROTOCOLS: [Protocol; 8] = [
         resize: ResizeRule::Refuse,
         precision: Precision::F32,
         float32_results: true,
+        metric_set: MetricSet::Eigen,
         datasets: &[
             cell(Nyu, Split::Eigen, MIN_DEPTH, 10.0, GtWindow::Full,
                 "BTS README: eval_with_pngs.py --dataset nyu --min_depth_eval 1e-3 --max_depth_eval 10 --eigen_crop"),
@@ -275,6 +280,7 @@ pub const PROTOCOLS: [Protocol; 8] = [
         resize: ResizeRule::BilinearAlignCorners,
         precision: Precision::F32,
         float32_results: false,
+        metric_set: MetricSet::Eigen,
         datasets: &[
             cell(Nyu, Split::Eigen, MIN_DEPTH, 10.0, GtWindow::Full,
                 "ZoeDepth zoedepth/utils/config.py \"nyu\": eigen_crop, min_depth_eval 1e-3, max_depth_eval 10"),
@@ -306,6 +312,7 @@ pub const PROTOCOLS: [Protocol; 8] = [
         resize: ResizeRule::Disparity,
         precision: Precision::F32,
         float32_results: false,
+        metric_set: MetricSet::Eigen,
         datasets: &[cell(Kitti, Split::Garg, MIN_DEPTH, 80.0, GtWindow::Full,
             "monodepth2 evaluate_depth.py --eval_split eigen: MIN_DEPTH 1e-3, MAX_DEPTH 80, Garg crop (np.int32 fractions)")],
     },
@@ -320,6 +327,7 @@ pub const PROTOCOLS: [Protocol; 8] = [
         resize: ResizeRule::Disparity,
         precision: Precision::F32,
         float32_results: false,
+        metric_set: MetricSet::Eigen,
         datasets: &[DatasetDefaults {
             gt_min: Some(0.0),
             gt_max: Some(f64::INFINITY),
@@ -338,6 +346,7 @@ pub const PROTOCOLS: [Protocol; 8] = [
         resize: ResizeRule::Refuse,
         precision: Precision::F32,
         float32_results: false,
+        metric_set: MetricSet::Eigen,
         datasets: &MARIGOLD_DATASETS,
     },
     Protocol {
@@ -351,7 +360,27 @@ pub const PROTOCOLS: [Protocol; 8] = [
         resize: ResizeRule::Refuse,
         precision: Precision::F32,
         float32_results: false,
+        metric_set: MetricSet::Eigen,
         datasets: &MARIGOLD_DATASETS,
+    },
+    Protocol {
+        name: "kitti-devkit",
+        reference: "KITTI depth prediction devkit cpp/evaluate_depth.cpp depthError (the evaluation server's numbers)",
+        clip_before_scaling: false,
+        nan_to_min: false,
+        scaling: Scaling::None,
+        clip_after_scaling: false,
+        final_floor: None,
+        resize: ResizeRule::Refuse,
+        precision: Precision::F32,
+        float32_results: false,
+        metric_set: MetricSet::KittiDevkit,
+        datasets: &[DatasetDefaults {
+            gt_min: Some(0.0),
+            gt_max: Some(f64::INFINITY),
+            ..cell(Kitti, Split::None, 0.0, f64::INFINITY, GtWindow::Full,
+                "KITTI devkit_depth.zip cpp/evaluate_depth.cpp depthError: every ground-truth pixel with a value, no caps, no crop; cpp/io_depth.h interpolateBackground() of the prediction; files paired by sorted index")
+        }],
     },
 ];
 
@@ -576,7 +605,9 @@ fn no_config(protocol: &Protocol, dataset: Dataset) -> Error {
 /// The presets `--protocol all` runs on a dataset, and the ones it skips.
 pub fn presets_for(dataset: Dataset, ov: &Overrides) -> (Vec<&'static Protocol>, Vec<&'static str>) {
     let (mut run, mut skipped) = (Vec::new(), Vec::new());
-    for p in PROTOCOLS.iter() {
+    // `all` compares the papers' protocols; the devkit's metrics are others
+    // and are asked for by name.
+    for p in PROTOCOLS.iter().filter(|p| p.metric_set == MetricSet::Eigen) {
         if p.defaults(dataset).is_some() || ov.replace_a_config() {
             run.push(p);
         } else {
@@ -644,6 +675,9 @@ fn describe_cell(p: &Protocol, c: &DatasetDefaults) -> String {
     }
     if p.scaling != Scaling::None {
         parts.push(p.scaling.name().to_string());
+    }
+    if p.metric_set == MetricSet::KittiDevkit {
+        parts.push("prediction holes interpolated, the devkit's metrics".to_string());
     }
     if let Some(n) = c.alignment_max_res {
         parts.push(format!("fit on columns subsampled to {n} px"));

@@ -2,7 +2,8 @@
 //! JSON and per-image CSV for machines, and a per-scene summary (CSV or
 //! Parquet through polars).
 use crate::error::{Error, Result};
-use crate::eval::metrics::{Metrics, METRIC_NAMES};
+use crate::eval::kitti_devkit::SERVER_COLUMNS;
+use crate::eval::metrics::{MetricSet, Metrics};
 use crate::eval::result::{Failure, ImageScore, ProtocolResult};
 use crate::io::write_atomically;
 use serde_json::{json, Value};
@@ -14,6 +15,7 @@ impl ProtocolResult {
     /// The JSON object of one protocol (the schema of `--json`).
     pub fn to_json(&self, failed: &[Failure]) -> Value {
         let c = &self.config;
+        let set = c.protocol.metric_set;
         let failed: Vec<&Failure> = failed
             .iter()
             .filter(|f| f.protocol.as_deref().is_none_or(|p| p == c.protocol.name))
@@ -37,14 +39,27 @@ impl ProtocolResult {
             "defaults_from": c.source,
             "images": self.images.len(),
             "valid_pixels": self.valid_pixels(),
-            "metrics": self.mean(),
+            "metrics": match set {
+                // The papers' suite keeps its serialisation (NaN cannot occur).
+                MetricSet::Eigen => json!(self.mean()),
+                MetricSet::KittiDevkit => self.mean().map_or(Value::Null, |m| set.json(&m)),
+            },
             "failed": failed,
         });
+        if let (MetricSet::KittiDevkit, Some(m), Value::Object(map)) = (set, self.mean(), &mut doc) {
+            let v = m.values();
+            let server: serde_json::Map<String, Value> = SERVER_COLUMNS
+                .iter()
+                .map(|(name, i, factor)| (name.to_string(), finite_or_null(v[*i] * factor)))
+                .collect();
+            map.insert("server".into(), Value::Object(server));
+        }
         if let (Some(n), Value::Object(map)) = (c.alignment_max_res, &mut doc) {
             map.insert("alignment_max_res".into(), json!(n));
         }
         if let (Some(b), Value::Object(map)) = (&self.ci, &mut doc) {
-            let ci: serde_json::Map<String, Value> = METRIC_NAMES
+            let ci: serde_json::Map<String, Value> = set
+                .names()
                 .iter()
                 .zip(&b.bounds)
                 .map(|(m, (lo, hi))| (m.to_string(), json!([lo, hi])))
@@ -126,7 +141,7 @@ pub fn table(results: &[ProtocolResult]) -> String {
     if with_sets {
         header.insert(0, "set");
     }
-    header.extend(METRIC_NAMES);
+    header.extend(metric_set(results).names());
     let mut rows: Vec<Vec<String>> = vec![header.iter().map(|s| s.to_string()).collect()];
     for r in results {
         let c = &r.config;
@@ -147,11 +162,19 @@ pub fn table(results: &[ProtocolResult]) -> String {
                     .map(|(v, (lo, hi))| format!("{v:.4} [{lo:.4}, {hi:.4}]")),
             ),
             (Some(m), None) => row.extend(m.values().iter().map(|v| format!("{v:.4}"))),
-            (None, _) => row.extend(std::iter::repeat_n("-".to_string(), METRIC_NAMES.len())),
+            (None, _) => row.extend(std::iter::repeat_n("-".to_string(), 9)),
         }
         rows.push(row);
     }
     align(&rows, if with_sets { 4 } else { 3 })
+}
+
+/// The metrics of a run: every protocol of one run reports the same set
+/// (`--protocol all` runs the papers' presets only).
+pub fn metric_set(results: &[ProtocolResult]) -> MetricSet {
+    results
+        .first()
+        .map_or(MetricSet::Eigen, |r| r.config.protocol.metric_set)
 }
 
 /// The caps for the table: `1e-3-80`, plus the ground-truth range where it differs.
@@ -204,7 +227,7 @@ fn per_image_rows(out: &mut dyn Write, results: &[ProtocolResult]) -> std::io::R
         if with_sets {
             header.insert(0, "set");
         }
-        header.extend(METRIC_NAMES);
+        header.extend(metric_set(results).names());
         w.write_record(&header)?;
         for r in results {
             for (id, s) in &r.images {
@@ -253,7 +276,12 @@ pub fn scene_summary(results: &[ProtocolResult]) -> Vec<SceneRow> {
                 },
                 images: scores.len(),
                 valid_pixels: scores.iter().map(|s| s.valid_pixels).sum(),
-                metrics: Metrics::mean(scores.iter().map(|s| &s.metrics)).unwrap_or_default(),
+                metrics: r
+                    .config
+                    .protocol
+                    .metric_set
+                    .mean(scores.iter().map(|s| &s.metrics))
+                    .unwrap_or_default(),
             });
         }
     }
@@ -263,6 +291,7 @@ pub fn scene_summary(results: &[ProtocolResult]) -> Vec<SceneRow> {
 /// Writes the per-scene summary as `.csv` or `.parquet` (by extension).
 pub fn write_summary(path: &Path, results: &[ProtocolResult]) -> Result<()> {
     let rows = scene_summary(results);
+    let names = metric_set(results).names();
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -275,7 +304,7 @@ pub fn write_summary(path: &Path, results: &[ProtocolResult]) -> Result<()> {
             if with_sets {
                 header.insert(0, "set");
             }
-            header.extend(METRIC_NAMES);
+            header.extend(names);
             w.write_record(&header)?;
             for r in &rows {
                 let mut rec: Vec<String> = r.set.iter().cloned().collect();
@@ -290,7 +319,7 @@ pub fn write_summary(path: &Path, results: &[ProtocolResult]) -> Result<()> {
             }
             w.flush()
         }),
-        Some("parquet") => write_parquet(path, &rows),
+        Some("parquet") => write_parquet(path, &rows, names),
         _ => Err(Error::format(
             path,
             "--summary needs a .csv or .parquet file name",
@@ -298,7 +327,7 @@ pub fn write_summary(path: &Path, results: &[ProtocolResult]) -> Result<()> {
     }
 }
 
-fn write_parquet(path: &Path, rows: &[SceneRow]) -> Result<()> {
+fn write_parquet(path: &Path, rows: &[SceneRow], names: [&str; 9]) -> Result<()> {
     use polars::prelude::*;
     let mut columns: Vec<Column> = vec![
         Column::new(
@@ -322,7 +351,7 @@ fn write_parquet(path: &Path, rows: &[SceneRow]) -> Result<()> {
         let sets: Vec<&str> = rows.iter().map(|r| r.set.as_deref().unwrap_or("")).collect();
         columns.insert(0, Column::new("set".into(), sets));
     }
-    for (i, name) in METRIC_NAMES.iter().enumerate() {
+    for (i, name) in names.iter().enumerate() {
         let v: Vec<f64> = rows.iter().map(|r| r.metrics.values()[i]).collect();
         columns.push(Column::new((*name).into(), v));
     }

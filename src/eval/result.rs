@@ -7,7 +7,7 @@ use crate::eval::protocol::EvalConfig;
 use serde::Serialize;
 use std::path::PathBuf;
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ImageScore {
     pub valid_pixels: usize,
     pub metrics: Metrics,
@@ -21,6 +21,10 @@ pub struct ImageScore {
     /// The ground truth's (height, width) as scored (after the protocol's window).
     #[serde(skip)]
     pub gt_size: (usize, usize),
+    /// Why a metric is NaN where the protocol's reference gives NaN (the KITTI
+    /// devkit), for stderr.
+    #[serde(skip)]
+    pub nan_reason: Option<String>,
 }
 
 /// Why one image could not be scored (the image is reported, not averaged).
@@ -86,7 +90,8 @@ impl ProtocolResult {
     }
 
     pub fn mean(&self) -> Option<Metrics> {
-        Metrics::mean(self.images.iter().map(|(_, s)| &s.metrics))
+        let set = self.config.protocol.metric_set;
+        set.mean(self.images.iter().map(|(_, s)| &s.metrics))
     }
     pub fn valid_pixels(&self) -> usize {
         self.images.iter().map(|(_, s)| s.valid_pixels).sum()

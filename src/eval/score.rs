@@ -13,7 +13,8 @@
 use crate::depth::crop::{KB_HEIGHT, KB_WIDTH};
 use crate::depth::resize::{resize_bilinear_align_corners, resize_bilinear_cv2};
 use crate::depth::{DepthMap, Rect};
-use crate::eval::metrics::{aligned, masked_f32, Aligned, PixelRule, Precision};
+use crate::eval::kitti_devkit;
+use crate::eval::metrics::{aligned, masked_f32, Aligned, MetricSet, Metrics, PixelRule, Precision};
 use crate::eval::pairs::{Pair, Pairing};
 use crate::eval::protocol::{EvalConfig, GtWindow, ResizeRule};
 use crate::eval::result::{Failure, ImageScore, ProtocolResult, ScoreError};
@@ -119,6 +120,17 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
     let p = &cfg.protocol;
     let frame = match_frames(gt, pred, cfg)?;
     let (h, w) = frame.gt.shape();
+    if p.metric_set == MetricSet::KittiDevkit {
+        let s = kitti_devkit::score(frame.gt.data(), frame.pred.data(), w, h)?;
+        return Ok(ImageScore {
+            valid_pixels: s.n_gt_valid,
+            metrics: Metrics::from_values(s.values.map(f64::from)),
+            resized_from: None,
+            crop_off_size: false,
+            gt_size: (h, w),
+            nan_reason: s.nan_reason,
+        });
+    }
     let (crop, crop_off_size) = cfg.crop.eval_rect(h, w).map_err(|e| e.to_string())?;
     let crop = crop.intersect(&frame.window);
 
@@ -160,6 +172,7 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
                 resized_from: frame.resized_from,
                 crop_off_size,
                 gt_size: (h, w),
+                nan_reason: None,
             });
         }
     }
@@ -274,6 +287,7 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         resized_from: frame.resized_from,
         crop_off_size,
         gt_size: (h, w),
+        nan_reason: None,
     })
 }
 
