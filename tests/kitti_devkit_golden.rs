@@ -127,3 +127,136 @@ fn every_case_matches_the_devkit_per_image_and_mean() {
         assert_eq!(any_nan, err.contains("NaN"), "{case}: {err}");
     }
 }
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path, rename: impl Fn(&str) -> String) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let name = e.unwrap().file_name().into_string().unwrap();
+        std::fs::copy(from.join(&name), to.join(rename(&name))).unwrap();
+    }
+}
+
+fn devkit(gt: &std::path::Path, pred: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "eval",
+        "--dataset",
+        "kitti",
+        "--protocol",
+        "kitti-devkit",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        pred.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// val_selection_cropped's names: `<drive>_groundtruth_depth_<frame>_image_0X.png` with a
+/// prediction named like the RGB, `<drive>_image_<frame>_image_0X.png`. The last digits
+/// are the camera: pairing by them alone would find two files per key.
+#[test]
+fn val_selection_cropped_names_pair_by_frame_and_camera() {
+    let root = fixtures().join("kitti_devkit");
+    let dir = tempfile::tempdir().unwrap();
+    let slot = |name: &str| match name {
+        "m3d_0000000005.png" => "0000000001_image_02",
+        "v23_02_0000000000.png" => "0000000001_image_03",
+        "v23_02_0000000006.png" => "0000000002_image_02",
+        _ => "0000000002_image_03",
+    };
+    let drive = "2011_09_26_drive_0002_sync";
+    let (gt, pred) = (dir.path().join("groundtruth_depth"), dir.path().join("image"));
+    copy_dir(&root.join("gt"), &gt, |n| {
+        format!("{drive}_groundtruth_depth_{}.png", slot(n))
+    });
+    copy_dir(&root.join("pred_dense"), &pred, |n| {
+        format!("{drive}_image_{}.png", slot(n))
+    });
+    let o = devkit(&gt, &pred, &["--json", "-"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    let got: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(got["images"], 4);
+    let want = &expected()["cases"]["dense"]["mean"];
+    for m in want.as_object().unwrap().keys() {
+        close(
+            &format!("renamed dense {m}"),
+            got["metrics"][m].as_f64(),
+            &want[m],
+        );
+    }
+}
+
+/// The devkit never compares names: where its sorted-index pairing would differ
+/// from eval's pairing by name, eval says so and names the first file.
+#[test]
+fn pairing_by_index_is_checked_against_pairing_by_name() {
+    let root = fixtures().join("kitti_devkit");
+    let dir = tempfile::tempdir().unwrap();
+    let gt = root.join("gt");
+    // A missing prediction: the image fails, and the devkit would stop.
+    let missing = dir.path().join("missing");
+    copy_dir(&root.join("pred_dense"), &missing, |n| n.to_string());
+    std::fs::remove_file(missing.join("v23_02_0000000006.png")).unwrap();
+    let o = devkit(&gt, &missing, &[]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("4 ground-truth and 3 prediction PNG files"),
+        "{}",
+        stderr(&o)
+    );
+    // An extra prediction: scored by name, with both warnings.
+    let extra = dir.path().join("extra");
+    copy_dir(&root.join("pred_dense"), &extra, |n| n.to_string());
+    std::fs::copy(extra.join("m3d_0000000005.png"), extra.join("zz_0000000099.png")).unwrap();
+    let o = devkit(&gt, &extra, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("zz_0000000099.png") && err.contains("4 ground-truth and 5 prediction"),
+        "{err}"
+    );
+    // As many files, one name off: eval still pairs it by its frame number, but the
+    // devkit's pairs shift from the first file on.
+    let shifted = dir.path().join("shifted");
+    copy_dir(&root.join("pred_dense"), &shifted, |n| {
+        n.replace("v23_02_0000000006", "a_0000000006")
+    });
+    let o = devkit(&gt, &shifted, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("pairs files by sorted index")
+            && err.contains("m3d_0000000005.png")
+            && err.contains("a_0000000006.png"),
+        "{err}"
+    );
+}
+
+/// The devkit refuses a prediction of another size; so does the preset (no resize).
+#[test]
+fn a_prediction_of_another_size_is_refused() {
+    let root = fixtures().join("kitti_devkit");
+    let dir = tempfile::tempdir().unwrap();
+    let pred = dir.path().join("pred");
+    std::fs::create_dir_all(&pred).unwrap();
+    let full = p3d_tools::DepthMap::new(1242, 375, vec![10.0; 1242 * 375]).unwrap();
+    let gt = dir.path().join("gt");
+    std::fs::create_dir_all(&gt).unwrap();
+    std::fs::copy(root.join("gt/m3d_0000000005.png"), gt.join("m3d_0000000005.png")).unwrap();
+    p3d_tools::io::write_depth(
+        &pred.join("m3d_0000000005.png"),
+        &full,
+        p3d_tools::io::DepthScale::png(256.0),
+    )
+    .unwrap();
+    let o = devkit(&gt, &pred, &["--json", "-"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let got: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let reason = got["failed"][0]["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("size mismatch") && reason.contains("kitti-devkit"),
+        "{reason}"
+    );
+}

@@ -5,6 +5,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use p3d_tools::depth::crop::Crop;
 use p3d_tools::eval::html::{render_html, ReportInput};
+use p3d_tools::eval::kitti_devkit;
 use p3d_tools::eval::pairs::{pair_directories, pair_from_list, Pair, Pairing};
 use p3d_tools::eval::paper_table::{self, Format};
 use p3d_tools::eval::protocol::{presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split};
@@ -175,6 +176,16 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
         };
         for extra in &pairing.extra {
             eprintln!("warning: {}: {}", extra.path.display(), extra.reason);
+        }
+        // The devkit pairs by sorted index: say where that would not give these pairs.
+        if let (true, Some(gt), Some(pred)) = (
+            args.protocol.protocol == "kitti-devkit" && args.pairs.is_none(),
+            args.gt.as_deref().filter(|p| p.is_dir()),
+            args.pred.get(k).filter(|p| p.is_dir()),
+        ) {
+            if let Some(why) = kitti_devkit::byte_order_divergence(gt, pred, &pairing)? {
+                eprintln!("warning [kitti-devkit]: {why}");
+            }
         }
         pairings.push(pairing);
     }

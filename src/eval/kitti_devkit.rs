@@ -17,6 +17,10 @@
 //!    the devkit does (float32 cancellation in the scale-invariant error; a row
 //!    that has no prediction stays invalid, -1 m, after the interpolation).
 
+use crate::error::Result;
+use crate::eval::pairs::Pairing;
+use std::path::Path;
+
 /// The devkit's metrics, in its order and with the names of the golden data.
 pub const NAMES: [&str; 9] = [
     "mae",
@@ -114,9 +118,9 @@ pub fn interpolate_background(d: &mut [f32], width: usize, height: usize) {
 
 /// `depthError`: the nine metrics of one image. `gt` and `pred` are row-major
 /// `height x width` metres of the same size; a ground truth counts where it is
-/// > 0 (the devkit reads 0 as no value), a prediction is a value where it is
-/// > 0 and finite, and is interpolated elsewhere. `Err` where no ground-truth
-/// pixel has a value (the devkit stops: "Ground truth defect").
+/// positive (the devkit reads 0 as no value), a prediction is a value where it
+/// is positive and finite, and is interpolated elsewhere. `Err` where no
+/// ground-truth pixel has a value (the devkit stops: "Ground truth defect").
 pub fn score(gt: &[f32], pred: &[f32], width: usize, height: usize) -> Result<DevkitScore, String> {
     assert_eq!(gt.len(), width * height);
     assert_eq!(pred.len(), width * height);
@@ -204,6 +208,53 @@ pub fn score(gt: &[f32], pred: &[f32], width: usize, height: usize) -> Result<De
 /// The first row still without a value after the interpolation.
 fn empty_row(ipol: &[f32], width: usize, height: usize) -> Option<usize> {
     (0..height).find(|&v| ipol[v * width..(v + 1) * width].iter().all(|&x| x < 0.0))
+}
+
+/// The devkit's own pairing, set against `eval`'s: it takes every `*.png` of
+/// each folder in byte order and pairs the i-th with the i-th, never comparing
+/// names, so a missing or extra file shifts every later pair (or, with unequal
+/// counts, it stops). `None` where it would give `pairing`'s pairs; otherwise
+/// what it would do instead, naming the first file where the two part.
+pub fn byte_order_divergence(gt_root: &Path, pred_root: &Path, pairing: &Pairing) -> Result<Option<String>> {
+    let pngs = |root: &Path| -> Result<Vec<std::path::PathBuf>> {
+        let mut v = crate::io::list_files(root, &["png"])?;
+        v.sort_by(|a, b| {
+            a.as_os_str()
+                .as_encoded_bytes()
+                .cmp(b.as_os_str().as_encoded_bytes())
+        });
+        Ok(v)
+    };
+    let (gts, preds) = (pngs(gt_root)?, pngs(pred_root)?);
+    if gts.len() != preds.len() {
+        return Ok(Some(format!(
+            "the devkit would stop here: {} ground-truth and {} prediction PNG files (it pairs the \
+             i-th file of each folder and needs equal counts)",
+            gts.len(),
+            preds.len()
+        )));
+    }
+    let by_name: std::collections::HashMap<std::path::PathBuf, std::path::PathBuf> = pairing
+        .pairs
+        .iter()
+        .map(|p| (p.gt.clone(), p.pred.clone()))
+        .collect();
+    for (g, p) in gts.iter().zip(&preds) {
+        let (g, p) = (gt_root.join(g), pred_root.join(p));
+        if by_name.get(&g) != Some(&p) {
+            let ours = by_name
+                .get(&g)
+                .map_or("no prediction".to_string(), |q| q.display().to_string());
+            return Ok(Some(format!(
+                "the devkit pairs files by sorted index, not by name: it would score {} against {}, \
+                 where eval pairs it with {} (and every later pair would shift likewise)",
+                g.display(),
+                p.display(),
+                ours
+            )));
+        }
+    }
+    Ok(None)
 }
 
 /// `statMean`: the dataset figure, a float32 sum of the per-image values in

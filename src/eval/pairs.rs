@@ -2,7 +2,10 @@
 //!
 //! Sources, in the order `eval` tries them:
 //! - two single files;
-//! - two directories: pairs by relative path (extension ignored), then by
+//! - two directories: pairs by relative path (extension ignored), then by the
+//!   KITTI benchmark's names (`<drive>_groundtruth_depth_<frame>_image_0X` with
+//!   `<drive>_image_<frame>_image_0X` or `_velodyne_raw_`, where the last digits are
+//!   the camera, not the frame), then by
 //!   folder + the last run of digits in the file stem (so BTS's
 //!   `rgb_00012.png` meets `sync_depth_00012.png`), then by the digits alone
 //!   where they are unique on both sides;
@@ -61,6 +64,28 @@ pub fn last_digits(rel: &Path) -> Option<String> {
     Some(stem[start..end].to_string())
 }
 
+/// The KITTI depth benchmark's `val_selection_cropped` names, whatever the
+/// folder: `<drive>_{groundtruth_depth,velodyne_raw,image}_<10-digit frame>_image_<camera>`
+/// -> `<drive>_<frame>_image_<camera>`, with the folder in front.
+pub fn kitti_benchmark_key(rel: &Path) -> Option<String> {
+    let stem = rel.file_stem()?.to_str()?;
+    let (rest, camera) = stem.rsplit_once("_image_")?;
+    if camera.len() != 2 || !camera.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let (rest, frame) = rest.rsplit_once('_')?;
+    if frame.len() != 10 || !frame.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let drive = ["_groundtruth_depth", "_velodyne_raw", "_image"]
+        .iter()
+        .find_map(|kind| rest.strip_suffix(kind))?;
+    Some(join_id(
+        &parent_string(rel),
+        &format!("{drive}_{frame}_image_{camera}"),
+    ))
+}
+
 fn parent_string(rel: &Path) -> String {
     rel.parent()
         .map(|p| p.to_string_lossy().replace('\\', "/"))
@@ -95,12 +120,14 @@ pub fn pair_directories(gt_root: &Path, pred_root: &Path) -> Result<Pairing> {
             pred: pred_root.join(p),
         });
     }
-    // 2. Same folder and digits; 3. digits alone. A key must be unique on both
-    // sides, or it is ambiguous and left unpaired.
+    // 2. The KITTI benchmark's names; 3. same folder and digits; 4. digits
+    // alone. A key must be unique on both sides, or it is ambiguous and left
+    // unpaired.
     type KeyFn = fn(&Path) -> Option<String>;
+    let by_kitti: KeyFn = kitti_benchmark_key;
     let by_folder: KeyFn = |p| last_digits(p).map(|d| join_id(&parent_string(p), &d));
     let by_digits: KeyFn = last_digits;
-    for key_of in [by_folder, by_digits] {
+    for key_of in [by_kitti, by_folder, by_digits] {
         let index = |m: &BTreeMap<String, PathBuf>| {
             let mut idx: HashMap<String, Vec<String>> = HashMap::new();
             for (k, p) in m {
@@ -123,8 +150,10 @@ pub fn pair_directories(gt_root: &Path, pred_root: &Path) -> Result<Pairing> {
         matched.sort();
         for (key, g, p) in matched {
             let (g, p) = (gt_left.remove(&g).unwrap(), pred_left.remove(&p).unwrap());
-            let digits = last_digits(&g).unwrap_or(key);
-            let id = join_id(&parent_string(&g), &digits);
+            let id = match kitti_benchmark_key(&g) {
+                Some(k) if k == key => k,
+                _ => join_id(&parent_string(&g), &last_digits(&g).unwrap_or(key)),
+            };
             pairs.push(Pair {
                 id,
                 gt: gt_root.join(g),
@@ -291,6 +320,31 @@ fn find_prediction(pred_root: &Path, rgb: &Path, depth: &Path) -> Option<PathBuf
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kitti_benchmark_names_pair_by_drive_frame_and_camera() {
+        let key = |s: &str| kitti_benchmark_key(Path::new(s));
+        let want = Some("2011_09_26_drive_0002_sync_0000000005_image_02".to_string());
+        assert_eq!(
+            key("2011_09_26_drive_0002_sync_groundtruth_depth_0000000005_image_02.png"),
+            want
+        );
+        assert_eq!(
+            key("2011_09_26_drive_0002_sync_image_0000000005_image_02.png"),
+            want
+        );
+        assert_eq!(
+            key("2011_09_26_drive_0002_sync_velodyne_raw_0000000005_image_02.png"),
+            want
+        );
+        assert_eq!(
+            key("val/2011_09_26_drive_0002_sync_image_0000000005_image_03.png").as_deref(),
+            Some("val/2011_09_26_drive_0002_sync_0000000005_image_03")
+        );
+        assert_eq!(key("0000000005.png"), None);
+        assert_eq!(key("rgb_00005.png"), None);
+        assert_eq!(key("x_image_000000005_image_02.png"), None, "9-digit frame");
+    }
 
     #[test]
     fn digits_in_stem() {
