@@ -161,6 +161,70 @@ fn nyu_framing_is_scored_by_eval_directly() {
     assert_eq!(j["valid_pixels"].as_u64().unwrap(), valid as u64);
 }
 
+/// On the KITTI benchmark's own 1216x352 images `--dataset kitti` writes what the
+/// server takes (16-bit PNG, depth x 256, the image's name and size), and
+/// `eval --protocol kitti-devkit` pairs it with the benchmark's ground-truth names.
+#[test]
+fn kitti_framing_writes_the_benchmark_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("image");
+    std::fs::create_dir_all(&input).unwrap();
+    let name = "2011_09_26_drive_0002_sync_image_0000000005_image_02.png";
+    image(&input.join(name), 1216, 352);
+    let out = dir.path().join("pred");
+    let o = run(&[
+        "infer",
+        "--quiet",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        p(&input),
+        "--out",
+        p(&out),
+        "--dataset",
+        "kitti",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let written = out.join(name);
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&written).unwrap()));
+    let info = decoder.read_info().unwrap().info().clone();
+    assert_eq!((info.width, info.height), (1216, 352));
+    assert_eq!(
+        (info.color_type, info.bit_depth),
+        (png::ColorType::Grayscale, png::BitDepth::Sixteen)
+    );
+    let raw = read_depth(&written, DepthScale::png(1.0)).unwrap();
+    let metres = read_depth(&written, DepthScale::png(256.0)).unwrap();
+    assert!(raw.data().iter().zip(metres.data()).all(|(r, m)| r / 256.0 == *m));
+    // A ground truth equal to the prediction, under the benchmark's name: every error 0.
+    let gt = dir.path().join("groundtruth_depth");
+    std::fs::create_dir_all(&gt).unwrap();
+    std::fs::copy(
+        &written,
+        gt.join("2011_09_26_drive_0002_sync_groundtruth_depth_0000000005_image_02.png"),
+    )
+    .unwrap();
+    let j = run_json(
+        &[
+            "eval",
+            "--dataset",
+            "kitti",
+            "--protocol",
+            "kitti-devkit",
+            "--gt",
+            p(&gt),
+            "--pred",
+            p(&out),
+            "--json",
+            "-",
+        ],
+        0,
+    );
+    assert_eq!(j["images"], 1);
+    assert_eq!(j["metrics"]["mae"], 0.0);
+    assert_eq!(j["server"]["SILog"], 0.0);
+}
+
 #[test]
 fn bad_inputs_are_reported() {
     let dir = tempfile::tempdir().unwrap();
