@@ -260,3 +260,59 @@ fn a_prediction_of_another_size_is_refused() {
         "{reason}"
     );
 }
+
+/// The preset works with the rest of `eval` and with `compare`: the paper table prints
+/// the server's columns, the bootstrap and the comparison use the devkit's metrics.
+#[test]
+fn tables_bootstrap_and_compare_use_the_devkits_metrics() {
+    let root = fixtures().join("kitti_devkit");
+    let (gt, dense, holes) = (root.join("gt"), root.join("pred_dense"), root.join("pred_holes"));
+    let exp = expected();
+    let o = devkit(&gt, &dense, &["--format", "markdown", "--quiet"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let md = stdout(&o);
+    let silog = exp["cases"]["dense"]["mean"]["scale_invariant_log"]
+        .as_f64()
+        .unwrap()
+        * 100.0;
+    assert!(
+        md.contains("SILog") && md.contains("iRMSE") && md.contains(&format!("{silog:.3}")),
+        "{md}"
+    );
+    let o = devkit(&gt, &dense, &["--bootstrap", "50", "--json", "-", "--quiet"]);
+    let j: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let ci = &j["metrics_ci"]["scale_invariant_log"];
+    assert!(ci[0].as_f64().unwrap() <= ci[1].as_f64().unwrap(), "{j}");
+    let o = run(&[
+        "compare",
+        "--dataset",
+        "kitti",
+        "--protocol",
+        "kitti-devkit",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        dense.to_str().unwrap(),
+        "--pred",
+        holes.to_str().unwrap(),
+        "--json",
+        "-",
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let c: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(c["images"], 4);
+    let a = c["metrics"]["squared_relative"]["a"].as_f64().unwrap();
+    let want: f64 = exp["cases"]["dense"]["per_image"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|w| w["values"]["squared_relative"].as_f64().unwrap())
+        .sum::<f64>()
+        / 4.0;
+    assert!((a - want).abs() <= 1e-6 * want, "{a} vs {want}");
+    assert!(
+        c["largest_differences"][0].get("scale_invariant_log_a").is_some(),
+        "{c}"
+    );
+}

@@ -65,7 +65,8 @@ pub struct CompareArgs {
     /// Seed of the bootstrap and permutation streams, e.g. --seed 7.
     #[arg(long, default_value_t = DEFAULT_SEED, value_name = "S")]
     seed: u64,
-    /// How many of the images where abs_rel differs most to list, e.g. --top 20.
+    /// How many of the images where abs_rel (kitti-devkit: scale_invariant_log)
+    /// differs most to list, e.g. --top 20.
     #[arg(long, default_value_t = 10, value_name = "K")]
     top: usize,
     /// Write the JSON report to a file, or `-` for stdout (the table then goes to stderr).
@@ -252,7 +253,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         "failed": failed.iter().map(|(set, id, reason)| json!({"set": set, "id": id, "reason": reason})).collect::<Vec<_>>(),
     });
 
-    let table = human_table(&doc, &names, args.ci, set.names());
+    let table = human_table(&doc, &names, args.ci, set.names(), primary_name);
     let metric_set = set;
     let to_stdout = args.json.as_deref() == Some("-");
     let paper = args.format.map(|f| {
@@ -297,7 +298,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     })
 }
 
-fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: [&str; 9]) -> String {
+fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: [&str; 9], primary: &str) -> String {
     let mut out = format!(
         "{} vs {} under {} on {}: {} image(s) in common\n",
         names[0],
@@ -361,13 +362,13 @@ fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: [&str; 9]) 
     }
     if let Some(list) = doc["largest_differences"].as_array() {
         if !list.is_empty() {
-            out += "largest abs_rel differences (id: A -> B):";
+            out += &format!("largest {primary} differences (id: A -> B):");
             for x in list {
                 out += &format!(
                     " {}: {:.4} -> {:.4};",
                     x["id"].as_str().unwrap_or(""),
-                    x["abs_rel_a"].as_f64().unwrap_or(0.0),
-                    x["abs_rel_b"].as_f64().unwrap_or(0.0)
+                    x[format!("{primary}_a")].as_f64().unwrap_or(0.0),
+                    x[format!("{primary}_b")].as_f64().unwrap_or(0.0)
                 );
             }
             out.pop();
