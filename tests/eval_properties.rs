@@ -1,6 +1,6 @@
 //! Properties every protocol must have, on random depth maps.
 use p3d_tools::depth::crop::Crop;
-use p3d_tools::eval::metrics::MetricSet;
+use p3d_tools::eval::metric_set::MetricSet;
 use p3d_tools::eval::protocol::{protocol, Dataset, EvalConfig, Overrides, Split, PROTOCOLS};
 use p3d_tools::eval::scaling::Scaling;
 use p3d_tools::eval::scaling::Scaling::LstsqDisparity;

@@ -95,6 +95,22 @@ fn none_framing_equals_the_library_forward_and_saves_extras() {
     }
 }
 
+/// `infer --quiet` of a folder with the test weights under a dataset's framing.
+fn framed_infer<'a>(input: &'a Path, out: &'a Path, dataset: &'a str) -> [&'a str; 10] {
+    [
+        "infer",
+        "--quiet",
+        "--checkpoint",
+        p(weights()),
+        "--input",
+        p(input),
+        "--out",
+        p(out),
+        "--dataset",
+        dataset,
+    ]
+}
+
 #[test]
 fn nyu_framing_is_scored_by_eval_directly() {
     let dir = tempfile::tempdir().unwrap();
@@ -103,18 +119,7 @@ fn nyu_framing_is_scored_by_eval_directly() {
     image(&input.join("scene/rgb_00001.png"), 640, 480);
     std::fs::write(input.join("scene/broken.png"), b"nope").unwrap();
     let out = dir.path().join("pred");
-    let args = [
-        "infer",
-        "--quiet",
-        "--checkpoint",
-        p(weights()),
-        "--input",
-        p(&input),
-        "--out",
-        p(&out),
-        "--dataset",
-        "nyu",
-    ];
+    let args = framed_infer(&input, &out, "nyu");
     let o = run(&args);
     assert_eq!(o.status.code(), Some(1), "one bad image: {}", stderr(&o));
     assert!(
@@ -172,18 +177,7 @@ fn kitti_framing_writes_the_benchmark_format() {
     let name = "2011_09_26_drive_0002_sync_image_0000000005_image_02.png";
     image(&input.join(name), 1216, 352);
     let out = dir.path().join("pred");
-    let o = run(&[
-        "infer",
-        "--quiet",
-        "--checkpoint",
-        p(weights()),
-        "--input",
-        p(&input),
-        "--out",
-        p(&out),
-        "--dataset",
-        "kitti",
-    ]);
+    let o = run(&framed_infer(&input, &out, "kitti"));
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let written = out.join(name);
     let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&written).unwrap()));

@@ -49,21 +49,7 @@ fn every_case_matches_the_devkit_per_image_and_mean() {
         let csv = dir.path().join(format!("{case}.csv"));
         let gt = root.join("gt");
         let pred = root.join(format!("pred_{case}"));
-        let o = run(&[
-            "eval",
-            "--dataset",
-            "kitti",
-            "--protocol",
-            "kitti-devkit",
-            "--gt",
-            gt.to_str().unwrap(),
-            "--pred",
-            pred.to_str().unwrap(),
-            "--json",
-            "-",
-            "--per-image",
-            csv.to_str().unwrap(),
-        ]);
+        let o = devkit(&gt, &pred, &["--json", "-", "--per-image", csv.to_str().unwrap()]);
         assert_eq!(o.status.code(), Some(0), "{case}: {}", stderr(&o));
         let got: Value = serde_json::from_str(&stdout(&o)).unwrap();
         assert_eq!(got["images"], 4, "{case}");

@@ -5,6 +5,7 @@
 //! `rmse_log = sqrt(mean((ln g - ln p)^2))`, `log10 = mean(|log10 p - log10 g|)`,
 //! `silog = 100 sqrt(mean(e^2) - mean(e)^2)` with `e = ln p - ln g`,
 //! `dk = fraction of max(g/p, p/g) < 1.25^k`.
+use crate::eval::logs::{ln, ln_f32};
 use serde::{Deserialize, Serialize};
 
 /// Metric values, in the order the JSON report lists them.
@@ -25,66 +26,6 @@ pub struct Metrics {
 pub const METRIC_NAMES: [&str; 9] = [
     "abs_rel", "sq_rel", "rmse", "rmse_log", "log10", "silog", "d1", "d2", "d3",
 ];
-
-/// Which nine metrics a protocol reports: the Eigen-style suite of the papers'
-/// code bases, or the KITTI benchmark devkit's own ([`crate::eval::kitti_devkit`]).
-/// Both fill [`Metrics`] by position ([`Metrics::values`]); the names say what
-/// each position holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MetricSet {
-    Eigen,
-    KittiDevkit,
-}
-
-impl MetricSet {
-    /// The metric names in position order (CSV columns, table columns, JSON keys).
-    pub fn names(self) -> [&'static str; 9] {
-        match self {
-            MetricSet::Eigen => METRIC_NAMES,
-            MetricSet::KittiDevkit => crate::eval::kitti_devkit::NAMES,
-        }
-    }
-
-    /// The position of the metric that ranks images ("the worst images"):
-    /// abs_rel, or the server's SILog.
-    pub fn primary(self) -> usize {
-        match self {
-            MetricSet::Eigen => 0,
-            MetricSet::KittiDevkit => 6,
-        }
-    }
-
-    /// The dataset figure from the per-image values: their mean in f64, or the
-    /// devkit's float32 `statMean`.
-    pub fn mean<'a>(self, items: impl IntoIterator<Item = &'a Metrics>) -> Option<Metrics> {
-        match self {
-            MetricSet::Eigen => Metrics::mean(items),
-            MetricSet::KittiDevkit => {
-                let rows: Vec<[f32; 9]> = items.into_iter().map(|m| m.values().map(|v| v as f32)).collect();
-                crate::eval::kitti_devkit::mean(&rows).map(|m| Metrics::from_values(m.map(f64::from)))
-            }
-        }
-    }
-
-    /// `{"name": value, ...}` in position order, NaN as null.
-    pub fn json(self, m: &Metrics) -> serde_json::Value {
-        let map: serde_json::Map<String, serde_json::Value> = self
-            .names()
-            .iter()
-            .zip(m.values())
-            .map(|(n, v)| {
-                let v = if v.is_finite() {
-                    serde_json::json!(v)
-                } else {
-                    serde_json::Value::Null
-                };
-                (n.to_string(), v)
-            })
-            .collect();
-        serde_json::Value::Object(map)
-    }
-}
 
 /// The arithmetic precision of the per-pixel terms, which is what the
 /// reference code runs them in (numpy/torch float32 arrays or float64).
@@ -845,65 +786,6 @@ fn accumulate_f64(gt: &[f64], pred: &[f64]) -> Metrics {
     run_pass(gt, pred, &mut Plain64).finish(gt.len())
 }
 
-/// Natural logarithm of a positive, normal, finite f32, in f32, branch-free so
-/// that it vectorises: Cephes' `logf` (x = 2^k m, m in [sqrt(1/2), sqrt(2)),
-/// a degree-9 polynomial in m - 1, ln 2 split in two parts); within 1 ulp of
-/// the correctly rounded value on the depths metrics see, like numpy's own
-/// float32 `np.log`, which is what the float32 reference code calls.
-#[inline(always)]
-pub fn ln_f32(x: f32) -> f32 {
-    let bits = x.to_bits();
-    let mut k = ((bits >> 23) as i32 - 126) as f32;
-    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f00_0000); // in [0.5, 1)
-    let small = m < std::f32::consts::FRAC_1_SQRT_2;
-    k -= if small { 1.0 } else { 0.0 };
-    let x = if small { m + m } else { m } - 1.0;
-    let z = x * x;
-    let mut y = 0.070_376_836f32;
-    for c in [
-        -0.115_146_1,
-        0.116_769_984,
-        -0.124_201_41,
-        0.142_493_23,
-        -0.166_680_57,
-        0.200_007_14,
-        -0.249_999_94,
-        0.333_333_3,
-    ] {
-        y = y * x + c;
-    }
-    y = y * x * z;
-    y += -0.000_212_194_44 * k;
-    y += -0.5 * z;
-    x + y + 0.693_359_4 * k
-}
-
-/// Natural logarithm of a positive, finite, normal f64, branch-free so that
-/// loops over it vectorize (libm's `ln` is a call per pixel and was half of
-/// the scoring time). x = 2^k * m with m in [sqrt(1/2), sqrt(2)); ln m =
-/// 2 atanh(s), s = (m-1)/(m+1), |s| < 0.172, summed to s^21: relative error
-/// below 1e-15, far inside what any metric can show.
-#[inline]
-pub fn ln(x: f64) -> f64 {
-    const SQRT2: f64 = std::f64::consts::SQRT_2;
-    // The exponent as an f64 through the 2^52 trick (integer-to-float
-    // conversions of 64-bit lanes do not vectorize on x86-64 without AVX-512).
-    const TWO52: f64 = 4_503_599_627_370_496.0;
-    let bits = x.to_bits();
-    let exp_field = f64::from_bits((bits >> 52) | TWO52.to_bits()) - TWO52;
-    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
-    let big = m >= SQRT2;
-    m = if big { m * 0.5 } else { m };
-    let k = exp_field - 1023.0 + if big { 1.0 } else { 0.0 };
-    let s = (m - 1.0) / (m + 1.0);
-    let s2 = s * s;
-    let mut poly = 1.0 / 21.0;
-    for c in [19.0, 17.0, 15.0, 13.0, 11.0, 9.0, 7.0, 5.0, 3.0, 1.0] {
-        poly = poly * s2 + 1.0 / c;
-    }
-    2.0 * s * poly + k * std::f64::consts::LN_2
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -921,43 +803,6 @@ mod tests {
         // e = (ln 2, 0): mean(e^2) - mean(e)^2 = l2^2/2 - l2^2/4.
         assert!((m.silog - 100.0 * (l2 * l2 / 4.0).sqrt()).abs() < 1e-12);
         assert_eq!((m.d1, m.d2, m.d3), (0.5, 0.5, 0.5));
-    }
-
-    #[test]
-    fn ln_matches_std_to_1e_15() {
-        let mut worst = 0.0f64;
-        let mut x = 1e-7;
-        while x < 1e5 {
-            for y in [x, x * 1.000_123_4, f64::from(x as f32)] {
-                let (a, b) = (ln(y), y.ln());
-                worst = worst.max((a - b).abs() / b.abs().max(1e-300).max(1e-12_f64.max(b.abs())));
-                assert!(
-                    (a - b).abs() <= 1e-15 * b.abs().max(1.0),
-                    "ln({y}) = {a}, std {b}"
-                );
-            }
-            x *= 1.37;
-        }
-        assert_eq!(ln(1.0), 0.0);
-        assert!(worst < 1e-14);
-    }
-
-    #[test]
-    fn ln_f32_is_within_one_ulp_of_the_rounded_value() {
-        // Every 97th float32 from 1e-4 to 1e6 (depths, ratios and scaled
-        // predictions live there), against ln in f64 rounded to f32.
-        let (mut x, mut worst) = (1e-4f32, 0u32);
-        while x < 1e6 {
-            let (ours, exact) = (ln_f32(x), (f64::from(x)).ln() as f32);
-            let ulps = (ours.to_bits() as i64 - exact.to_bits() as i64).unsigned_abs() as u32;
-            // Around ln = 0 the ulp shrinks without bound; compare absolutely there.
-            if (ours - exact).abs() > 1e-7 {
-                worst = worst.max(ulps);
-            }
-            x = f32::from_bits(x.to_bits() + 97);
-        }
-        assert!(worst <= 1, "ln_f32 is off by {worst} ulp");
-        assert_eq!(ln_f32(1.0), 0.0);
     }
 
     #[test]

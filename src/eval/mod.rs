@@ -11,8 +11,9 @@
 //! - [`pairs`]: which prediction goes with which ground truth (directories or
 //!   a split file);
 //! - [`score`](mod@score): one pair under one config, and whole sets in parallel;
-//! - [`metrics`] with [`scaling`]: the error metrics on the valid pixels, in
-//!   the code base's precision and order;
+//! - [`metrics`] with [`scaling`] and [`logs`]: the error metrics on the valid
+//!   pixels, in the code base's precision and order; [`metric_set`] names them
+//!   (the papers' suite or [`kitti_devkit`]'s, the KITTI benchmark's own);
 //! - [`result`]: what scoring produces ([`ImageScore`], [`ProtocolResult`],
 //!   [`Failure`]), below both the scorer and the reports;
 //! - [`report`] (table, JSON, CSV, Parquet), [`stats`] (bootstrap,
@@ -38,6 +39,8 @@
 //! ```
 pub mod html;
 pub mod kitti_devkit;
+pub mod logs;
+pub mod metric_set;
 pub mod metrics;
 pub mod pairs;
 pub mod paper_table;

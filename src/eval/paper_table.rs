@@ -2,7 +2,8 @@
 //! three delta accuracies, in that order, one row per prediction set (or
 //! protocol), as an aligned table, Markdown, LaTeX (booktabs, best value per
 //! column in bold) or CSV; with a bootstrap, the interval under each value.
-use crate::eval::metrics::{MetricSet, Metrics};
+use crate::eval::metric_set::MetricSet;
+use crate::eval::metrics::Metrics;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {

@@ -12,7 +12,8 @@
 //! them in step.
 use crate::depth::crop::Crop;
 use crate::error::{Error, Result};
-use crate::eval::metrics::{MetricSet, Precision};
+use crate::eval::metric_set::MetricSet;
+use crate::eval::metrics::Precision;
 use crate::eval::scaling::Scaling;
 use serde::Serialize;
 

@@ -3,7 +3,8 @@
 //! Parquet through polars).
 use crate::error::{Error, Result};
 use crate::eval::kitti_devkit::SERVER_COLUMNS;
-use crate::eval::metrics::{MetricSet, Metrics};
+use crate::eval::metric_set::MetricSet;
+use crate::eval::metrics::Metrics;
 use crate::eval::result::{Failure, ImageScore, ProtocolResult};
 use crate::io::write_atomically;
 use serde_json::{json, Value};

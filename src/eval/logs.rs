@@ -1,0 +1,104 @@
+//! The logarithms the metrics take, fast and to the reference's precision: every
+//! log error needs one per pixel, and the float32 protocols must round as numpy's
+//! float32 `np.log` does.
+
+/// Natural logarithm of a positive, normal, finite f32, in f32, branch-free so
+/// that it vectorises: Cephes' `logf` (x = 2^k m, m in [sqrt(1/2), sqrt(2)),
+/// a degree-9 polynomial in m - 1, ln 2 split in two parts); within 1 ulp of
+/// the correctly rounded value on the depths metrics see, like numpy's own
+/// float32 `np.log`, which is what the float32 reference code calls.
+#[inline(always)]
+pub fn ln_f32(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let mut k = ((bits >> 23) as i32 - 126) as f32;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f00_0000); // in [0.5, 1)
+    let small = m < std::f32::consts::FRAC_1_SQRT_2;
+    k -= if small { 1.0 } else { 0.0 };
+    let x = if small { m + m } else { m } - 1.0;
+    let z = x * x;
+    let mut y = 0.070_376_836f32;
+    for c in [
+        -0.115_146_1,
+        0.116_769_984,
+        -0.124_201_41,
+        0.142_493_23,
+        -0.166_680_57,
+        0.200_007_14,
+        -0.249_999_94,
+        0.333_333_3,
+    ] {
+        y = y * x + c;
+    }
+    y = y * x * z;
+    y += -0.000_212_194_44 * k;
+    y += -0.5 * z;
+    x + y + 0.693_359_4 * k
+}
+
+/// Natural logarithm of a positive, finite, normal f64, branch-free so that
+/// loops over it vectorize (libm's `ln` is a call per pixel and was half of
+/// the scoring time). x = 2^k * m with m in [sqrt(1/2), sqrt(2)); ln m =
+/// 2 atanh(s), s = (m-1)/(m+1), |s| < 0.172, summed to s^21: relative error
+/// below 1e-15, far inside what any metric can show.
+#[inline]
+pub fn ln(x: f64) -> f64 {
+    const SQRT2: f64 = std::f64::consts::SQRT_2;
+    // The exponent as an f64 through the 2^52 trick (integer-to-float
+    // conversions of 64-bit lanes do not vectorize on x86-64 without AVX-512).
+    const TWO52: f64 = 4_503_599_627_370_496.0;
+    let bits = x.to_bits();
+    let exp_field = f64::from_bits((bits >> 52) | TWO52.to_bits()) - TWO52;
+    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = m >= SQRT2;
+    m = if big { m * 0.5 } else { m };
+    let k = exp_field - 1023.0 + if big { 1.0 } else { 0.0 };
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let mut poly = 1.0 / 21.0;
+    for c in [19.0, 17.0, 15.0, 13.0, 11.0, 9.0, 7.0, 5.0, 3.0, 1.0] {
+        poly = poly * s2 + 1.0 / c;
+    }
+    2.0 * s * poly + k * std::f64::consts::LN_2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ln_matches_std_to_1e_15() {
+        let mut worst = 0.0f64;
+        let mut x = 1e-7;
+        while x < 1e5 {
+            for y in [x, x * 1.000_123_4, f64::from(x as f32)] {
+                let (a, b) = (ln(y), y.ln());
+                worst = worst.max((a - b).abs() / b.abs().max(1e-300).max(1e-12_f64.max(b.abs())));
+                assert!(
+                    (a - b).abs() <= 1e-15 * b.abs().max(1.0),
+                    "ln({y}) = {a}, std {b}"
+                );
+            }
+            x *= 1.37;
+        }
+        assert_eq!(ln(1.0), 0.0);
+        assert!(worst < 1e-14);
+    }
+
+    #[test]
+    fn ln_f32_is_within_one_ulp_of_the_rounded_value() {
+        // Every 97th float32 from 1e-4 to 1e6 (depths, ratios and scaled
+        // predictions live there), against ln in f64 rounded to f32.
+        let (mut x, mut worst) = (1e-4f32, 0u32);
+        while x < 1e6 {
+            let (ours, exact) = (ln_f32(x), (f64::from(x)).ln() as f32);
+            let ulps = (ours.to_bits() as i64 - exact.to_bits() as i64).unsigned_abs() as u32;
+            // Around ln = 0 the ulp shrinks without bound; compare absolutely there.
+            if (ours - exact).abs() > 1e-7 {
+                worst = worst.max(ulps);
+            }
+            x = f32::from_bits(x.to_bits() + 97);
+        }
+        assert!(worst <= 1, "ln_f32 is off by {worst} ulp");
+        assert_eq!(ln_f32(1.0), 0.0);
+    }
+}
