@@ -6,6 +6,7 @@ use clap::Args;
 use p3d_tools::depth::crop::Crop;
 use p3d_tools::eval::html::{render_html, ReportInput};
 use p3d_tools::eval::kitti_devkit;
+use p3d_tools::eval::metric_set::MetricSet;
 use p3d_tools::eval::pairs::{pair_directories, pair_from_list, Pair, Pairing};
 use p3d_tools::eval::paper_table::{self, Format};
 use p3d_tools::eval::protocol::{presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split};
@@ -160,7 +161,9 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     if names.len() > 1 && args.report.is_some() {
         bail!("--report shows one prediction set; give one --pred (or use `p3d-tools compare` for two sets)");
     }
-    if args.report.is_some() && args.protocol.protocol == "kitti-devkit" {
+    // The devkit's rules follow its metric set, not its name (presets are data).
+    let devkit = configs.iter().any(|c| c.protocol.metric_set == MetricSet::KittiDevkit);
+    if args.report.is_some() && devkit {
         bail!("--report draws the papers' metrics (abs_rel, d1); the kitti-devkit protocol reports the devkit's: use --per-image or --json");
     }
     let mut pairings = Vec::new();
@@ -179,7 +182,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
         }
         // The devkit pairs by sorted index: say where that would not give these pairs.
         if let (true, Some(gt), Some(pred)) = (
-            args.protocol.protocol == "kitti-devkit" && args.pairs.is_none(),
+            devkit && args.pairs.is_none(),
             args.gt.as_deref().filter(|p| p.is_dir()),
             args.pred.get(k).filter(|p| p.is_dir()),
         ) {
