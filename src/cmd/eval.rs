@@ -162,7 +162,9 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
         bail!("--report shows one prediction set; give one --pred (or use `p3d-tools compare` for two sets)");
     }
     // The devkit's rules follow its metric set, not its name (presets are data).
-    let devkit = configs.iter().any(|c| c.protocol.metric_set == MetricSet::KittiDevkit);
+    let devkit = configs
+        .iter()
+        .any(|c| c.protocol.metric_set == MetricSet::KittiDevkit);
     if args.report.is_some() && devkit {
         bail!("--report draws the papers' metrics (abs_rel, d1); the kitti-devkit protocol reports the devkit's: use --per-image or --json");
     }
