@@ -26,6 +26,10 @@ Examples:
   p3d-tools eval --dataset nyu --gt nyu/test --pred out/nyu --protocol all
   # KITTI as BTS's README runs it (Garg crop, kb paste, 1e-3..80 m), with no flags:
   p3d-tools eval --dataset kitti --protocol bts --gt kitti/gt --pred out/kitti
+  # The KITTI evaluation server's numbers (SILog, sqErrorRel, absErrorRel, iRMSE), as its
+  # devkit computes them, on val_selection_cropped:
+  p3d-tools eval --dataset kitti --protocol kitti-devkit \\
+      --gt val_selection_cropped/groundtruth_depth --pred out/val_selection_cropped --json -
   # monodepth2's eigen_benchmark split (annotated PNG ground truth, gt > 0, no crop):
   p3d-tools eval --dataset kitti --protocol monodepth2-benchmark --gt kitti/gt --pred out/md2
   # An affine-invariant disparity model (MiDaS, DPT, Depth Anything) on ScanNet:
@@ -341,8 +345,9 @@ pub struct ProtocolFlags {
     #[arg(long, value_enum)]
     pub split: Option<Split>,
     /// Protocol preset (p3depth, p3depth-code, bts, zoedepth, monodepth2,
-    /// monodepth2-benchmark, marigold, marigold-disparity) or `all` for every
-    /// preset that has a configuration for the dataset, e.g. --protocol bts.
+    /// monodepth2-benchmark, marigold, marigold-disparity; kitti-devkit, the KITTI
+    /// benchmark server's own metrics) or `all` for every preset with the papers'
+    /// metrics that has a configuration for the dataset, e.g. --protocol bts.
     #[arg(long, default_value = "p3depth", value_name = "NAME")]
     pub protocol: String,
     /// Lower cap in metres: the prediction clip and, unless the preset fixes it
