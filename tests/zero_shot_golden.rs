@@ -251,3 +251,52 @@ fn zoedepth_scores_sunrgbd_with_a_float64_ground_truth() {
     ]);
     assert_metrics("sunrgbd/zoedepth", &got);
 }
+
+/// The preset's own default at ETH3D's size (4032x6048): the fit sees 1024 columns,
+/// `floor(189 j / 32)`, with no flag given. The frame is `make_expected.py`'s
+/// `eth3d_full()`, made here by the same integer steps.
+#[test]
+fn marigold_subsamples_an_eth3d_sized_frame_by_default() {
+    let (h, w) = (4032usize, 6048usize);
+    let mut gt = Vec::with_capacity(h * w);
+    let mut pred = Vec::with_capacity(h * w);
+    for r in 0..h as i64 {
+        for c in 0..w as i64 {
+            let g = if (r * 7 + c * 3) % 23 == 0 {
+                0
+            } else {
+                500 + (r * 37 + c * 11) % 4000
+            };
+            let p = if g == 0 {
+                700 + (r + c) % 50
+            } else {
+                g * 11 / 10 + (r * 13 + c * 5) % 97 - 48 + (c % 7) * 40
+            };
+            gt.push(g as f32 / 1000.0);
+            pred.push(p.max(1) as f32 / 1000.0);
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for (name, data) in [("gt", gt), ("pred", pred)] {
+        std::fs::create_dir_all(dir.path().join(name)).unwrap();
+        let map = DepthMap::new(w, h, data).unwrap();
+        write_depth(
+            &dir.path().join(name).join("frame.png"),
+            &map,
+            DepthScale::png(1000.0),
+        )
+        .unwrap();
+    }
+    let (got, _) = eval(&[
+        "--dataset",
+        "eth3d",
+        "--protocol",
+        "marigold",
+        "--gt",
+        s(&dir.path().join("gt")),
+        "--pred",
+        s(&dir.path().join("pred")),
+    ]);
+    assert_eq!(got["alignment_max_res"], 1024);
+    assert_metrics("eth3d-full/marigold", &got);
+}
