@@ -210,6 +210,67 @@ fn diode_valid_sets_follow_each_code_base() {
     }
 }
 
+/// ZoeDepth at DIODE's own 768x1024, as its diode_indoor config runs it: the 480x640
+/// prediction upsampled onto the ground truth (bilinear, align_corners), the mask not
+/// used; `adapt diode --size 1024x768 --diode-mask ignore` keeps what that needs, and
+/// `eval` has nothing to note.
+#[test]
+fn zoedepth_scores_native_diode_with_the_prediction_upsampled() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = dir.path().join("small");
+    let pred = diode_tree(&small);
+    let scan = "val/indoors/scene_00019/scan_00183";
+    let name = "00019_00183_indoors_000_010";
+    let from = small.join(scan);
+    let read = |f: &str| read_depth(&from.join(format!("{name}{f}")), DepthScale::png(1.0)).unwrap();
+    let (depth, mask) = (read("_depth.npy"), read("_depth_mask.npy"));
+    let native = |m: &DepthMap| {
+        let data = (0..768 * 1024)
+            .map(|i| m.get(i / 1024 * 480 / 768, i % 1024 * 640 / 1024))
+            .collect();
+        DepthMap::new(1024, 768, data).unwrap()
+    };
+    let to = dir.path().join(scan);
+    write_npy(&to.join(format!("{name}_depth.npy")), &native(&depth));
+    write_npy(&to.join(format!("{name}_depth_mask.npy")), &native(&mask));
+    image::RgbImage::new(1024, 768)
+        .save(to.join(format!("{name}.png")))
+        .unwrap();
+    let out = dir.path().join("zs");
+    adapt(&[
+        "diode",
+        "--root",
+        s(&dir.path().join("val")),
+        "--out",
+        s(&out),
+        "--size",
+        "1024x768",
+        "--diode-mask",
+        "ignore",
+        "--depth-format",
+        "npy",
+    ]);
+    write_npy(
+        &dir.path()
+            .join("pred/scene_00019/scan_00183")
+            .join(format!("{name}.npy")),
+        &pred,
+    );
+    let (got, err) = eval(&[
+        "--dataset",
+        "diode",
+        "--protocol",
+        "zoedepth",
+        "--gt",
+        s(&out.join("depth")),
+        "--pred",
+        s(&dir.path().join("pred")),
+    ]);
+    assert_metrics("diode-native/zoedepth", &got);
+    assert!(!err.contains("not 768x1024"), "{err}");
+    assert!(err.contains("resized onto the ground truth"), "{err}");
+}
+
 /// ZoeDepth's SUN RGB-D loader: uint16 / 1000.0 in float64 (its other loaders are
 /// float32), from its own rgb/rgb + gt/gt layout, which `adapt` reads as millimetres.
 #[test]
