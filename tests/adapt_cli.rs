@@ -568,6 +568,26 @@ fn diode_masks_invalid_depth_and_leaves_outdoor_out() {
     );
     assert_eq!(manifest(&out2).len(), 3);
     check_frame(&out2, &c, want, centres, 0);
+    // --diode-scenes outdoor: the outdoor scan alone; all: the three.
+    for (scenes, n) in [("outdoor", 1), ("all", 3)] {
+        let out3 = t.path().join(format!("out-{scenes}"));
+        adapt(
+            &[
+                "diode",
+                "--root",
+                s(&root.join("val")),
+                "--out",
+                s(&out3),
+                "--size",
+                "64x48",
+                "--quiet",
+                "--diode-scenes",
+                scenes,
+            ],
+            0,
+        );
+        assert_eq!(manifest(&out3).len(), n, "{scenes}");
+    }
 }
 
 // ---------------------------------------------------------------- ETH3D

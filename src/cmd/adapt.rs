@@ -7,7 +7,8 @@ use clap::Args;
 use p3d_tools::batch::BatchFlags;
 use p3d_tools::depth::resize::{parse_size, Intrinsics};
 use p3d_tools::io::DepthFormat;
-use p3d_tools::prep::adapt::{self, diode::MaskRule, sunrgbd::Encoding, Options, RunConfig, Source};
+use p3d_tools::prep::adapt::diode::{MaskRule, Scenes};
+use p3d_tools::prep::adapt::{self, sunrgbd::Encoding, Options, RunConfig, Source};
 use std::path::PathBuf;
 
 /// `--depth-format`: the depth files `adapt` can write.
@@ -25,11 +26,11 @@ Examples:
   # (ZoeDepth's rgb/rgb + gt/gt in mm; ankurhanda's rgb/ + depth/ in 1/10 mm):
   p3d-tools adapt sunrgbd --root SUNRGBD --out zs/sunrgbd
   p3d-tools adapt sunrgbd --root sunrgbd_test --out zs/sunrgbd --sunrgbd-encoding plain10k
-  # DIODE validation split, indoor scans (add --diode-outdoor for outdoor):
+  # DIODE validation split, indoor scans (--diode-scenes outdoor or all for the others):
   p3d-tools adapt diode --root diode/val --out zs/diode
   # DIODE as each code base scores it: Marigold (indoor + outdoor, native size, mask
   # applied, exact far depth) and ZoeDepth (indoor, native size, mask ignored):
-  p3d-tools adapt diode --root diode/val --out zs/diode-marigold --size 1024x768 --diode-outdoor --depth-format npy
+  p3d-tools adapt diode --root diode/val --out zs/diode-marigold --size 1024x768 --diode-scenes all --depth-format npy
   p3d-tools adapt diode --root diode/val --out zs/diode-zoedepth --size 1024x768 --diode-mask ignore
   # ETH3D high-res DSLR scenes with ground-truth depth, 4 jobs, split over 2 machines:
   p3d-tools adapt eth3d --root eth3d --out zs/eth3d -j 4 --shard 0/2
@@ -107,9 +108,12 @@ pub struct AdaptArgs {
     /// e.g. --sunrgbd-encoding plain10k.
     #[arg(long, value_enum, value_name = "ENC")]
     sunrgbd_encoding: Option<Encoding>,
-    /// DIODE: include outdoor scans (indoors only by default). Marigold's
-    /// data_diode_all is indoor and outdoor; ZoeDepth's diode_indoor is not.
-    #[arg(long)]
+    /// DIODE: which scans, indoors (default; ZoeDepth's diode_indoor), outdoor, or
+    /// all (Marigold's data_diode_all, indoor and outdoor), e.g. --diode-scenes all.
+    #[arg(long, value_enum, value_name = "SCENES")]
+    diode_scenes: Option<Scenes>,
+    /// DIODE: the same as --diode-scenes all (kept for existing scripts).
+    #[arg(long, conflicts_with = "diode_scenes")]
     diode_outdoor: bool,
     /// DIODE: apply its depth mask (masked pixels written as 0: Marigold's
     /// valid set), or ignore it (the depth as DIODE stores it, the mask in
@@ -134,9 +138,14 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
     if args.sunrgbd_encoding.is_some() && args.dataset != Source::Sunrgbd {
         anyhow::bail!("--sunrgbd-encoding applies to sunrgbd only");
     }
-    if args.diode_outdoor && args.dataset != Source::Diode {
-        anyhow::bail!("--diode-outdoor applies to diode only");
+    if (args.diode_outdoor || args.diode_scenes.is_some()) && args.dataset != Source::Diode {
+        anyhow::bail!("--diode-scenes and --diode-outdoor apply to diode only");
     }
+    let diode_scenes = match (args.diode_scenes, args.diode_outdoor) {
+        (Some(s), _) => s,
+        (None, true) => Scenes::All,
+        (None, false) => Scenes::Indoors,
+    };
     if args.diode_mask != MaskRule::Apply && args.dataset != Source::Diode {
         anyhow::bail!("--diode-mask applies to diode only");
     }
@@ -149,7 +158,7 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
         list: args.list,
         depth_root: args.depth_root,
         sunrgbd_encoding: args.sunrgbd_encoding,
-        diode_outdoor: args.diode_outdoor,
+        diode_scenes,
         diode_mask: args.diode_mask,
         intrinsics: args.intrinsics,
     };
@@ -157,7 +166,7 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
         DepthFileFormat::Png => DepthFormat::Png,
         DepthFileFormat::Npy => DepthFormat::Npy,
     };
-    if args.diode_outdoor && depth_format == DepthFormat::Png && !args.batch.quiet {
+    if diode_scenes != Scenes::Indoors && depth_format == DepthFormat::Png && !args.batch.quiet {
         eprintln!(
             "note: DIODE outdoor depth beyond 65.535 m is stored as 65.535 m in uint16 mm PNGs \
              (Marigold scores up to 350 m): --depth-format npy keeps it exact"

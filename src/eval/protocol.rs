@@ -175,7 +175,7 @@ const P3DEPTH_ZERO_SHOT: &str =
 /// The DIODE trees that reproduce each code base (`adapt diode` writes 640x480 with
 /// the mask applied unless told otherwise).
 const DIODE_FOR_MARIGOLD: &str = "Marigold's data_diode_all scores the 771 indoor and outdoor \
-     scans at 768x1024 with DIODE's mask: adapt diode --size 1024x768 --diode-outdoor --depth-format npy";
+     scans at 768x1024 with DIODE's mask: adapt diode --size 1024x768 --diode-scenes all --depth-format npy";
 const DIODE_FOR_ZOEDEPTH: &str = "ZoeDepth's diode_indoor scores the 325 indoor scans at \
      768x1024 and ignores DIODE's mask: adapt diode --size 1024x768 --diode-mask ignore";
 

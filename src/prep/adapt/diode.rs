@@ -3,7 +3,7 @@
 //! `<name>_depth_mask.npy` (1 = valid; float, bool or uint8). A pixel is
 //! invalid where the mask is 0 or the depth is not a positive finite number.
 //! `--root` may be the dataset, a split or one of its `indoors`/`outdoor`
-//! folders; only indoor scans are taken unless `--diode-outdoor`. Ids are
+//! folders; `--diode-scenes` picks indoor (the default), outdoor or all scans. Ids are
 //! `scene_*/scan_*/<name>` (the path below `indoors`/`outdoor`).
 //! Intrinsics are DIODE's published fx = 886.81, fy = 927.06, cx = 512,
 //! cy = 384 at 1024x768, scaled to the image's actual size.
@@ -22,6 +22,28 @@ pub const INTRINSICS: Intrinsics = Intrinsics {
     cy: 384.0,
 };
 pub const INTRINSICS_SIZE: (usize, usize) = (1024, 768);
+
+/// Which of DIODE's scans to take.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Scenes {
+    /// `indoors/` only (ZoeDepth's diode_indoor, 325 validation scans).
+    #[default]
+    Indoors,
+    /// `outdoor/` only.
+    Outdoor,
+    /// Both (Marigold's data_diode_all, 771 validation scans).
+    All,
+}
+
+impl Scenes {
+    fn takes(self, kind: &str) -> bool {
+        match self {
+            Scenes::Indoors => kind == "indoors",
+            Scenes::Outdoor => kind == "outdoor",
+            Scenes::All => true,
+        }
+    }
+}
 
 /// What becomes of DIODE's `<name>_depth_mask.npy`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -42,7 +64,7 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
     let root_kind = super::folder_name(root);
     let files = crate::io::list_files(root, &["npy"])?;
     let mut d = Discovery::default();
-    let mut outdoor_left = 0usize;
+    let mut left_out = 0usize;
     for rel in files {
         let rel = rel.to_string_lossy().replace('\\', "/");
         let Some(base) = rel.strip_suffix("_depth.npy") else {
@@ -57,8 +79,8 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
                 _ => continue,
             },
         };
-        if kind == "outdoor" && !opts.diode_outdoor {
-            outdoor_left += 1;
+        if !opts.diode_scenes.takes(&kind) {
+            left_out += 1;
             continue;
         }
         d.items.push(Item {
@@ -71,20 +93,25 @@ pub fn discover(opts: &Options) -> Result<Discovery> {
             ..Item::default()
         });
     }
+    let (taken, other) = match opts.diode_scenes {
+        Scenes::Indoors => ("indoor", "outdoor"),
+        Scenes::Outdoor => ("outdoor", "indoor"),
+        Scenes::All => ("", ""),
+    };
     if d.items.is_empty() {
-        let hint = if outdoor_left > 0 {
-            format!(" ({outdoor_left} outdoor scans were found: add --diode-outdoor)")
+        let hint = if left_out > 0 {
+            format!(" ({left_out} {other} scans were found: --diode-scenes all takes every scan)")
         } else {
             String::new()
         };
         return Err(Error::format(
             root,
-            format!("no DIODE indoor scan found{hint}; {EXPECTED}"),
+            format!("no DIODE {taken} scan found{hint}; {EXPECTED}"),
         ));
     }
-    if outdoor_left > 0 {
+    if left_out > 0 {
         d.notes.push(format!(
-            "{outdoor_left} outdoor scans left out (add --diode-outdoor to include them)"
+            "{left_out} {other} scans left out (--diode-scenes all takes every scan)"
         ));
     }
     Ok(d)

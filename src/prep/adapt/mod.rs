@@ -116,8 +116,9 @@ pub struct Options {
     pub depth_root: Option<PathBuf>,
     /// SUN-RGBD: force the depth PNG encoding instead of detecting it.
     pub sunrgbd_encoding: Option<sunrgbd::Encoding>,
-    /// DIODE: include outdoor scans.
-    pub diode_outdoor: bool,
+    /// DIODE: which scans: indoor (ZoeDepth's diode_indoor), outdoor, or all
+    /// (Marigold's data_diode_all).
+    pub diode_scenes: diode::Scenes,
     /// DIODE: apply its validity mask to the depth, or keep the depth as it
     /// is and write the mask beside it.
     pub diode_mask: diode::MaskRule,
