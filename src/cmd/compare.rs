@@ -206,6 +206,9 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
 
     let set = configs[0].protocol.metric_set;
     let value = |s: &ImageScore, k: usize| s.metrics.values()[k];
+    // Each set's figure as the protocol aggregates it (the devkit: a float32 sum).
+    let figure = |s: &BTreeMap<String, ImageScore>| set.mean(common.iter().map(|id| &s[*id].metrics));
+    let (fig_a, fig_b) = (figure(&a), figure(&b));
     let mut metrics = serde_json::Map::new();
     for (k, m) in set.names().iter().enumerate() {
         let (va, vb): (Vec<f64>, Vec<f64>) = common
@@ -222,7 +225,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
             .count();
         metrics.insert(
             m.to_string(),
-            json!({"a": mean(&va), "b": mean(&vb), "diff": mean(&d), "ci": [lo, hi], "p": p,
+            json!({"a": fig_a.map(|f| f.values()[k]), "b": fig_b.map(|f| f.values()[k]), "diff": mean(&d), "ci": [lo, hi], "p": p,
                    "permutation": kind, "b_better": b_better}),
         );
     }
