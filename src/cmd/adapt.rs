@@ -11,13 +11,6 @@ use p3d_tools::prep::adapt::diode::{MaskRule, Scenes};
 use p3d_tools::prep::adapt::{self, sunrgbd::Encoding, Options, RunConfig, Source};
 use std::path::PathBuf;
 
-/// `--depth-format`: the depth files `adapt` can write.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum DepthFileFormat {
-    Png,
-    Npy,
-}
-
 const AFTER_HELP: &str = "\
 Examples:
   # ScanNet SensReader exports (<scene>/color, depth, intrinsic) at 640x480:
@@ -121,11 +114,11 @@ pub struct AdaptArgs {
     /// --diode-mask ignore.
     #[arg(long, value_enum, value_name = "RULE", default_value = "apply")]
     diode_mask: MaskRule,
-    /// Depth file format: png (16-bit: mm, KITTI 1/256 m) or npy (float32
-    /// metres, exact; DIODE outdoor depth reaches 350 m, past the 65.535 m a
-    /// uint16 mm PNG holds), e.g. --depth-format npy.
+    /// Depth file format: png (16-bit: mm, KITTI 1/256 m) or a float32 format in
+    /// metres, exact (npy, exr, pfm; DIODE outdoor depth reaches 350 m, past the
+    /// 65.535 m a uint16 mm PNG holds), e.g. --depth-format npy.
     #[arg(long, value_enum, value_name = "FMT", default_value = "png")]
-    depth_format: DepthFileFormat,
+    depth_format: DepthFormat,
     /// Intrinsics fx,fy,cx,cy at the native size, replacing the dataset's
     /// (for the flat SUN RGB-D layout, which has none), e.g. --intrinsics 529.5,529.5,365,265.
     #[arg(long, value_name = "FX,FY,CX,CY")]
@@ -162,10 +155,7 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
         diode_mask: args.diode_mask,
         intrinsics: args.intrinsics,
     };
-    let depth_format = match args.depth_format {
-        DepthFileFormat::Png => DepthFormat::Png,
-        DepthFileFormat::Npy => DepthFormat::Npy,
-    };
+    let depth_format = args.depth_format;
     if diode_scenes != Scenes::Indoors && depth_format == DepthFormat::Png && !args.batch.quiet {
         eprintln!(
             "note: DIODE outdoor depth beyond 65.535 m is stored as 65.535 m in uint16 mm PNGs \

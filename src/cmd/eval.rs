@@ -187,12 +187,8 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
             eprintln!("warning: {}: {}", extra.path.display(), extra.reason);
         }
         // The devkit pairs by sorted index: say where that would not give these pairs.
-        if let (true, Some(gt), Some(pred)) = (
-            devkit && args.pairs.is_none(),
-            args.gt.as_deref().filter(|p| p.is_dir()),
-            args.pred.get(k).filter(|p| p.is_dir()),
-        ) {
-            if let Some(why) = kitti_devkit::byte_order_divergence(gt, pred, &pairing)? {
+        if devkit && args.pairs.is_none() {
+            if let Some(why) = kitti_devkit::byte_order_divergence(&pairing) {
                 eprintln!("warning [kitti-devkit]: {why}");
             }
         }

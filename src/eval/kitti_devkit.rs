@@ -17,7 +17,6 @@
 //!    the devkit does (float32 cancellation in the scale-invariant error; a row
 //!    that has no prediction stays invalid, -1 m, after the interpolation).
 
-use crate::error::Result;
 use crate::eval::pairs::Pairing;
 use std::path::Path;
 
@@ -213,48 +212,66 @@ fn empty_row(ipol: &[f32], width: usize, height: usize) -> Option<usize> {
 /// The devkit's own pairing, set against `eval`'s: it takes every `*.png` of
 /// each folder in byte order and pairs the i-th with the i-th, never comparing
 /// names, so a missing or extra file shifts every later pair (or, with unequal
-/// counts, it stops). `None` where it would give `pairing`'s pairs; otherwise
-/// what it would do instead, naming the first file where the two part.
-pub fn byte_order_divergence(gt_root: &Path, pred_root: &Path, pairing: &Pairing) -> Result<Option<String>> {
-    let pngs = |root: &Path| -> Result<Vec<std::path::PathBuf>> {
-        let mut v = crate::io::list_files(root, &["png"])?;
-        v.sort_by(|a, b| {
-            a.as_os_str()
-                .as_encoded_bytes()
-                .cmp(b.as_os_str().as_encoded_bytes())
-        });
-        Ok(v)
-    };
-    let (gts, preds) = (pngs(gt_root)?, pngs(pred_root)?);
+/// counts, it stops). The files are the pairing's own (paired, missing and
+/// extra), so the folders are not listed again. `None` where the devkit would
+/// give `pairing`'s pairs; otherwise what it would do instead, naming the first
+/// file where the two part.
+pub fn byte_order_divergence(pairing: &Pairing) -> Option<String> {
+    let paired = pairing.pairs.iter();
+    let gts = sorted_pngs(
+        paired
+            .clone()
+            .map(|p| p.gt.as_path())
+            .chain(pairing.missing.iter().map(|m| m.path.as_path()))
+            .collect(),
+    );
+    let preds = sorted_pngs(
+        paired
+            .map(|p| p.pred.as_path())
+            .chain(pairing.extra.iter().map(|m| m.path.as_path()))
+            .collect(),
+    );
     if gts.len() != preds.len() {
-        return Ok(Some(format!(
+        return Some(format!(
             "the devkit would stop here: {} ground-truth and {} prediction PNG files (it pairs the \
              i-th file of each folder and needs equal counts)",
             gts.len(),
             preds.len()
-        )));
+        ));
     }
-    let by_name: std::collections::HashMap<std::path::PathBuf, std::path::PathBuf> = pairing
+    let by_name: std::collections::HashMap<&Path, &Path> = pairing
         .pairs
         .iter()
-        .map(|p| (p.gt.clone(), p.pred.clone()))
+        .map(|p| (p.gt.as_path(), p.pred.as_path()))
         .collect();
-    for (g, p) in gts.iter().zip(&preds) {
-        let (g, p) = (gt_root.join(g), pred_root.join(p));
-        if by_name.get(&g) != Some(&p) {
-            let ours = by_name
-                .get(&g)
-                .map_or("no prediction".to_string(), |q| q.display().to_string());
-            return Ok(Some(format!(
-                "the devkit pairs files by sorted index, not by name: it would score {} against {}, \
-                 where eval pairs it with {} (and every later pair would shift likewise)",
-                g.display(),
-                p.display(),
-                ours
-            )));
-        }
-    }
-    Ok(None)
+    let (g, p) = gts
+        .iter()
+        .zip(&preds)
+        .find(|(g, p)| by_name.get(**g) != Some(*p))?;
+    let ours = by_name
+        .get(*g)
+        .map_or("no prediction".to_string(), |q| q.display().to_string());
+    Some(format!(
+        "the devkit pairs files by sorted index, not by name: it would score {} against {}, \
+         where eval pairs it with {} (and every later pair would shift likewise)",
+        g.display(),
+        p.display(),
+        ours
+    ))
+}
+
+/// The `.png` files among `files`, in byte order (the devkit's `alphasort`).
+fn sorted_pngs(files: Vec<&Path>) -> Vec<&Path> {
+    let mut v: Vec<&Path> = files
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    v.sort_by(|a, b| {
+        a.as_os_str()
+            .as_encoded_bytes()
+            .cmp(b.as_os_str().as_encoded_bytes())
+    });
+    v
 }
 
 /// `statMean`: the dataset figure, a float32 sum of the per-image values in

@@ -40,11 +40,8 @@ impl ProtocolResult {
             "defaults_from": c.source,
             "images": self.images.len(),
             "valid_pixels": self.valid_pixels(),
-            "metrics": match set {
-                // The papers' suite keeps its serialisation (NaN cannot occur).
-                MetricSet::Eigen => json!(self.mean()),
-                MetricSet::KittiDevkit => self.mean().map_or(Value::Null, |m| set.json(&m)),
-            },
+            // NaN (the devkit's) as null, as serde_json writes a non-finite f64.
+            "metrics": self.mean().map_or(Value::Null, |m| set.json(&m)),
             "failed": failed,
         });
         if let (MetricSet::KittiDevkit, Some(m), Value::Object(map)) = (set, self.mean(), &mut doc) {

@@ -178,38 +178,28 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         }
     }
 
-    // Marigold's --alignment_max_res: the columns of the frame the
-    // least-squares fit sees (every pixel where None).
-    let fit_columns = match (p.scaling, cfg.alignment_max_res) {
-        (Scaling::Lstsq | Scaling::LstsqDisparity, Some(n)) => alignment_columns(h, w, n),
-        _ => None,
-    };
     // Branch-free compaction: every pixel is written at the next free slot,
     // which only advances for a valid one.
+    let is_valid = |gv: f32| gv > gt_min && gv < gt_max;
     let cap = crop.height() * crop.width();
     let (mut g, mut pr) = (vec![0.0f32; cap + 1], vec![0.0f32; cap + 1]);
-    let mut in_fit = vec![true; if fit_columns.is_some() { cap + 1 } else { 0 }];
     let (mut n, mut nan) = (0usize, 0usize);
     let (clip_first, nan_to_min) = (p.clip_before_scaling, p.nan_to_min);
     for r in crop.top..crop.bottom {
         let grow = &frame.gt.row(r)[crop.left..crop.right];
         let prow = &frame.pred.row(r)[crop.left..crop.right];
-        for (i, (&gv, &pv)) in grow.iter().zip(prow).enumerate() {
-            let valid = gv > gt_min && gv < gt_max;
+        for (&gv, &pv) in grow.iter().zip(prow) {
+            let valid = is_valid(gv);
             let pv = if clip_first { clip(pv, min, max) } else { pv };
             let pv = if nan_to_min && pv.is_nan() { min } else { pv };
             nan += (valid && pv.is_nan()) as usize;
             g[n] = gv;
             pr[n] = pv;
-            if let Some(cols) = &fit_columns {
-                in_fit[n] = cols[crop.left + i];
-            }
             n += valid as usize;
         }
     }
     g.truncate(n);
     pr.truncate(n);
-    in_fit.truncate(n);
     if g.is_empty() {
         return Err(format!(
             "no valid pixels: no ground truth in ({}, {}) m inside the {} crop ({crop})",
@@ -226,19 +216,34 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         ));
     }
 
-    // The per-image fit, in f64 on the gathered f32 values (on the
-    // subsampled columns' pixels only, with --alignment-max-res).
-    let (fit_g, fit_p): (Cow<[f32]>, Cow<[f32]>) = if fit_columns.is_some() {
-        let keep = |v: &[f32]| {
-            v.iter()
-                .zip(&in_fit)
-                .filter(|(_, k)| **k)
-                .map(|(x, _)| *x)
-                .collect()
-        };
-        (Cow::Owned(keep(&g)), Cow::Owned(keep(&pr)))
-    } else {
-        (Cow::Borrowed(&g[..]), Cow::Borrowed(&pr[..]))
+    // The per-image fit, in f64 on the gathered f32 values. Marigold's
+    // --alignment_max_res fits on the valid pixels of the subsampled columns
+    // only: they are picked out of the gathered ones (same row-major order) in
+    // a pass of their own, so the compaction above stays as it is for every
+    // other protocol.
+    let fit_columns = match (p.scaling, cfg.alignment_max_res) {
+        (Scaling::Lstsq | Scaling::LstsqDisparity, Some(n)) => alignment_columns(h, w, n),
+        _ => None,
+    };
+    let (fit_g, fit_p): (Cow<[f32]>, Cow<[f32]>) = match &fit_columns {
+        None => (Cow::Borrowed(&g[..]), Cow::Borrowed(&pr[..])),
+        Some(cols) => {
+            let (mut fg, mut fp) = (Vec::new(), Vec::new());
+            let mut k = 0;
+            for r in crop.top..crop.bottom {
+                let grow = &frame.gt.row(r)[crop.left..crop.right];
+                for (&gv, &keep) in grow.iter().zip(&cols[crop.left..crop.right]) {
+                    if is_valid(gv) {
+                        if keep {
+                            fg.push(g[k]);
+                            fp.push(pr[k]);
+                        }
+                        k += 1;
+                    }
+                }
+            }
+            (Cow::Owned(fg), Cow::Owned(fp))
+        }
     };
     let disparity = p.scaling == Scaling::LstsqDisparity;
     let fit = match p.scaling {
