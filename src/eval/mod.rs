@@ -38,6 +38,7 @@
 //! # Ok::<(), p3d_tools::Error>(())
 //! ```
 pub mod html;
+pub mod ibims;
 pub mod kitti_devkit;
 pub mod logs;
 pub mod metric_set;
