@@ -26,6 +26,7 @@
 mod atomic;
 mod exr;
 pub mod jpeg;
+pub mod mat;
 mod npy;
 mod pfm;
 mod png;
