@@ -26,7 +26,7 @@ pub struct Row {
 
 /// One printed column: (metric index in `Metrics::values`, plain header, LaTeX
 /// header, lower is better, factor, CSV name).
-type Column = (usize, &'static str, &'static str, bool, f64, &'static str);
+pub type Column = (usize, &'static str, &'static str, bool, f64, &'static str);
 
 /// The papers' columns.
 const COLUMNS: [Column; 8] = [
@@ -98,15 +98,104 @@ pub fn rows_of(results: &[crate::eval::result::ProtocolResult]) -> Vec<Row> {
 }
 
 pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
-    let cols = columns(rows);
+    let generic: Vec<ValueRow> = rows
+        .iter()
+        .map(|r| ValueRow {
+            label: r.label.clone(),
+            values: r.metrics.values().to_vec(),
+            ci: r.ci.map(|ci| ci.to_vec()),
+        })
+        .collect();
+    render_values(&generic, columns(rows), format, decimals)
+}
+
+/// A row of any metric set: its label, its values in the set's order and, with
+/// a bootstrap, each value's interval.
+#[derive(Clone, Debug)]
+pub struct ValueRow {
+    pub label: String,
+    pub values: Vec<f64>,
+    pub ci: Option<Vec<(f64, f64)>>,
+}
+
+/// The iBims-1 table as Koch et al. print it: rel, log10, RMS, the three
+/// threshold accuracies, the planarity, boundary and directed depth errors
+/// (DDE in %, as the paper's table gives them). Indices into
+/// [`crate::eval::ibims::NAMES`].
+pub const IBIMS_COLUMNS: [Column; 13] = [
+    (0, "rel ↓", r"rel $\downarrow$", true, 1.0, "rel"),
+    (3, "log10 ↓", r"log10 $\downarrow$", true, 1.0, "log10"),
+    (2, "RMS ↓", r"RMS $\downarrow$", true, 1.0, "rms"),
+    (4, "δ<1.25 ↑", r"$\delta<1.25$ $\uparrow$", false, 1.0, "thr1"),
+    (5, "δ<1.25² ↑", r"$\delta<1.25^2$ $\uparrow$", false, 1.0, "thr2"),
+    (6, "δ<1.25³ ↑", r"$\delta<1.25^3$ $\uparrow$", false, 1.0, "thr3"),
+    (
+        10,
+        "PE_plan cm ↓",
+        r"$\varepsilon_{PE}^{plan}$ $\downarrow$",
+        true,
+        1.0,
+        "pe_fla",
+    ),
+    (
+        11,
+        "PE_orie ° ↓",
+        r"$\varepsilon_{PE}^{orie}$ $\downarrow$",
+        true,
+        1.0,
+        "pe_ori",
+    ),
+    (
+        12,
+        "DBE_acc px ↓",
+        r"$\varepsilon_{DBE}^{acc}$ $\downarrow$",
+        true,
+        1.0,
+        "dbe_acc",
+    ),
+    (
+        13,
+        "DBE_comp px ↓",
+        r"$\varepsilon_{DBE}^{comp}$ $\downarrow$",
+        true,
+        1.0,
+        "dbe_com",
+    ),
+    (
+        7,
+        "DDE_0 % ↑",
+        r"$\varepsilon_{DDE}^{0}$ $\uparrow$",
+        false,
+        100.0,
+        "dde_0",
+    ),
+    (
+        9,
+        "DDE_- % ↓",
+        r"$\varepsilon_{DDE}^{-}$ $\downarrow$",
+        true,
+        100.0,
+        "dde_m",
+    ),
+    (
+        8,
+        "DDE_+ % ↓",
+        r"$\varepsilon_{DDE}^{+}$ $\downarrow$",
+        true,
+        100.0,
+        "dde_p",
+    ),
+];
+
+/// Renders rows of any metric set under `cols` (each column's index points
+/// into the rows' values).
+pub fn render_values(rows: &[ValueRow], cols: &[Column], format: Format, decimals: usize) -> String {
     let num = |v: f64| format!("{v:.decimals$}");
     let interval = |(lo, hi): (f64, f64), f: f64| format!("[{}, {}]", num(lo * f), num(hi * f));
-    let values = |r: &Row| -> Vec<String> {
-        let v = r.metrics.values();
-        cols.iter().map(|c| num(v[c.0] * c.4)).collect()
-    };
-    let intervals = |r: &Row| -> Option<Vec<String>> {
-        r.ci.map(|ci| cols.iter().map(|c| interval(ci[c.0], c.4)).collect())
+    let values = |r: &ValueRow| -> Vec<String> { cols.iter().map(|c| num(r.values[c.0] * c.4)).collect() };
+    let intervals = |r: &ValueRow| -> Option<Vec<String>> {
+        r.ci.as_ref()
+            .map(|ci| cols.iter().map(|c| interval(ci[c.0], c.4)).collect())
     };
     match format {
         Format::Csv => {
@@ -119,11 +208,10 @@ pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
             }
             let mut out = header.join(",") + "\n";
             for r in rows {
-                let v = r.metrics.values();
                 let mut cells = vec![csv_field(&r.label)];
                 for c in cols {
-                    cells.push(num(v[c.0] * c.4));
-                    if let Some(ci) = r.ci {
+                    cells.push(num(r.values[c.0] * c.4));
+                    if let Some(ci) = &r.ci {
                         cells.extend([num(ci[c.0].0 * c.4), num(ci[c.0].1 * c.4)]);
                     }
                 }
@@ -190,10 +278,7 @@ pub fn render(rows: &[Row], format: Format, decimals: usize) -> String {
             let best: Vec<Option<String>> = cols
                 .iter()
                 .map(|c| {
-                    let printed = rows
-                        .iter()
-                        .map(|r| r.metrics.values()[c.0] * c.4)
-                        .filter(|v| v.is_finite());
+                    let printed = rows.iter().map(|r| r.values[c.0] * c.4).filter(|v| v.is_finite());
                     let pick = if c.3 {
                         printed.fold(f64::INFINITY, f64::min)
                     } else {

@@ -404,11 +404,23 @@ pub enum Dataset {
     Sunrgbd,
     Diode,
     Eth3d,
+    /// iBims-1 as its files come (`NAME.mat`), scored by the `ibims` protocol
+    /// only ([`crate::eval::ibims`]).
+    Ibims,
     Generic,
 }
 
 impl Dataset {
-    pub const ALL: [Dataset; 7] = [Nyu, Kitti, Scannet, Sunrgbd, Diode, Eth3d, Dataset::Generic];
+    pub const ALL: [Dataset; 8] = [
+        Nyu,
+        Kitti,
+        Scannet,
+        Sunrgbd,
+        Diode,
+        Eth3d,
+        Dataset::Ibims,
+        Dataset::Generic,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -418,6 +430,7 @@ impl Dataset {
             Dataset::Sunrgbd => "sunrgbd",
             Dataset::Diode => "diode",
             Dataset::Eth3d => "eth3d",
+            Dataset::Ibims => "ibims",
             Dataset::Generic => "generic",
         }
     }

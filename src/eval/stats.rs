@@ -58,6 +58,40 @@ pub fn bootstrap_mean_ci<const K: usize>(
     })
 }
 
+/// The percentile bootstrap interval of each of `K` statistics computed from
+/// resampled items: each replicate draws `n` item indices with replacement
+/// (the same stream as [`bootstrap_mean_ci`]) and hands them to `stat`. For
+/// figures that are no plain per-image mean (the iBims-1 planes, pooled over
+/// the drawn images). Replicates where a statistic is NaN are left out of its
+/// interval; NaN where all are.
+pub fn bootstrap_ci<const K: usize>(
+    n: usize,
+    replicates: usize,
+    ci: f64,
+    seed: u64,
+    stat: impl Fn(&[usize]) -> [f64; K],
+) -> [(f64, f64); K] {
+    assert!(n > 0 && replicates > 0);
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let mut drawn = vec![0usize; n];
+    let mut values: Vec<[f64; K]> = Vec::with_capacity(replicates);
+    for _ in 0..replicates {
+        for d in drawn.iter_mut() {
+            *d = draw(&mut rng, n);
+        }
+        values.push(stat(&drawn));
+    }
+    let tail = (100.0 - ci) / 2.0;
+    std::array::from_fn(|k| {
+        let mut col: Vec<f64> = values.iter().map(|m| m[k]).filter(|v| !v.is_nan()).collect();
+        if col.is_empty() {
+            return (f64::NAN, f64::NAN);
+        }
+        col.sort_by(f64::total_cmp);
+        (percentile(&col, tail), percentile(&col, 100.0 - tail))
+    })
+}
+
 /// How the permutation p-value was obtained.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -129,6 +163,26 @@ mod tests {
         assert_eq!(percentile(&v, 50.0), 2.5);
         // np.percentile([1, 2, 3, 4], 2.5) == 1.075
         assert!((percentile(&v, 2.5) - 1.075).abs() < 1e-12);
+    }
+
+    /// The general bootstrap draws the same stream: with the mean as its
+    /// statistic it gives the mean bootstrap's intervals.
+    #[test]
+    fn bootstrap_ci_of_the_mean_is_bootstrap_mean_ci() {
+        let rows: Vec<[f64; 2]> = (0..37)
+            .map(|i| [(i * 7 % 11) as f64, (i as f64).sqrt()])
+            .collect();
+        let general = bootstrap_ci(rows.len(), 300, 90.0, 5, |drawn| {
+            let mut s = [0.0; 2];
+            for &i in drawn {
+                s[0] += rows[i][0];
+                s[1] += rows[i][1];
+            }
+            s.map(|v| v / drawn.len() as f64)
+        });
+        assert_eq!(general, bootstrap_mean_ci(&rows, 300, 90.0, 5));
+        let nan = bootstrap_ci(3, 10, 95.0, 1, |_| [f64::NAN]);
+        assert!(nan[0].0.is_nan() && nan[0].1.is_nan());
     }
 
     #[test]
