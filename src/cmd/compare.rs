@@ -17,12 +17,16 @@ use serde_json::{json, Value};
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::PathBuf;
 
+mod ibims;
+
 const AFTER_HELP: &str = "\
 Examples:
   # Is model B better than model A on NYU under the P3Depth paper's protocol?
   p3d-tools compare --dataset nyu --gt nyu/test --pred out/a --pred out/b --name base --name ours
   # KITTI as BTS runs it, JSON for a script, the 5 images that differ most:
   p3d-tools compare --dataset kitti --protocol bts --gt kitti/gt --pred a --pred b --top 5 --json -
+  # The iBims-1 script's 14 figures (planes pooled, resampled with their image):
+  p3d-tools compare --dataset ibims --gt ibims1_core_mat --pred out/a --pred out/b
 
 For each metric: the means of A and B over the images both sets have, diff = mean(B) -
 mean(A), its paired percentile bootstrap interval (images resampled together), a
@@ -103,6 +107,9 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         2 => args.name.clone(),
         n => bail!("give no --name or two (one per --pred), got {n}"),
     };
+    if args.protocol.is_ibims()? {
+        return ibims::run(&args, &names);
+    }
     let configs = args.protocol.configs(false, args.quiet)?;
     let json_file = args
         .json
@@ -256,7 +263,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         "failed": failed.iter().map(|(set, id, reason)| json!({"set": set, "id": id, "reason": reason})).collect::<Vec<_>>(),
     });
 
-    let table = human_table(&doc, &names, args.ci, set.names(), primary_name);
+    let table = human_table(&doc, &names, args.ci, &set.names(), primary_name);
     let metric_set = set;
     let to_stdout = args.json.as_deref() == Some("-");
     let paper = args.format.map(|f| {
@@ -301,7 +308,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     })
 }
 
-fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: [&str; 9], primary: &str) -> String {
+fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: &[&str], primary: &str) -> String {
     let mut out = format!(
         "{} vs {} under {} on {}: {} image(s) in common\n",
         names[0],
@@ -321,7 +328,7 @@ fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: [&str; 9], 
     ];
     let mut rows = vec![header.to_vec()];
     for m in metric_names {
-        let v = &doc["metrics"][m];
+        let v = &doc["metrics"][*m];
         let f = |x: &Value| format!("{:.4}", x.as_f64().unwrap_or(f64::NAN));
         rows.push(vec![
             m.to_string(),

@@ -18,6 +18,8 @@ use p3d_tools::io::{write_atomically, DepthScale};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+mod ibims;
+
 const EXAMPLES: &str = "\
 Examples:
   # NYU Depth v2, Eigen crop, 10 m cap, the P3Depth paper's protocol (median scaling):
@@ -90,6 +92,11 @@ pub struct EvalArgs {
     /// Write one CSV row per image and protocol, or `-` for stdout, e.g. --per-image scores.csv.
     #[arg(long, value_name = "FILE.csv")]
     per_image: Option<PathBuf>,
+    /// --dataset ibims: write one CSV row per annotated plane (image, kind,
+    /// label, valid_pixels, pe_fla, pe_ori; nan under the 5 % rule), or `-` for
+    /// stdout, e.g. --per-plane planes.csv.
+    #[arg(long, value_name = "FILE.csv")]
+    per_plane: Option<PathBuf>,
     /// Write the JSON report to a file, or `-` for stdout (the table then goes to
     /// stderr, unless --quiet), e.g. --json - | jq .metrics.
     #[arg(long, value_name = "FILE|-")]
@@ -132,6 +139,12 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: EvalArgs) -> Result<Outcome> {
+    if args.protocol.is_ibims()? {
+        return ibims::run(&args);
+    }
+    if args.per_plane.is_some() {
+        bail!("--per-plane lists the iBims-1 planes: it needs --dataset ibims");
+    }
     if args.json.as_deref() == Some("-") && args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio) {
         bail!("--json - and --per-image - would both write to stdout; send one of them to a file");
     }
@@ -342,10 +355,11 @@ pub struct ProtocolFlags {
     pub split: Option<Split>,
     /// Protocol preset (p3depth, p3depth-code, bts, zoedepth, monodepth2,
     /// monodepth2-benchmark, marigold, marigold-disparity; kitti-devkit, the KITTI
-    /// benchmark server's own metrics) or `all` for every preset with the papers'
-    /// metrics that has a configuration for the dataset, e.g. --protocol bts.
-    #[arg(long, default_value = "p3depth", value_name = "NAME")]
-    pub protocol: String,
+    /// benchmark server's own metrics; ibims, the iBims-1 script's) or `all` for
+    /// every preset with the papers' metrics that has a configuration for the
+    /// dataset. Default: p3depth (ibims for --dataset ibims), e.g. --protocol bts.
+    #[arg(long, value_name = "NAME")]
+    pub protocol: Option<String>,
     /// Lower cap in metres: the prediction clip and, unless the preset fixes it
     /// or --gt-min is given, the valid ground-truth bound, e.g. --min-depth 1e-3.
     #[arg(long, value_name = "M")]
@@ -384,6 +398,30 @@ pub struct ProtocolFlags {
 }
 
 impl ProtocolFlags {
+    /// The preset's name: as given, or the dataset's default.
+    pub fn name(&self) -> &str {
+        match (&self.protocol, self.dataset) {
+            (Some(p), _) => p,
+            (None, Dataset::Ibims) => "ibims",
+            (None, _) => "p3depth",
+        }
+    }
+
+    /// Whether this is the iBims-1 protocol; it and its dataset go together.
+    pub fn is_ibims(&self) -> Result<bool> {
+        match (self.dataset == Dataset::Ibims, self.name() == "ibims") {
+            (true, true) => Ok(true),
+            (false, false) => Ok(false),
+            (true, false) => bail!(
+                "--dataset ibims is scored by the ibims protocol (the official script's metrics); to run \
+                 --protocol {} on iBims-1, convert it first (p3d-tools adapt ibims) and evaluate the \
+                 result with --dataset generic",
+                self.name()
+            ),
+            (false, true) => bail!("--protocol ibims scores the iBims-1 files: give --dataset ibims"),
+        }
+    }
+
     /// The preset(s) bound to the dataset with the overrides; `all` (where
     /// allowed) is every preset with a configuration for the dataset.
     pub fn overrides(&self) -> Overrides {
@@ -401,7 +439,7 @@ impl ProtocolFlags {
 
     pub fn configs(&self, allow_all: bool, quiet: bool) -> Result<Vec<EvalConfig>> {
         let overrides = self.overrides();
-        let presets: Vec<_> = if allow_all && self.protocol == "all" {
+        let presets: Vec<_> = if allow_all && self.name() == "all" {
             let (run, skipped) = presets_for(self.dataset, &overrides);
             if !skipped.is_empty() && !quiet {
                 eprintln!(
@@ -419,7 +457,7 @@ impl ProtocolFlags {
             }
             run
         } else {
-            vec![protocol(&self.protocol)?]
+            vec![protocol(self.name())?]
         };
         Ok(presets
             .into_iter()
@@ -565,7 +603,7 @@ fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Resu
     }
     if let Some(target) = &args.json {
         let mut doc = report::json_document(results, failed);
-        if args.protocol.protocol == "all" {
+        if args.protocol.name() == "all" {
             // The presets --protocol all left out: no configuration for the dataset.
             let ov = args.protocol.overrides();
             let (_, skipped) = presets_for(args.protocol.dataset, &ov);
