@@ -1,5 +1,5 @@
 //! The iBims-1 DBE's Canny maps, pixel for pixel: for each of the 7 cases x 3 scenes of
-//! `shared/golden/ibims`, `eval::ibims::canny::ibims_edges` of the prediction must equal
+//! `fixtures/ibims` (a copy of shared/golden/ibims), `eval::ibims::canny::ibims_edges` of the prediction must equal
 //! the map scikit-image returned inside the official script (`canny_CASE/NAME.png`,
 //! 255 = edge) and its edge count (`n_canny_edges` in `expected.json`). The prediction
 //! goes in as the script hands it over: `pred_depths` with NaN -> 0, rounded to float32.
@@ -20,7 +20,7 @@ const CASES: [&str; 7] = [
 ];
 
 fn golden() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/golden/ibims")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/ibims")
 }
 
 fn scenes() -> Vec<String> {

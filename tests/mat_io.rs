@@ -4,7 +4,7 @@ use p3d_tools::io::mat::{read_mat, write_mat, MatClass, MatData, MatFile, MatVal
 use std::path::{Path, PathBuf};
 
 fn golden() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/golden/ibims")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/ibims")
 }
 
 fn read(path: &Path) -> MatFile {
