@@ -1,6 +1,6 @@
-//! `p3d-tools adapt`: zero-shot test sets (ScanNet, SUN RGB-D, DIODE, ETH3D)
-//! and NYU/KITTI from their native layouts to one normalized layout that
-//! `eval` and `infer` take directly. The rules live in [`p3d_tools::prep::adapt`].
+//! `p3d-tools adapt`: zero-shot test sets (ScanNet, SUN RGB-D, DIODE, ETH3D,
+//! iBims-1) and NYU/KITTI from their native layouts to one normalized layout
+//! that `eval` and `infer` take directly. The rules live in [`p3d_tools::prep::adapt`].
 use crate::cmd::Outcome;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -8,6 +8,7 @@ use p3d_tools::batch::BatchFlags;
 use p3d_tools::depth::resize::{parse_size, Intrinsics};
 use p3d_tools::io::DepthFormat;
 use p3d_tools::prep::adapt::diode::{MaskRule, Scenes};
+use p3d_tools::prep::adapt::ibims::MaskRule as IbimsMask;
 use p3d_tools::prep::adapt::{self, sunrgbd::Encoding, Options, RunConfig, Source};
 use std::path::PathBuf;
 
@@ -27,6 +28,8 @@ Examples:
   p3d-tools adapt diode --root diode/val --out zs/diode-zoedepth --size 1024x768 --diode-mask ignore
   # ETH3D high-res DSLR scenes with ground-truth depth, 4 jobs, split over 2 machines:
   p3d-tools adapt eth3d --root eth3d --out zs/eth3d -j 4 --shard 0/2
+  # iBims-1 (NAME.mat files, imagelist.txt beside them or in the parent folder):
+  p3d-tools adapt ibims --root ibims1_core_mat --out zs/ibims
   # NYU (BTS layout) with the BTS test split; KITTI Eigen test split at its own size:
   p3d-tools adapt nyu --root nyu/official_splits/test --list nyudepthv2_test_files_with_gt.txt --out zs/nyu
   p3d-tools adapt kitti --root kitti_raw --depth-root kitti_gt --list eigen_test_files_with_gt.txt --out zs/kitti
@@ -57,6 +60,11 @@ Rules:
   flat rgb/ + gt/ test layout is plain metres = raw/10000; it has no
   intrinsics: --intrinsics, else fx = fy = 518.8579, cx,cy = W/2,H/2.
   DIODE: invalid where _depth_mask.npy is 0; K = 886.81, 927.06, 512, 384 at 1024x768.
+  iBims-1: RGB, depth (metres) and calib from each NAME.mat's struct `data`,
+  in imagelist.txt order (else every NAME.mat), ids = NAME; --root may also be
+  the folder above gt/. fx = calib(1,1), fy = calib(2,2), cx,cy = calib(3,1),
+  calib(3,2) - 1 (MATLAB 1-based). Pixels with mask_invalid or mask_transp = 0
+  are written as 0 unless --ibims-mask ignore.
   ETH3D: raw float32 depth of the image's size (from its header); inf, NaN,
   <= 0 invalid; COLMAP PINHOLE intrinsics, cx,cy - 0.5 (pixel-corner origin).
   NYU: K = 518.8579, 519.4696, 325.5824, 253.7362 at 640x480.
@@ -114,6 +122,11 @@ pub struct AdaptArgs {
     /// --diode-mask ignore.
     #[arg(long, value_enum, value_name = "RULE", default_value = "apply")]
     diode_mask: MaskRule,
+    /// iBims-1: apply mask_invalid and mask_transp (their 0 pixels written as
+    /// 0, the official script's valid set), or ignore them (the depth as
+    /// stored, the usable mask in mask/<id>.png), e.g. --ibims-mask ignore.
+    #[arg(long, value_enum, value_name = "RULE", default_value = "apply")]
+    ibims_mask: IbimsMask,
     /// Depth file format: png (16-bit: mm, KITTI 1/256 m) or a float32 format in
     /// metres, exact (npy, exr, pfm; DIODE outdoor depth reaches 350 m, past the
     /// 65.535 m a uint16 mm PNG holds), e.g. --depth-format npy.
@@ -142,6 +155,9 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
     if args.diode_mask != MaskRule::Apply && args.dataset != Source::Diode {
         anyhow::bail!("--diode-mask applies to diode only");
     }
+    if args.ibims_mask != IbimsMask::Apply && args.dataset != Source::Ibims {
+        anyhow::bail!("--ibims-mask applies to ibims only");
+    }
     if args.depth_root.is_some() && args.dataset != Source::Kitti {
         anyhow::bail!("--depth-root applies to kitti only");
     }
@@ -153,6 +169,7 @@ pub fn run(args: AdaptArgs) -> Result<Outcome> {
         sunrgbd_encoding: args.sunrgbd_encoding,
         diode_scenes,
         diode_mask: args.diode_mask,
+        ibims_mask: args.ibims_mask,
         intrinsics: args.intrinsics,
     };
     let depth_format = args.depth_format;

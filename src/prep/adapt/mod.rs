@@ -1,5 +1,5 @@
-//! Zero-shot dataset adapters: ScanNet, SUN-RGBD, DIODE, ETH3D, NYU (BTS
-//! layout) and KITTI (Eigen split) from their native layouts and encodings to
+//! Zero-shot dataset adapters: ScanNet, SUN-RGBD, DIODE, ETH3D, iBims-1, NYU
+//! (BTS layout) and KITTI (Eigen split) from their native layouts and encodings to
 //! one normalized layout that `eval` and `infer` read directly:
 //!
 //! ```text
@@ -20,8 +20,8 @@
 //!   except KITTI, which keeps its own size unless `--size` is given.
 //! - **Intrinsics.** Principal points are in the 0-based pixel-centre
 //!   convention (the centre of the top-left pixel is (0, 0)); a dataset whose
-//!   files use another convention is converted (SUN-RGBD: MATLAB 1-based,
-//!   -1; ETH3D/COLMAP: pixel-corner origin, -0.5). Intrinsics that a dataset
+//!   files use another convention is converted (SUN-RGBD, iBims-1: MATLAB
+//!   1-based, -1; ETH3D/COLMAP: pixel-corner origin, -0.5). Intrinsics that a dataset
 //!   gives for a reference size (DIODE 1024x768, NYU 640x480, an ETH3D camera's
 //!   WIDTH x HEIGHT) are first scaled to the image's actual size.
 //! - **Depth files.** uint16 millimetres (`depth_scale` 1000) for every
@@ -39,6 +39,7 @@
 //!   fatal error naming the root and the layout expected.
 pub mod diode;
 pub mod eth3d;
+pub mod ibims;
 pub mod kitti;
 pub mod manifest;
 pub mod nyu;
@@ -65,6 +66,7 @@ pub enum Source {
     Sunrgbd,
     Diode,
     Eth3d,
+    Ibims,
     Nyu,
     Kitti,
 }
@@ -76,6 +78,7 @@ impl Source {
             Source::Sunrgbd => "sunrgbd",
             Source::Diode => "diode",
             Source::Eth3d => "eth3d",
+            Source::Ibims => "ibims",
             Source::Nyu => "nyu",
             Source::Kitti => "kitti",
         }
@@ -122,6 +125,9 @@ pub struct Options {
     /// DIODE: apply its validity mask to the depth, or keep the depth as it
     /// is and write the mask beside it.
     pub diode_mask: diode::MaskRule,
+    /// iBims-1: write invalid and transparent pixels as 0, or keep their
+    /// depth and write the mask beside it.
+    pub ibims_mask: ibims::MaskRule,
     /// Native-size intrinsics replacing the dataset's.
     pub intrinsics: Option<Intrinsics>,
 }
@@ -205,6 +211,7 @@ pub fn discover(source: Source, opts: &Options) -> Result<Discovery> {
         Source::Sunrgbd => sunrgbd::discover(opts)?,
         Source::Diode => diode::discover(opts)?,
         Source::Eth3d => eth3d::discover(opts)?,
+        Source::Ibims => ibims::discover(opts)?,
         Source::Nyu => nyu::discover(opts)?,
         Source::Kitti => kitti::discover(opts)?,
     };
@@ -231,7 +238,7 @@ pub fn discover(source: Source, opts: &Options) -> Result<Discovery> {
     }
     if matches!(
         source,
-        Source::Scannet | Source::Sunrgbd | Source::Diode | Source::Eth3d
+        Source::Scannet | Source::Sunrgbd | Source::Diode | Source::Eth3d | Source::Ibims
     ) {
         if let Some(list) = &opts.list {
             d.items = filter_by_ids(d.items, list)?;
@@ -276,6 +283,8 @@ fn native_size(source: Source, item: &Item) -> std::result::Result<(usize, usize
     match source {
         // The colour is warped into the depth camera.
         Source::Scannet => dims(&item.depth),
+        // RGB, depth and size are inside the .mat.
+        Source::Ibims => ibims::native_size(item),
         _ => dims(&item.rgb),
     }
 }
@@ -306,6 +315,7 @@ fn load(source: Source, opts: &Options, item: &Item) -> std::result::Result<Fram
         Source::Sunrgbd => sunrgbd::load(opts, item)?,
         Source::Diode => diode::load(opts, item)?,
         Source::Eth3d => eth3d::load(opts, item)?,
+        Source::Ibims => ibims::load(opts, item)?,
         Source::Nyu => nyu::load(opts, item)?,
         Source::Kitti => kitti::load(opts, item)?,
     };
@@ -410,7 +420,8 @@ fn write_mask(path: &Path, mask: &DepthMap) -> Result<()> {
 
 fn outputs_exist(opts: &Options, cfg: &RunConfig, id: &str) -> bool {
     let out = &cfg.out;
-    let mask_ok = opts.diode_mask != diode::MaskRule::Ignore || out.join(mask_rel(id)).is_file();
+    let mask_kept = opts.diode_mask == diode::MaskRule::Ignore || opts.ibims_mask == ibims::MaskRule::Ignore;
+    let mask_ok = !mask_kept || out.join(mask_rel(id)).is_file();
     out.join(rgb_rel(id)).is_file() && out.join(depth_rel(id, cfg.depth_format)).is_file() && mask_ok
 }
 
