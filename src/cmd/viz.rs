@@ -1,5 +1,5 @@
-//! `p3d-tools viz`: colour-mapped depth PNGs, error maps and
-//! `RGB | GT | prediction | error` strips. The pictures are made by
+//! `p3d-tools viz`: colour-mapped depth PNGs, error maps,
+//! `RGB | GT | prediction | error` strips and iBims-1 edge pictures. The pictures are made by
 //! `p3d_tools::viz`; this file reads, pairs and writes.
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
@@ -23,6 +23,8 @@ Examples:
   p3d-tools viz error --gt nyu/test/00012.png --pred pred/00012.npy --out err_00012.png
   p3d-tools viz strip --rgb-dir nyu/rgb --gt-dir nyu/gt --pred-dir pred \\
       --ids 00012,00045 --out strips
+  p3d-tools viz edges --gt ibims/office_01.mat --pred preds/office_01_results.mat \
+      -o office_01_edges.png --planes
 
 Every picture is an 8-bit RGB PNG, written atomically, with its colour range in
 tEXt chunks (p3d-range = MIN,MAX, p3d-cmap, p3d-unit). Invalid pixels (0, negative
@@ -44,6 +46,8 @@ enum VizCommand {
     Error(ErrorArgs),
     /// One PNG per id: RGB | GT | prediction | error, GT and prediction on one range.
     Strip(StripArgs),
+    /// One iBims-1 image: depth edges matched, missed and spurious (and plane errors).
+    Edges(EdgesArgs),
 }
 
 /// Options every picture shares.
@@ -202,6 +206,7 @@ pub fn run(args: VizArgs) -> Result<Outcome> {
         VizCommand::Depth(a) => run_depth(a),
         VizCommand::Error(a) => run_error(a),
         VizCommand::Strip(a) => run_strip(a),
+        VizCommand::Edges(a) => run_edges(a),
     }
 }
 
@@ -458,4 +463,147 @@ fn run_strip(a: StripArgs) -> Result<Outcome> {
         },
     );
     Ok(outcome(&report, "viz strip"))
+}
+
+const EDGES_HELP: &str = "\
+Examples:
+  p3d-tools viz edges --gt ibims/office_01.mat --pred preds/office_01_results.mat \\
+      -o office_01_edges.png
+  # with the planes tinted by their orientation error, the numbers as JSON on stdout:
+  p3d-tools viz edges --gt ibims/office_01.mat --pred preds/office_01.npy -o office_01_edges.png \\
+      --planes --json -
+
+Where a prediction's geometry fails on one iBims-1 image, drawn over its RGB
+(data.rgb, dimmed to grey). The predicted edges are the official script's
+(v0.9: Canny of the min-max normalised prediction, sigma sqrt(2), thresholds
+0.1/0.2), the radius its DBE radius, 10 px (strictly within):
+  green   (00ff00) ground-truth edge pixel, a predicted edge within 10 px
+  red     (ff0000) ground-truth edge pixel, no predicted edge within 10 px (missed)
+  cyan    (00ffff) predicted edge pixel, a ground-truth edge within 10 px
+  magenta (ff00ff) predicted edge pixel farther than 10 px from every ground-truth edge
+Where a predicted edge pixel lies on a ground-truth edge pixel the ground-truth
+colour is drawn (JSON: edges.coincident). With --planes each annotated plane's
+valid pixels (both masks, ground truth and prediction) are tinted by pe_ori on
+--plane-cmap over 0..--max-ori degrees (clamped); planes under the 5 % rule
+(fewer than 15360 valid pixels: no error) are hatched grey. A legend strip below
+the image (its height in the PNG's tEXt p3d-legend-height and in the JSON)
+gives the colour key and the numbers: edge pixel counts, dbe_acc and dbe_com
+(px, as eval --dataset ibims reports them), and with --planes each plane's
+kind, label, pe_fla (cm) and pe_ori (deg).
+
+stdout: one summary line (counts, dbe_acc, dbe_com) and one line per plane;
+with --json - the JSON goes to stdout and the lines to stderr. The plane
+numbers are computed and printed with or without --planes.
+
+A prediction is NAME_results.mat (pred_depths) or any depth file (.npy, .exr,
+.pfm, .png divided by --depth-scale); NaN and 0 mean no prediction. It must
+have the ground truth's size. A missing or unreadable file, a .mat without a
+needed field, or a size mismatch: exit 2, naming the file and the reason, and
+no picture is written.";
+
+/// Depth edges and plane errors of one iBims-1 prediction, as a picture.
+#[derive(Args, Debug)]
+#[command(after_help = EDGES_HELP)]
+struct EdgesArgs {
+    /// The iBims-1 ground truth NAME.mat (struct `data` with rgb, depth, edges,
+    /// masks and plane tables), e.g. --gt ibims/office_01.mat.
+    #[arg(long, value_name = "NAME.mat")]
+    gt: PathBuf,
+    /// The prediction: NAME_results.mat (pred_depths, metres) or a depth file,
+    /// e.g. --pred preds/office_01_results.mat.
+    #[arg(long, value_name = "PRED")]
+    pred: PathBuf,
+    /// The PNG to write, e.g. -o office_01_edges.png.
+    #[arg(short = 'o', long, value_name = "OUT.png")]
+    out: PathBuf,
+    /// Tint the annotated planes by their orientation error and list them in the
+    /// legend (off by default: the edges read best alone), e.g. --planes.
+    #[arg(long)]
+    planes: bool,
+    /// The pe_ori, in degrees, at the top of the plane colour map, e.g. --max-ori 5.
+    #[arg(long, value_name = "DEG", default_value_t = 10.0)]
+    max_ori: f64,
+    /// The plane colour map, e.g. --plane-cmap turbo.
+    #[arg(long, value_enum, default_value = "viridis")]
+    plane_cmap: Cmap,
+    /// Write the numbers as JSON to a file, or `-` for stdout (the summary lines
+    /// then go to stderr), e.g. --json edges.json.
+    #[arg(long, value_name = "FILE|-")]
+    json: Option<String>,
+    /// PNG prediction values per metre (.mat, .npy, .exr, .pfm are metres), e.g. --depth-scale 256.
+    #[arg(long, value_name = "S", default_value_t = 1000.0)]
+    depth_scale: f32,
+}
+
+fn run_edges(a: EdgesArgs) -> Result<Outcome> {
+    use p3d_tools::eval::ibims::scene::{read_prediction, Scene};
+    use p3d_tools::viz::edges;
+    check_scale(a.depth_scale)?;
+    if !(a.max_ori.is_finite() && a.max_ori > 0.0) {
+        bail!("--max-ori must be > 0 degrees; got {}", a.max_ori);
+    }
+    let scene = Scene::read(&a.gt)?;
+    let rgb = edges::read_scene_rgb(&a.gt)?;
+    let (ph, pw, pred) = read_prediction(&a.pred, a.depth_scale)?;
+    if (ph, pw) != (scene.height, scene.width) {
+        bail!(
+            "{} is {ph}x{pw} (HxW) but the ground truth {} is {}x{}; the iBims-1 protocol \
+             compares them pixel by pixel (no resize)",
+            a.pred.display(),
+            a.gt.display(),
+            scene.height,
+            scene.width
+        );
+    }
+    let analysis = edges::analyse(&scene, &pred)
+        .map_err(|e| anyhow::anyhow!("{} vs {}: {e}", a.gt.display(), a.pred.display()))?;
+    let style = edges::EdgeStyle {
+        planes: a.planes,
+        max_ori_deg: a.max_ori,
+        cmap: a.plane_cmap,
+    };
+    let picture = edges::draw(&analysis, &rgb, &style).with_context(|| a.gt.display().to_string())?;
+    let legend_height = edges::legend_height(&analysis, &style);
+    let text = vec![
+        ("p3d-legend-height".to_string(), legend_height.to_string()),
+        (
+            "p3d-edge-colours".to_string(),
+            "gt_matched=00ff00,gt_missed=ff0000,pred_matched=00ffff,pred_spurious=ff00ff".to_string(),
+        ),
+        ("p3d-pe-ori-range".to_string(), format!("0,{}", a.max_ori)),
+        ("p3d-cmap".to_string(), a.plane_cmap.name().to_string()),
+        (
+            "Software".to_string(),
+            format!("p3d-tools {}", env!("CARGO_PKG_VERSION")),
+        ),
+    ];
+    write_png(&a.out, &picture, &text)?;
+    let mut lines = edges::summary_lines(&scene.name, &analysis);
+    lines.push(format!(
+        "{}: {}x{} (the image and a {legend_height} px legend below it)",
+        a.out.display(),
+        picture.width(),
+        picture.height()
+    ));
+    let json_to_stdout = a.json.as_deref() == Some("-");
+    for line in &lines {
+        if json_to_stdout {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    }
+    if let Some(target) = &a.json {
+        let mut doc = edges::summary_json(&analysis);
+        if let serde_json::Value::Object(map) = &mut doc {
+            map.insert("image".into(), scene.name.clone().into());
+            map.insert("gt".into(), a.gt.display().to_string().into());
+            map.insert("pred".into(), a.pred.display().to_string().into());
+            map.insert("out".into(), a.out.display().to_string().into());
+            map.insert("legend_height".into(), legend_height.into());
+            map.insert("planes_drawn".into(), a.planes.into());
+        }
+        p3d_tools::eval::report::write_json(target, &doc).context("writing --json")?;
+    }
+    Ok(Outcome::Success)
 }

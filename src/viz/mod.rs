@@ -33,6 +33,7 @@ use image::{Rgb, RgbImage};
 use std::path::Path;
 use std::str::FromStr;
 
+pub mod edges;
 pub mod pointcloud;
 
 /// The colour maps offered (all perceptually ordered, low to high).
