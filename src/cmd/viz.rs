@@ -536,8 +536,8 @@ struct EdgesArgs {
 }
 
 fn run_edges(a: EdgesArgs) -> Result<Outcome> {
+    use p3d_tools::eval::ibims::picture as edges;
     use p3d_tools::eval::ibims::scene::{read_prediction, Scene};
-    use p3d_tools::viz::edges;
     check_scale(a.depth_scale)?;
     if !(a.max_ori.is_finite() && a.max_ori > 0.0) {
         bail!("--max-ori must be > 0 degrees; got {}", a.max_ori);

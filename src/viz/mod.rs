@@ -33,7 +33,6 @@ use image::{Rgb, RgbImage};
 use std::path::Path;
 use std::str::FromStr;
 
-pub mod edges;
 pub mod pointcloud;
 
 /// The colour maps offered (all perceptually ordered, low to high).
@@ -288,7 +287,7 @@ pub fn ticks(range: Range) -> Vec<(f32, String)> {
 
 /// A 3x5 bitmap font for tick labels: digits, '.', '-' (rows top to bottom,
 /// 3 bits each, most significant = left).
-fn glyph(c: char) -> Option<[u8; 5]> {
+pub(crate) fn glyph(c: char) -> Option<[u8; 5]> {
     Some(match c {
         '0' => [7, 5, 5, 5, 7],
         '1' => [2, 6, 2, 2, 7],

@@ -27,6 +27,7 @@ pub mod dataset;
 pub mod distance;
 pub mod global;
 pub mod numpy;
+pub mod picture;
 pub mod planes;
 pub mod report;
 pub mod scene;

@@ -25,11 +25,11 @@
 //! its class: counting colours in the picture gives the counts. Where a
 //! predicted edge pixel lies exactly on a ground-truth edge pixel the
 //! ground-truth colour is drawn ([`EdgeCounts::coincident`]).
-use super::Cmap;
+use super::scene::{Depth, Scene};
+use super::{boundary_errors, canny, distance, score_image, PlaneScore, DBE_RADIUS_PX};
 use crate::error::{Error, Result};
-use crate::eval::ibims::scene::{Depth, Scene};
-use crate::eval::ibims::{boundary_errors, canny, distance, score_image, PlaneScore, DBE_RADIUS_PX};
 use crate::io::mat::{read_mat, MatData};
+use crate::viz::Cmap;
 use image::{Rgb, RgbImage};
 use std::path::Path;
 
@@ -455,7 +455,7 @@ fn letter(c: char) -> Option<[u8; 5]> {
 /// characters (and spaces) leave a blank cell.
 fn draw_label(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32) {
     for (k, c) in text.chars().enumerate() {
-        let Some(rows) = super::glyph(c).or_else(|| letter(c)) else {
+        let Some(rows) = crate::viz::glyph(c).or_else(|| letter(c)) else {
             continue;
         };
         let gx = x + k as u32 * 4 * scale;
@@ -569,7 +569,7 @@ mod tests {
     #[test]
     fn every_legend_character_has_a_glyph() {
         for c in "gt matched missed pred spurious dbe_acc dbe_com px (r = 10) pe_ori deg nan (under 15360 px) wall table floor cm 0.1234".chars() {
-            assert!(c == ' ' || super::super::glyph(c).or_else(|| letter(c)).is_some(), "{c:?}");
+            assert!(c == ' ' || crate::viz::glyph(c).or_else(|| letter(c)).is_some(), "{c:?}");
         }
     }
 }
