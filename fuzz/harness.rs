@@ -148,6 +148,13 @@ pub fn targets() -> Vec<Target> {
             quick: 3000,
         },
         Target {
+            name: "ibims_mat",
+            seeds: seeds_ibims_mat,
+            setup: no_setup,
+            exec: exec_ibims_mat,
+            quick: 6000,
+        },
+        Target {
             name: "nyu_mat",
             seeds: seeds_nyu_mat,
             setup: no_setup,
@@ -694,6 +701,74 @@ fn exec_diode(dir: &Path, data: &[u8]) -> bool {
         &dir.join("diode"),
         p3d_tools::prep::adapt::diode::load,
     )
+}
+
+/// iBims-1 ground truth (MAT v5 through `io::mat`, then every field check of
+/// `Scene::read`): a 6x8 scene with one wall, written compressed and plain.
+fn seeds_ibims_mat(dir: &Path) -> Vec<Vec<u8>> {
+    use p3d_tools::io::mat::{write_mat, MatClass, MatData, Matrix, WriteValue};
+    let (h, w) = (6usize, 8usize);
+    let n = h * w;
+    let m = |dims: Vec<usize>, data: MatData| Matrix::new(dims, data).expect("consistent dims");
+    let logical = |v: Vec<u8>| Matrix {
+        class: MatClass::Logical,
+        ..m(vec![h, w], MatData::U8(v))
+    };
+    let fields: Vec<(&str, Matrix)> = vec![
+        (
+            "rgb",
+            m(vec![h, w, 3], MatData::U8((0..n * 3).map(|i| i as u8).collect())),
+        ),
+        (
+            "depth",
+            m(
+                vec![h, w],
+                MatData::F32((0..n).map(|i| 1.0 + i as f32 / 64.0).collect()),
+            ),
+        ),
+        ("edges", logical((0..n).map(|i| (i % w == 4) as u8).collect())),
+        (
+            "calib",
+            m(
+                vec![3, 3],
+                MatData::F64(vec![5.0, 0.0, 0.0, 0.0, 5.0, 0.0, 4.5, 3.5, 1.0]),
+            ),
+        ),
+        ("mask_invalid", logical(vec![1; n])),
+        ("mask_transp", logical(vec![1; n])),
+        (
+            "mask_wall",
+            m(
+                vec![h, w],
+                MatData::U8((0..n).map(|i| (i % w < 3) as u8).collect()),
+            ),
+        ),
+        (
+            "mask_wall_paras",
+            m(
+                vec![1, 7],
+                MatData::F64(vec![0.0, 2.0, 0.0, -2.0, 0.0, -1.0, 0.0]),
+            ),
+        ),
+        ("mask_table", m(vec![h, w], MatData::U8(vec![0; n]))),
+        ("mask_table_paras", m(vec![0, 0], MatData::F64(vec![]))),
+        ("mask_floor", m(vec![h, w], MatData::U8(vec![0; n]))),
+        ("mask_floor_paras", m(vec![0, 0], MatData::F64(vec![]))),
+    ];
+    let refs: Vec<(&str, &Matrix)> = fields.iter().map(|(f, m)| (*f, m)).collect();
+    [true, false]
+        .into_iter()
+        .map(|compress| {
+            let p = dir.join(format!("seed_{compress}.mat"));
+            write_mat(&p, &[("data", WriteValue::Struct(refs.clone()))], compress).expect("seed written");
+            std::fs::read(&p).expect("seed read back")
+        })
+        .collect()
+}
+
+fn exec_ibims_mat(dir: &Path, data: &[u8]) -> bool {
+    let p = exec_file(dir, "input.mat", data);
+    p3d_tools::eval::ibims::scene::Scene::read(&p).is_ok()
 }
 
 fn exec_nyu_mat(dir: &Path, data: &[u8]) -> bool {

@@ -31,7 +31,7 @@ fn code(args: &[&str]) -> Option<i32> {
 
 #[test]
 fn every_command_exits_2_on_bad_arguments_and_missing_input() {
-    let commands: [&[&str]; 15] = [
+    let commands: [&[&str]; 17] = [
         &["eval"],
         &["compare"],
         &["inpaint"],
@@ -41,9 +41,11 @@ fn every_command_exits_2_on_bad_arguments_and_missing_input() {
         &["infer"],
         &["convert-checkpoint"],
         &["adapt", "scannet"],
+        &["adapt", "ibims"],
         &["pointcloud"],
         &["viz", "depth"],
         &["viz", "strip"],
+        &["viz", "edges"],
         &["kitti-submission"],
         &["completions"],
         &["man"],

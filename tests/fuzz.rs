@@ -73,5 +73,6 @@ targets!(
     sunrgbd,
     scannet,
     diode,
+    ibims_mat,
     nyu_mat,
 );

@@ -64,11 +64,11 @@ enum Command {
     Infer(cmd::infer::InferArgs),
     /// Convert a .ckpt/.pth/.safetensors checkpoint to .safetensors.
     ConvertCheckpoint(cmd::convert_checkpoint::ConvertArgs),
-    /// Normalize a zero-shot test set (ScanNet, SUN-RGBD, DIODE, ETH3D, NYU, KITTI) to one layout.
+    /// Normalize a zero-shot test set (ScanNet, SUN-RGBD, DIODE, ETH3D, iBims-1, NYU, KITTI) to one layout.
     Adapt(cmd::adapt::AdaptArgs),
     /// Back-project a depth map with its RGB to a coloured PLY point cloud.
     Pointcloud(cmd::pointcloud::PointcloudArgs),
-    /// Colour-mapped depth, error maps and RGB | GT | prediction | error strips.
+    /// Colour-mapped depth, error maps, RGB | GT | prediction | error strips, iBims-1 boundaries and planes.
     Viz(cmd::viz::VizArgs),
     /// Check KITTI depth-benchmark test predictions as the server does, and zip them for upload.
     KittiSubmission(cmd::kitti_submission::KittiSubmissionArgs),

@@ -41,6 +41,9 @@ Examples:
   p3d-tools eval --dataset eth3d --protocol marigold --gt zs/eth3d/depth --pred out/eth3d
   # Marigold and ZoeDepth on DIODE each need their own tree (adapt diode --help):
   p3d-tools eval --dataset diode --protocol zoedepth --gt zs/diode-zoedepth/depth --pred out/diode
+  # iBims-1 as its official script v0.9 scores it (planarity, boundaries, directed errors),
+  # one CSV row per annotated plane:
+  p3d-tools eval --dataset ibims --gt ibims1_core_mat --pred out/ibims --per-plane planes.csv
   # A BTS split file, JSON for scripts, one CSV row per image:
   p3d-tools eval --dataset nyu --pairs splits/nyudepthv2_test_files_with_gt.txt \\
       --gt nyu/test --pred out/nyu --json - --per-image scores.csv
