@@ -240,20 +240,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
         write_atomically(path, |f| f.write_all(page.as_bytes()))
             .with_context(|| format!("writing --report {}", path.display()))?;
     }
-    for f in &failed {
-        let what = f
-            .pred
-            .as_ref()
-            .or(f.gt.as_ref())
-            .map(|p| p.display().to_string())
-            .unwrap_or_default();
-        let proto = f
-            .protocol
-            .as_deref()
-            .map(|p| format!(" [{p}]"))
-            .unwrap_or_default();
-        eprintln!("failed{proto}: {} ({what}): {}", f.id, f.reason);
-    }
+    print_failures(&failed, |f| f.protocol.as_deref());
     if failed.is_empty() {
         Ok(Outcome::Success)
     } else {
@@ -262,6 +249,20 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
             failed.len()
         );
         Ok(Outcome::SomeFailed)
+    }
+}
+
+/// The failure list on stderr, one line each: `failed [label]: id (file): reason`.
+fn print_failures<'a>(failed: &'a [Failure], label: impl Fn(&'a Failure) -> Option<&'a str>) {
+    for f in failed {
+        let what = f
+            .pred
+            .as_ref()
+            .or(f.gt.as_ref())
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
+        let label = label(f).map(|p| format!(" [{p}]")).unwrap_or_default();
+        eprintln!("failed{label}: {} ({what}): {}", f.id, f.reason);
     }
 }
 

@@ -52,5 +52,5 @@ pub mod scaling;
 pub mod score;
 pub mod stats;
 
-pub use result::{Bootstrap, Failure, ImageScore, ProtocolResult, ScoreError};
+pub use result::{BandMean, BandScore, Bootstrap, Failure, ImageScore, ProtocolResult, ScoreError};
 pub use score::{score, score_pairing, score_sets};

@@ -523,6 +523,45 @@ pub struct EvalConfig {
     pub native: Option<((usize, usize), &'static str)>,
     /// Where the defaults came from (the code base's file and flag), or "command line".
     pub source: &'static str,
+    /// `--depth-bands`: ground-truth depth bands [a, b) in metres, each scored
+    /// on its own after the whole image's scaling; empty for none.
+    pub bands: Vec<(f64, f64)>,
+    /// Fill [`crate::eval::ImageScore::mean_gt_depth`] (`eval --report`'s
+    /// scatter); it costs the float32 one-pass path.
+    pub scene_depth: bool,
+}
+
+/// Parses `--depth-bands 0,5,10` into the bands [0, 5), [5, 10): at least two
+/// finite, strictly increasing edges in metres, none negative.
+pub fn parse_bands(text: &str) -> Result<Vec<(f64, f64)>> {
+    let edges: Vec<f64> = text
+        .split(',')
+        .map(|e| {
+            let e = e.trim();
+            e.parse::<f64>().map_err(|_| {
+                Error::Invalid(format!(
+                    "--depth-bands: {e:?} is not a number (give edges in metres, e.g. 0,5,10)"
+                ))
+            })
+        })
+        .collect::<Result<_>>()?;
+    if edges.len() < 2 {
+        return Err(Error::Invalid(
+            "--depth-bands needs at least two edges, e.g. 0,5,10".into(),
+        ));
+    }
+    if let Some(w) = edges.windows(2).find(|w| !(w[0] < w[1])) {
+        return Err(Error::Invalid(format!(
+            "--depth-bands edges must increase strictly, got {} then {}",
+            w[0], w[1]
+        )));
+    }
+    if edges.iter().any(|e| !e.is_finite() || *e < 0.0) {
+        return Err(Error::Invalid(
+            "--depth-bands edges must be finite and not negative".into(),
+        ));
+    }
+    Ok(edges.windows(2).map(|w| (w[0], w[1])).collect())
 }
 
 impl EvalConfig {
@@ -586,6 +625,8 @@ impl EvalConfig {
             alignment_max_res,
             native: defaults.native,
             source: defaults.source,
+            bands: Vec::new(),
+            scene_depth: false,
         };
         if !(cfg.min_depth >= 0.0 && cfg.min_depth < cfg.max_depth) {
             return Err(Error::Invalid(format!(

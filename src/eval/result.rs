@@ -25,6 +25,33 @@ pub struct ImageScore {
     /// devkit), for stderr.
     #[serde(skip)]
     pub nan_reason: Option<String>,
+    /// The mean of the valid ground truth, metres (the report's scene depth);
+    /// computed where [`crate::eval::protocol::EvalConfig::scene_depth`] asks
+    /// for it or bands are scored (the float32 one-pass path leaves it out).
+    #[serde(skip)]
+    pub mean_gt_depth: Option<f64>,
+    /// Per `--depth-bands` band, in order: its valid pixels and metrics, or
+    /// `None` where the image has no valid pixel in the band.
+    #[serde(skip)]
+    pub bands: Vec<Option<BandScore>>,
+}
+
+/// One image's metrics on the valid pixels whose ground truth lies in one
+/// depth band, after the whole image's scaling.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BandScore {
+    pub valid_pixels: usize,
+    pub metrics: Metrics,
+}
+
+/// One band's dataset figures: the mean over the images with pixels in it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BandMean {
+    pub range: (f64, f64),
+    pub images: usize,
+    pub valid_pixels: usize,
+    /// `None` where no image has a pixel in the band.
+    pub metrics: Option<Metrics>,
 }
 
 /// Why one image could not be scored (the image is reported, not averaged).
@@ -63,6 +90,9 @@ pub struct Bootstrap {
     pub ci: f64,
     pub seed: u64,
     pub bounds: [(f64, f64); 9],
+    /// Per band (as `ProtocolResult::band_means`), each metric's interval over
+    /// the images with pixels in the band; NaN bounds where none has.
+    pub band_bounds: Vec<[(f64, f64); 9]>,
 }
 
 impl ProtocolResult {
@@ -81,12 +111,51 @@ impl ProtocolResult {
             return;
         }
         let rows: Vec<[f64; 9]> = self.images.iter().map(|(_, s)| s.metrics.values()).collect();
+        let band_bounds = (0..self.config.bands.len())
+            .map(|b| {
+                let rows: Vec<[f64; 9]> = self
+                    .images
+                    .iter()
+                    .filter_map(|(_, s)| s.bands.get(b)?.as_ref().map(|x| x.metrics.values()))
+                    .collect();
+                if rows.is_empty() {
+                    [(f64::NAN, f64::NAN); 9]
+                } else {
+                    crate::eval::stats::bootstrap_mean_ci(&rows, replicates, ci, seed)
+                }
+            })
+            .collect();
         self.ci = Some(Bootstrap {
             replicates,
             ci,
             seed,
             bounds: crate::eval::stats::bootstrap_mean_ci(&rows, replicates, ci, seed),
+            band_bounds,
         });
+    }
+
+    /// Each `--depth-bands` band's figures, aggregated as the protocol
+    /// aggregates the whole images, over the images with pixels in the band.
+    pub fn band_means(&self) -> Vec<BandMean> {
+        let set = self.config.protocol.metric_set;
+        self.config
+            .bands
+            .iter()
+            .enumerate()
+            .map(|(b, &range)| {
+                let scored: Vec<&BandScore> = self
+                    .images
+                    .iter()
+                    .filter_map(|(_, s)| s.bands.get(b)?.as_ref())
+                    .collect();
+                BandMean {
+                    range,
+                    images: scored.len(),
+                    valid_pixels: scored.iter().map(|x| x.valid_pixels).sum(),
+                    metrics: set.mean(scored.iter().map(|x| &x.metrics)),
+                }
+            })
+            .collect()
     }
 
     pub fn mean(&self) -> Option<Metrics> {

@@ -18,7 +18,7 @@ use crate::eval::metric_set::MetricSet;
 use crate::eval::metrics::{aligned, masked_f32, Aligned, Metrics, PixelRule, Precision};
 use crate::eval::pairs::{Pair, Pairing};
 use crate::eval::protocol::{EvalConfig, GtWindow, ResizeRule};
-use crate::eval::result::{Failure, ImageScore, ProtocolResult, ScoreError};
+use crate::eval::result::{BandScore, Failure, ImageScore, ProtocolResult, ScoreError};
 use crate::eval::scaling::{alignment_columns, Scaling};
 use crate::io::{read_depth, DepthScale};
 use rayon::prelude::*;
@@ -130,6 +130,8 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
             crop_off_size: false,
             gt_size: (h, w),
             nan_reason: s.nan_reason,
+            mean_gt_depth: None,
+            bands: Vec::new(),
         });
     }
     let (crop, crop_off_size) = cfg.crop.eval_rect(h, w).map_err(|e| e.to_string())?;
@@ -143,7 +145,8 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
     // in one pass over the crop. Anything unusual (no valid pixel, a NaN or
     // non-positive prediction, a subnormal) takes the general path below,
     // which names it.
-    if p.scaling == Scaling::None && p.precision == Precision::F32 {
+    if p.scaling == Scaling::None && p.precision == Precision::F32 && cfg.bands.is_empty() && !cfg.scene_depth
+    {
         let rule = PixelRule {
             gt_min,
             gt_max,
@@ -174,6 +177,8 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
                 crop_off_size,
                 gt_size: (h, w),
                 nan_reason: None,
+                mean_gt_depth: None,
+                bands: Vec::new(),
             });
         }
     }
@@ -276,24 +281,45 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         clip: p.clip_after_scaling.then_some((cfg.min_depth, cfg.max_depth)),
         floor: p.final_floor,
     };
-    let metrics = aligned(&g, &pr, &align, p.precision).map_err(|bad| {
+    let undefined = |bad| {
         format!(
             "prediction is {bad} at a valid pixel after the {} protocol's clipping and scaling; \
              metrics would be undefined",
             p.name
         )
-    })?;
+    };
+    let as_reported = |m: Metrics| if p.float32_results { m.rounded_to_f32() } else { m };
+    let metrics = aligned(&g, &pr, &align, p.precision).map_err(undefined)?;
+    // Each band: the valid pixels whose ground truth lies in [a, b), scored
+    // with the whole image's scale and shift (as the paper protocols scale).
+    let mut bands = Vec::with_capacity(cfg.bands.len());
+    for &(a, b) in &cfg.bands {
+        let (lo, hi) = (a as f32, b as f32);
+        let (bg, bp): (Vec<f32>, Vec<f32>) = g
+            .iter()
+            .zip(&pr)
+            .filter(|(gv, _)| **gv >= lo && **gv < hi)
+            .map(|(gv, pv)| (*gv, *pv))
+            .unzip();
+        bands.push(if bg.is_empty() {
+            None
+        } else {
+            Some(BandScore {
+                valid_pixels: bg.len(),
+                metrics: as_reported(aligned(&bg, &bp, &align, p.precision).map_err(undefined)?),
+            })
+        });
+    }
+    let mean_gt_depth = g.iter().map(|&v| v as f64).sum::<f64>() / g.len() as f64;
     Ok(ImageScore {
         valid_pixels: g.len(),
-        metrics: if p.float32_results {
-            metrics.rounded_to_f32()
-        } else {
-            metrics
-        },
+        metrics: as_reported(metrics),
         resized_from: frame.resized_from,
         crop_off_size,
         gt_size: (h, w),
         nan_reason: None,
+        mean_gt_depth: Some(mean_gt_depth),
+        bands,
     })
 }
 

@@ -164,16 +164,7 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
         report::write_per_plane_csv(path, &scores.sets)
             .with_context(|| format!("--per-plane {}", path.display()))?;
     }
-    for f in &scores.failed {
-        let what = f
-            .pred
-            .as_ref()
-            .or(f.gt.as_ref())
-            .map(|p| p.display().to_string())
-            .unwrap_or_default();
-        let set = f.set.as_deref().map(|s| format!(" [{s}]")).unwrap_or_default();
-        eprintln!("failed{set}: {} ({what}): {}", f.id, f.reason);
-    }
+    super::print_failures(&scores.failed, |f| f.set.as_deref());
     if scores.sets.iter().all(|s| s.result.images.is_empty()) {
         bail!("nothing was scored: every image failed (listed above)");
     }
