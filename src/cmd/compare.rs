@@ -6,6 +6,8 @@ use crate::cmd::eval::{pairing_of, parse_ci, ProtocolFlags};
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use p3d_tools::eval::metric_set::MetricSet;
+use p3d_tools::eval::metrics::Metrics;
 use p3d_tools::eval::pairs::Pair;
 use p3d_tools::eval::paper_table::{self, Format, Row};
 use p3d_tools::eval::report::write_json;
@@ -213,29 +215,30 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
 
     let set = configs[0].protocol.metric_set;
     let value = |s: &ImageScore, k: usize| s.metrics.values()[k];
-    // Each set's figure as the protocol aggregates it (the devkit: a float32 sum).
-    let figure = |s: &BTreeMap<String, ImageScore>| set.mean(common.iter().map(|id| &s[*id].metrics));
-    let (fig_a, fig_b) = (figure(&a), figure(&b));
-    let mut metrics = serde_json::Map::new();
-    for (k, m) in set.names().iter().enumerate() {
-        let (va, vb): (Vec<f64>, Vec<f64>) = common
-            .iter()
-            .map(|id| (value(&a[*id], k), value(&b[*id], k)))
-            .unzip();
-        let d: Vec<f64> = vb.iter().zip(&va).map(|(y, x)| y - x).collect();
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-        let (lo, hi) = paired_diff_ci(&d, args.bootstrap as usize, args.ci, args.seed);
-        let (p, kind) = sign_flip_p(&d, args.permutations as usize, args.seed);
-        let b_better = d
-            .iter()
-            .filter(|&&x| if lower_is_better(m) { x < 0.0 } else { x > 0.0 })
-            .count();
-        metrics.insert(
-            m.to_string(),
-            json!({"a": fig_a.map(|f| f.values()[k]), "b": fig_b.map(|f| f.values()[k]), "diff": mean(&d), "ci": [lo, hi], "p": p,
-                   "permutation": kind, "b_better": b_better}),
-        );
-    }
+    let pairs: Vec<(&Metrics, &Metrics)> = common
+        .iter()
+        .map(|id| (&a[*id].metrics, &b[*id].metrics))
+        .collect();
+    let metrics = paired(set, &pairs, &args);
+    // `--depth-bands`: the same per band, over the images both sets have
+    // pixels of the band in (the same pixels: the band is the ground truth's).
+    let bands: Vec<Value> = configs[0]
+        .bands
+        .iter()
+        .enumerate()
+        .map(|(k, &range)| {
+            let pairs: Vec<(&Metrics, &Metrics)> = common
+                .iter()
+                .filter_map(|id| Some((band_metrics(&a[*id], k)?, band_metrics(&b[*id], k)?)))
+                .collect();
+            let metrics = if pairs.is_empty() {
+                Value::Null
+            } else {
+                Value::Object(paired(set, &pairs, &args))
+            };
+            json!({"range": [range.0, range.1], "images": pairs.len(), "metrics": metrics})
+        })
+        .collect();
     // The images ranked by the gap in the set's primary metric (abs_rel; the
     // devkit's scale_invariant_log, the server's ranking).
     let primary = set.primary();
@@ -258,6 +261,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         "images": common.len(),
         "bootstrap": {"n": args.bootstrap, "ci": args.ci, "seed": args.seed},
         "metrics": metrics,
+        "bands": bands,
         "largest_differences": largest,
         "missing": missing,
         "failed": failed.iter().map(|(set, id, reason)| json!({"set": set, "id": id, "reason": reason})).collect::<Vec<_>>(),
@@ -308,6 +312,39 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     })
 }
 
+fn band_metrics(s: &ImageScore, k: usize) -> Option<&Metrics> {
+    s.bands.get(k).and_then(Option::as_ref).map(|x| &x.metrics)
+}
+
+/// Per metric: both sets' figures as the protocol aggregates them, the mean
+/// paired difference B - A, its bootstrap interval, the sign-flip p-value and
+/// the images where B is better, over `pairs` (A's metrics, B's) of one image each.
+fn paired(
+    set: MetricSet,
+    pairs: &[(&Metrics, &Metrics)],
+    args: &CompareArgs,
+) -> serde_json::Map<String, Value> {
+    let fig_a = set.mean(pairs.iter().map(|p| p.0));
+    let fig_b = set.mean(pairs.iter().map(|p| p.1));
+    let mut metrics = serde_json::Map::new();
+    for (k, m) in set.names().iter().enumerate() {
+        let d: Vec<f64> = pairs.iter().map(|(x, y)| y.values()[k] - x.values()[k]).collect();
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        let (lo, hi) = paired_diff_ci(&d, args.bootstrap as usize, args.ci, args.seed);
+        let (p, kind) = sign_flip_p(&d, args.permutations as usize, args.seed);
+        let b_better = d
+            .iter()
+            .filter(|&&x| if lower_is_better(m) { x < 0.0 } else { x > 0.0 })
+            .count();
+        metrics.insert(
+            m.to_string(),
+            json!({"a": fig_a.map(|f| f.values()[k]), "b": fig_b.map(|f| f.values()[k]), "diff": mean, "ci": [lo, hi], "p": p,
+                   "permutation": kind, "b_better": b_better}),
+        );
+    }
+    metrics
+}
+
 fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: &[&str], primary: &str) -> String {
     let mut out = format!(
         "{} vs {} under {} on {}: {} image(s) in common\n",
@@ -326,9 +363,48 @@ fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: &[&str], pr
         "p".into(),
         "B better".into(),
     ];
+    out += &paired_rows(
+        &doc["metrics"],
+        &header,
+        metric_names,
+        doc["images"].as_u64().unwrap_or(0),
+    );
+    if let Some(bands) = doc["bands"].as_array() {
+        for band in bands {
+            let n = band["images"].as_u64().unwrap_or(0);
+            out += &format!(
+                "gt in [{}, {}) m, {n} image(s) with pixels in the band in both sets:\n",
+                band["range"][0], band["range"][1]
+            );
+            if n > 0 {
+                out += &paired_rows(&band["metrics"], &header, metric_names, n);
+            }
+        }
+    }
+    if let Some(list) = doc["largest_differences"].as_array() {
+        if !list.is_empty() {
+            out += &format!("largest {primary} differences (id: A -> B):");
+            for x in list {
+                out += &format!(
+                    " {}: {:.4} -> {:.4};",
+                    x["id"].as_str().unwrap_or(""),
+                    x[format!("{primary}_a")].as_f64().unwrap_or(0.0),
+                    x[format!("{primary}_b")].as_f64().unwrap_or(0.0)
+                );
+            }
+            out.pop();
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// The aligned rows of one paired block (the whole images, or one band).
+fn paired_rows(metrics: &Value, header: &[String], metric_names: &[&str], images: u64) -> String {
+    let mut out = String::new();
     let mut rows = vec![header.to_vec()];
     for m in metric_names {
-        let v = &doc["metrics"][*m];
+        let v = &metrics[*m];
         let f = |x: &Value| format!("{:.4}", x.as_f64().unwrap_or(f64::NAN));
         rows.push(vec![
             m.to_string(),
@@ -349,7 +425,7 @@ fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: &[&str], pr
                     ""
                 }
             ),
-            format!("{}/{}", v["b_better"], doc["images"]),
+            format!("{}/{images}", v["b_better"]),
         ]);
     }
     let width: Vec<usize> = (0..rows[0].len())
@@ -369,21 +445,6 @@ fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: &[&str], pr
             .collect();
         out += cells.join("  ").trim_end();
         out.push('\n');
-    }
-    if let Some(list) = doc["largest_differences"].as_array() {
-        if !list.is_empty() {
-            out += &format!("largest {primary} differences (id: A -> B):");
-            for x in list {
-                out += &format!(
-                    " {}: {:.4} -> {:.4};",
-                    x["id"].as_str().unwrap_or(""),
-                    x[format!("{primary}_a")].as_f64().unwrap_or(0.0),
-                    x[format!("{primary}_b")].as_f64().unwrap_or(0.0)
-                );
-            }
-            out.pop();
-            out.push('\n');
-        }
     }
     out
 }

@@ -9,7 +9,9 @@ use p3d_tools::eval::kitti_devkit;
 use p3d_tools::eval::metric_set::MetricSet;
 use p3d_tools::eval::pairs::{pair_directories, pair_from_list, Pair, Pairing};
 use p3d_tools::eval::paper_table::{self, Format};
-use p3d_tools::eval::protocol::{presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split};
+use p3d_tools::eval::protocol::{
+    parse_bands, presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split,
+};
 use p3d_tools::eval::report;
 use p3d_tools::eval::scaling::Scaling;
 use p3d_tools::eval::score_sets;
@@ -44,6 +46,8 @@ Examples:
   # iBims-1 as its official script v0.9 scores it (planarity, boundaries, directed errors),
   # one CSV row per annotated plane:
   p3d-tools eval --dataset ibims --gt ibims1_core_mat --pred out/ibims --per-plane planes.csv
+  # Near or far? Every metric also per ground-truth depth band [0, 5) and [5, 10) m:
+  p3d-tools eval --dataset nyu --gt nyu/test --pred out/nyu --depth-bands 0,5,10
   # A BTS split file, JSON for scripts, one CSV row per image:
   p3d-tools eval --dataset nyu --pairs splits/nyudepthv2_test_files_with_gt.txt \\
       --gt nyu/test --pred out/nyu --json - --per-image scores.csv
@@ -393,6 +397,13 @@ pub struct ProtocolFlags {
     /// 32_eval_eth3d.sh), e.g. --alignment-max-res 0.
     #[arg(long, value_name = "N")]
     pub alignment_max_res: Option<usize>,
+    /// Also score every metric per ground-truth depth band, edges in metres:
+    /// bands [a, b) of the valid pixels, after the whole image's scaling, each
+    /// aggregated as the protocol aggregates (over the images with pixels in
+    /// the band; the image count is shown), e.g. --depth-bands 0,5,10 (indoor)
+    /// or --depth-bands 0,20,60,80 (KITTI).
+    #[arg(long, value_name = "EDGES", allow_hyphen_values = true)]
+    pub depth_bands: Option<String>,
     /// Ground-truth values per metre (PNG: dataset default 1000 or 256; float files: 1).
     #[arg(long, value_name = "S")]
     pub gt_scale: Option<f32>,
@@ -463,10 +474,23 @@ impl ProtocolFlags {
         } else {
             vec![protocol(self.name())?]
         };
-        Ok(presets
+        let mut configs = presets
             .into_iter()
             .map(|p| EvalConfig::resolve(p, self.dataset, overrides))
-            .collect::<p3d_tools::Result<Vec<_>>>()?)
+            .collect::<p3d_tools::Result<Vec<_>>>()?;
+        if let Some(text) = &self.depth_bands {
+            let bands = parse_bands(text)?;
+            if configs
+                .iter()
+                .any(|c| c.protocol.metric_set == MetricSet::KittiDevkit)
+            {
+                bail!("--depth-bands scores the papers' metrics per band; the kitti-devkit protocol reports the evaluation server's whole-image figures");
+            }
+            for c in &mut configs {
+                c.bands = bands.clone();
+            }
+        }
+        Ok(configs)
     }
 
     /// The ground-truth and prediction scales (PNG values per metre).

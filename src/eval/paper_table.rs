@@ -87,13 +87,25 @@ pub fn rows_of(results: &[crate::eval::result::ProtocolResult]) -> Vec<Row> {
                 Some(set) => set.clone(),
                 None => protocol.to_string(),
             };
-            r.mean().map(|m| Row {
-                label,
+            let whole = r.mean().map(|m| Row {
+                label: label.clone(),
                 set: r.config.protocol.metric_set,
                 metrics: m,
                 ci: r.ci.as_ref().map(|b| b.bounds),
-            })
+            });
+            // `--depth-bands`: a row per band under the whole images' row.
+            let bands = r.band_means().into_iter().enumerate().filter_map(|(k, b)| {
+                let label = format!("{label} {}", crate::eval::report::band_name(b.range));
+                b.metrics.map(|m| Row {
+                    label,
+                    set: r.config.protocol.metric_set,
+                    metrics: m,
+                    ci: r.ci.as_ref().and_then(|x| x.band_bounds.get(k).copied()),
+                })
+            });
+            Some(whole.into_iter().chain(bands).collect::<Vec<_>>())
         })
+        .flatten()
         .collect()
 }
 

@@ -55,6 +55,32 @@ impl ProtocolResult {
         if let (Some(n), Value::Object(map)) = (c.alignment_max_res, &mut doc) {
             map.insert("alignment_max_res".into(), json!(n));
         }
+        if let (false, Value::Object(map)) = (c.bands.is_empty(), &mut doc) {
+            let bands: Vec<Value> = self
+                .band_means()
+                .iter()
+                .enumerate()
+                .map(|(k, b)| {
+                    let mut band = json!({
+                        "range": [b.range.0, b.range.1],
+                        "images": b.images,
+                        "valid_pixels": b.valid_pixels,
+                        "metrics": b.metrics.as_ref().map_or(Value::Null, |m| set.json(m)),
+                    });
+                    if let (Some(ci), Value::Object(bm)) = (self.ci.as_ref().and_then(|x| x.band_bounds.get(k)), &mut band) {
+                        let ci: serde_json::Map<String, Value> = set
+                            .names()
+                            .iter()
+                            .zip(ci)
+                            .map(|(m, (lo, hi))| (m.to_string(), json!([finite_or_null(*lo), finite_or_null(*hi)])))
+                            .collect();
+                        bm.insert("metrics_ci".into(), Value::Object(ci));
+                    }
+                    band
+                })
+                .collect();
+            map.insert("bands".into(), json!(bands));
+        }
         if let (Some(b), Value::Object(map)) = (&self.ci, &mut doc) {
             let ci: serde_json::Map<String, Value> = set
                 .names()
@@ -163,8 +189,43 @@ pub fn table(results: &[ProtocolResult]) -> String {
             (None, _) => row.extend(std::iter::repeat_n("-".to_string(), 9)),
         }
         rows.push(row);
+        // One row per depth band under its protocol: the band in the crop
+        // column's place, its image count and pixels.
+        for (k, band) in r.band_means().iter().enumerate() {
+            let mut row: Vec<String> = r.set.iter().map(|_| String::new()).collect();
+            row.extend([
+                String::new(),
+                String::new(),
+                format!("gt in {}", band_name(band.range)),
+                String::new(),
+                band.images.to_string(),
+                band.valid_pixels.to_string(),
+            ]);
+            let bounds = r.ci.as_ref().and_then(|b| b.band_bounds.get(k));
+            match (&band.metrics, bounds) {
+                (Some(m), Some(b)) => row.extend(
+                    m.values()
+                        .iter()
+                        .zip(b)
+                        .map(|(v, (lo, hi))| format!("{v:.4} [{lo:.4}, {hi:.4}]")),
+                ),
+                (Some(m), None) => row.extend(m.values().iter().map(|v| format!("{v:.4}"))),
+                (None, _) => row.extend(std::iter::repeat_n("-".to_string(), 9)),
+            }
+            rows.push(row);
+        }
     }
     align(&rows, if with_sets { 4 } else { 3 })
+}
+
+/// A band as people read it: `[0, 5) m`.
+pub fn band_name((a, b): (f64, f64)) -> String {
+    format!("[{a}, {b}) m")
+}
+
+/// A band as a column suffix: `0-5`.
+pub fn band_key((a, b): (f64, f64)) -> String {
+    format!("{a}-{b}")
 }
 
 /// The metrics of a run: every protocol of one run reports the same set
@@ -225,7 +286,19 @@ fn per_image_rows(out: &mut dyn Write, results: &[ProtocolResult]) -> std::io::R
         if with_sets {
             header.insert(0, "set");
         }
-        header.extend(metric_set(results).names());
+        let names = metric_set(results).names();
+        header.extend(names);
+        // Per band: its valid pixels and metrics, `name@a-b` (empty where the
+        // image has no pixel in the band).
+        let bands = results.first().map_or(&[][..], |r| &r.config.bands[..]);
+        let band_columns: Vec<String> = bands
+            .iter()
+            .flat_map(|&b| {
+                let key = band_key(b);
+                std::iter::once(format!("valid_pixels@{key}")).chain(names.iter().map(move |n| format!("{n}@{key}")))
+            })
+            .collect();
+        header.extend(band_columns.iter().map(String::as_str));
         w.write_record(&header)?;
         for r in results {
             for (id, s) in &r.images {
@@ -236,6 +309,15 @@ fn per_image_rows(out: &mut dyn Write, results: &[ProtocolResult]) -> std::io::R
                     s.valid_pixels.to_string(),
                 ]);
                 rec.extend(s.metrics.values().iter().map(|v| v.to_string()));
+                for k in 0..bands.len() {
+                    match s.bands.get(k).and_then(Option::as_ref) {
+                        Some(b) => {
+                            rec.push(b.valid_pixels.to_string());
+                            rec.extend(b.metrics.values().iter().map(|v| v.to_string()));
+                        }
+                        None => rec.extend(std::iter::repeat_n(String::new(), 10)),
+                    }
+                }
                 w.write_record(&rec)?;
             }
         }

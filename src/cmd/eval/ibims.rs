@@ -192,6 +192,7 @@ fn refuse_preset_flags(args: &EvalArgs) -> Result<()> {
         ("--gt-max", p.gt_max.is_some()),
         ("--scale", p.scale.is_some()),
         ("--alignment-max-res", p.alignment_max_res.is_some()),
+        ("--depth-bands", p.depth_bands.is_some()),
         ("--pairs", args.pairs.is_some()),
         ("--summary", args.summary.is_some()),
         ("--report", args.report.is_some()),
