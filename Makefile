@@ -53,8 +53,10 @@ test: deps
 	$(CARGO) test --release --workspace
 
 # A real job on data the repo ships: the golden NYU and KITTI frames under
-# every protocol, with JSON, per-image CSV and a per-scene Parquet summary;
-# then the dense fill of a real NYU frame and its Eigen crop.
+# every protocol, with JSON, per-image CSV and a per-scene Parquet summary; the
+# iBims-1 golden scenes under the official script's protocol, with one image's
+# boundaries and planes drawn; then the dense fill of a real NYU frame and its
+# Eigen crop.
 demo: build
 	@mkdir -p demo-out
 	$(BIN) eval --dataset nyu --protocol all \
@@ -64,6 +66,10 @@ demo: build
 	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_kb --json demo-out/kitti-garg.json
 	$(BIN) eval --dataset kitti --split eigen --protocol bts \
 	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_kb
+	$(BIN) eval --dataset ibims --gt fixtures/ibims/gt --pred fixtures/ibims/pred_noisy \
+	  --json demo-out/ibims.json --per-plane demo-out/ibims-planes.csv
+	$(BIN) viz edges --gt fixtures/ibims/gt/synth_office_01.mat \
+	  --pred fixtures/ibims/pred_noisy/synth_office_01_results.mat -o demo-out/ibims-edges.png --planes
 	$(BIN) inpaint --rgb fixtures/inpaint/nyu/rgb_00000.png \
 	  --depth fixtures/inpaint/nyu/raw_depth_00000.png --out demo-out/filled_00000.png
 	$(BIN) crop --quiet --overwrite --crop eigen-nyu demo-out/filled_00000.png demo-out/filled_00000_eigen.png
