@@ -6,6 +6,7 @@ use crate::cmd::eval::{pairing_of, parse_ci, ProtocolFlags};
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use p3d_tools::eval::html::{render_compare_html, CompareInput};
 use p3d_tools::eval::metric_set::MetricSet;
 use p3d_tools::eval::metrics::Metrics;
 use p3d_tools::eval::pairs::Pair;
@@ -90,6 +91,14 @@ pub struct CompareArgs {
     /// No progress bar or progress lines (and, with data on stdout, no table on stderr).
     #[arg(short, long)]
     quiet: bool,
+    /// Write a self-contained HTML page: both summaries with the paired
+    /// differences, per-band bars, abs_rel of A against B, and the images
+    /// that differ most as GT | A | B | A-B strips, e.g. --report ab.html.
+    #[arg(long, value_name = "FILE.html")]
+    report: Option<PathBuf>,
+    /// RGB images for the report's strips (found by id), e.g. --rgb nyu/test.
+    #[arg(long, value_name = "DIR", requires = "report")]
+    rgb: Option<PathBuf>,
 }
 
 /// Lower is better for the errors, higher for the delta accuracies.
@@ -110,9 +119,13 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         n => bail!("give no --name or two (one per --pred), got {n}"),
     };
     if args.protocol.is_ibims()? {
+        if args.report.is_some() {
+            bail!("--report draws the papers' metrics per image; the iBims-1 figures are pooled over planes: use --json");
+        }
         return ibims::run(&args, &names);
     }
-    let configs = args.protocol.configs(false, args.quiet)?;
+    let mut configs = args.protocol.configs(false, args.quiet)?;
+    report_configs(&args, &mut configs)?;
     let json_file = args
         .json
         .as_deref()
@@ -126,7 +139,11 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         .map(|p| p.as_path())
         .collect();
     crate::cmd::eval::check_outputs(
-        &json_file.map(|p| ("--json", p)).into_iter().collect::<Vec<_>>(),
+        &json_file
+            .map(|p| ("--json", p))
+            .into_iter()
+            .chain(args.report.as_deref().map(|p| ("--report", p)))
+            .collect::<Vec<_>>(),
         &inputs,
     )?;
     let (gt_scale, pred_scale) = args.protocol.scales();
@@ -295,6 +312,22 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     if let Some(target) = &args.json {
         write_json(target, &doc).context("writing --json")?;
     }
+    if let Some(path) = &args.report {
+        let input = CompareInput {
+            config,
+            names: &names,
+            doc: &doc,
+            a: &a,
+            b: &b,
+            pairs: [&pairings[0].pairs, &pairings[1].pairs],
+            rgb_dir: args.rgb.as_deref(),
+            gt_scale,
+            pred_scale,
+        };
+        let page = render_compare_html(&input)?;
+        p3d_tools::io::write_atomically(path, |f| std::io::Write::write_all(f, page.as_bytes()))
+            .with_context(|| format!("writing --report {}", path.display()))?;
+    }
     for (set, id, reason) in &failed {
         eprintln!("failed [{set}]: {id}: {reason}");
     }
@@ -310,6 +343,24 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
     } else {
         Outcome::SomeFailed
     })
+}
+
+/// `--report` draws the papers' metrics per image (not the devkit's) and
+/// plots them against each scene's mean ground-truth depth.
+fn report_configs(args: &CompareArgs, configs: &mut [p3d_tools::eval::protocol::EvalConfig]) -> Result<()> {
+    if args.report.is_none() {
+        return Ok(());
+    }
+    if configs
+        .iter()
+        .any(|c| c.protocol.metric_set == MetricSet::KittiDevkit)
+    {
+        bail!("--report draws the papers' metrics (abs_rel, d1); the kitti-devkit protocol reports the devkit's: use --json");
+    }
+    for c in configs.iter_mut() {
+        c.scene_depth = true;
+    }
+    Ok(())
 }
 
 fn band_metrics(s: &ImageScore, k: usize) -> Option<&Metrics> {

@@ -155,7 +155,13 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     if args.json.as_deref() == Some("-") && args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio) {
         bail!("--json - and --per-image - would both write to stdout; send one of them to a file");
     }
-    let configs = args.protocol.configs(true, args.quiet)?;
+    let mut configs = args.protocol.configs(true, args.quiet)?;
+    if args.report.is_some() {
+        // The report plots abs_rel against each scene's mean ground-truth depth.
+        for c in &mut configs {
+            c.scene_depth = true;
+        }
+    }
     let (gt_scale, pred_scale) = args.protocol.scales();
     let outputs: Vec<(&str, &Path)> = [
         (
