@@ -28,6 +28,9 @@ Examples:
   p3d-tools compare --dataset nyu --gt nyu/test --pred out/a --pred out/b --name base --name ours
   # KITTI as BTS runs it, JSON for a script, the 5 images that differ most:
   p3d-tools compare --dataset kitti --protocol bts --gt kitti/gt --pred a --pred b --top 5 --json -
+  # One HTML page: both summaries, per-band bars, A against B, the 10 largest gaps as strips:
+  p3d-tools compare --dataset nyu --gt nyu/test --pred out/a --pred out/b --depth-bands 0,5,10 \
+      --report compare.html --rgb nyu/test
   # The iBims-1 script's 14 figures (planes pooled, resampled with their image):
   p3d-tools compare --dataset ibims --gt ibims1_core_mat --pred out/a --pred out/b
 

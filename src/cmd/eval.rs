@@ -130,8 +130,10 @@ pub struct EvalArgs {
     /// Decimals of --format, e.g. --decimals 4.
     #[arg(long, default_value_t = 3, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=12))]
     decimals: u8,
-    /// Write a self-contained HTML report (summary, per-scene bars, histograms,
-    /// the 12 worst images), e.g. --report report.html.
+    /// Write a self-contained HTML report (the settings in words, summary,
+    /// per-scene bars, histograms and abs_rel against scene depth with labelled
+    /// axes, each metric per --depth-bands band, the 12 worst images), e.g.
+    /// --report report.html.
     #[arg(long, value_name = "FILE.html")]
     report: Option<PathBuf>,
     /// RGB images for the report's worst-image strips (found by id), e.g. --rgb nyu/test.

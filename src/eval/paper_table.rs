@@ -80,7 +80,7 @@ pub fn rows_of(results: &[crate::eval::result::ProtocolResult]) -> Vec<Row> {
         .any(|r| r.config.protocol.name != results[0].config.protocol.name);
     results
         .iter()
-        .filter_map(|r| {
+        .flat_map(|r| {
             let protocol = r.config.protocol.name;
             let label = match &r.set {
                 Some(set) if several_protocols => format!("{set} / {protocol}"),
@@ -103,9 +103,8 @@ pub fn rows_of(results: &[crate::eval::result::ProtocolResult]) -> Vec<Row> {
                     ci: r.ci.as_ref().and_then(|x| x.band_bounds.get(k).copied()),
                 })
             });
-            Some(whole.into_iter().chain(bands).collect::<Vec<_>>())
+            whole.into_iter().chain(bands).collect::<Vec<_>>()
         })
-        .flatten()
         .collect()
 }
 
