@@ -67,12 +67,16 @@ impl ProtocolResult {
                         "valid_pixels": b.valid_pixels,
                         "metrics": b.metrics.as_ref().map_or(Value::Null, |m| set.json(m)),
                     });
-                    if let (Some(ci), Value::Object(bm)) = (self.ci.as_ref().and_then(|x| x.band_bounds.get(k)), &mut band) {
+                    if let (Some(ci), Value::Object(bm)) =
+                        (self.ci.as_ref().and_then(|x| x.band_bounds.get(k)), &mut band)
+                    {
                         let ci: serde_json::Map<String, Value> = set
                             .names()
                             .iter()
                             .zip(ci)
-                            .map(|(m, (lo, hi))| (m.to_string(), json!([finite_or_null(*lo), finite_or_null(*hi)])))
+                            .map(|(m, (lo, hi))| {
+                                (m.to_string(), json!([finite_or_null(*lo), finite_or_null(*hi)]))
+                            })
                             .collect();
                         bm.insert("metrics_ci".into(), Value::Object(ci));
                     }
@@ -295,7 +299,8 @@ fn per_image_rows(out: &mut dyn Write, results: &[ProtocolResult]) -> std::io::R
             .iter()
             .flat_map(|&b| {
                 let key = band_key(b);
-                std::iter::once(format!("valid_pixels@{key}")).chain(names.iter().map(move |n| format!("{n}@{key}")))
+                std::iter::once(format!("valid_pixels@{key}"))
+                    .chain(names.iter().map(move |n| format!("{n}@{key}")))
             })
             .collect();
         header.extend(band_columns.iter().map(String::as_str));
