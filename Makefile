@@ -111,3 +111,17 @@ fmt:
 
 clean:
 	rm -rf demo-out bench/out
+
+# The Python package (python/: PyO3 + maturin, `import p3d_tools`) built into a
+# virtual environment of its own and tested against the CLI built above. The
+# extension has its own Cargo workspace and target directory: its pyo3 build
+# must not change the features of the CLI's dependencies.
+PY_VENV ?= /var/tmp/p3d-pyvenv
+PY_TARGET_DIR ?= /var/tmp/p3d-py-target
+.PHONY: python
+python: build
+	test -x $(PY_VENV)/bin/python || python3 -m venv $(PY_VENV)
+	$(PY_VENV)/bin/pip install -q maturin numpy pytest
+	cd python && CARGO_TARGET_DIR=$(PY_TARGET_DIR) VIRTUAL_ENV=$(PY_VENV) PATH=$(PY_VENV)/bin:$$PATH \
+	  maturin develop --release
+	cd python && P3D_TOOLS_BIN=$(BIN) $(PY_VENV)/bin/python -m pytest -q tests

@@ -1,0 +1,37 @@
+"""p3d-tools from Python: the CLI's evaluation presets, depth I/O and the NYU
+toolbox fill on numpy arrays, computed by the same Rust library as the
+``p3d-tools`` binary, so both give bit-identical numbers.
+
+Example (validation inside a training loop)::
+
+    import p3d_tools
+    ev = p3d_tools.Evaluator("nyu", "p3depth")
+    for rgb, gt in val_loader:
+        pred = model(rgb)
+        ev.add_batch(gt.squeeze(1).numpy(), pred.squeeze(1).numpy())
+    doc = ev.result(bootstrap=1000)   # the document of `p3d-tools eval --json`
+    print(doc["metrics"]["abs_rel"], doc["metrics_ci"]["abs_rel"])
+"""
+from ._native import (
+    DEFAULT_SEED,
+    Evaluator,
+    __version__,
+    crop,
+    evaluate,
+    fill_depth,
+    read_depth,
+    read_rgb,
+    write_depth,
+)
+
+__all__ = [
+    "DEFAULT_SEED",
+    "Evaluator",
+    "__version__",
+    "crop",
+    "evaluate",
+    "fill_depth",
+    "read_depth",
+    "read_rgb",
+    "write_depth",
+]

@@ -1,0 +1,101 @@
+# Type stubs of the native module, re-exported by p3d_tools/__init__.py.
+from os import PathLike
+from typing import Any, Dict, List, Optional, Sequence, Union
+
+import numpy as np
+import numpy.typing as npt
+
+ArrayLike = npt.ArrayLike
+StrPath = Union[str, "PathLike[str]"]
+Bands = Union[str, Sequence[float]]
+
+DEFAULT_SEED: int
+__version__: str
+
+def evaluate(
+    gt: ArrayLike,
+    pred: ArrayLike,
+    dataset: str = "nyu",
+    protocol: Optional[str] = None,
+    *,
+    split: Optional[str] = None,
+    crop: Optional[str] = None,
+    min_depth: Optional[float] = None,
+    max_depth: Optional[float] = None,
+    gt_min: Optional[float] = None,
+    gt_max: Optional[float] = None,
+    scale: Optional[str] = None,
+    gt_scale: Optional[float] = None,
+    pred_scale: Optional[float] = None,
+    depth_bands: Optional[Bands] = None,
+    alignment_max_res: Optional[int] = None,
+) -> Dict[str, Any]:
+    """One image's nine metrics and valid_pixels under a preset (protocol="all": one dict per preset)."""
+    ...
+
+class Evaluator:
+    """Scores accumulated image by image or batch by batch; result() is the `eval --json` document."""
+
+    def __init__(
+        self,
+        dataset: str = "nyu",
+        protocol: Optional[str] = None,
+        *,
+        split: Optional[str] = None,
+        crop: Optional[str] = None,
+        min_depth: Optional[float] = None,
+        max_depth: Optional[float] = None,
+        gt_min: Optional[float] = None,
+        gt_max: Optional[float] = None,
+        scale: Optional[str] = None,
+        gt_scale: Optional[float] = None,
+        pred_scale: Optional[float] = None,
+        depth_bands: Optional[Bands] = None,
+        alignment_max_res: Optional[int] = None,
+    ) -> None: ...
+    def add(self, gt: ArrayLike, pred: ArrayLike, id: Optional[str] = None) -> None:
+        """Score one pair and keep it."""
+        ...
+    def add_batch(
+        self,
+        gts: Union[ArrayLike, Sequence[ArrayLike]],
+        preds: Union[ArrayLike, Sequence[ArrayLike]],
+        ids: Optional[Sequence[str]] = None,
+    ) -> None:
+        """Score a B x H x W batch in parallel with the GIL released; all or nothing."""
+        ...
+    def result(
+        self, bootstrap: Optional[int] = None, ci: float = 95.0, seed: int = ...
+    ) -> Dict[str, Any]:
+        """The `eval --json` document of the images added so far."""
+        ...
+    def per_image(self) -> List[Dict[str, Any]]:
+        """One dict per image: id, [protocol,] the metrics and valid_pixels."""
+        ...
+    def __len__(self) -> int: ...
+
+def read_depth(path: StrPath, scale: Optional[float] = None) -> npt.NDArray[np.float32]:
+    """A depth map in metres from .png (values / scale, default 1000), .npy, .exr or .pfm."""
+    ...
+
+def write_depth(path: StrPath, array: ArrayLike, scale: Optional[float] = None) -> None:
+    """Write metres atomically; the extension picks the format (.png at scale, default 1000)."""
+    ...
+
+def read_rgb(path: StrPath) -> npt.NDArray[np.uint8]:
+    """An RGB image (.png, .jpg) as H x W x 3 uint8."""
+    ...
+
+def fill_depth(
+    rgb: ArrayLike,
+    depth: ArrayLike,
+    scale: Optional[float] = None,
+    alpha: float = 1.0,
+    paste_known: bool = False,
+) -> npt.NDArray[np.float64]:
+    """The NYU toolbox colorization fill of a raw depth map (metres), as `p3d-tools inpaint`."""
+    ...
+
+def crop(array: ArrayLike, name: str) -> Any:
+    """The evaluation crop `name` (eigen-nyu, eigen-nyu-toolbox, garg, eigen-kitti, kb, none) as a view."""
+    ...

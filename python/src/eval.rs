@@ -1,0 +1,566 @@
+//! `evaluate` and `Evaluator`: the CLI's presets on arrays. The flags are
+//! mapped onto the library exactly as `eval`'s command line is (ProtocolFlags
+//! in src/cmd/eval.rs), and the document comes from the same report code, so
+//! both front ends give the same numbers and the same JSON.
+use crate::convert::{depth_map, json_to_py, type_name};
+use clap::ValueEnum;
+use p3d_tools::depth::crop::Crop;
+use p3d_tools::eval::metric_set::MetricSet;
+use p3d_tools::eval::protocol::{parse_bands, presets_for, protocol, Dataset, EvalConfig, Overrides, Split};
+use p3d_tools::eval::scaling::Scaling;
+use p3d_tools::eval::{report, score, ImageScore, ProtocolResult};
+use p3d_tools::io::DepthScale;
+use p3d_tools::DepthMap;
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList, PyString};
+use rayon::prelude::*;
+
+/// A clap value name (case-insensitive, as the command line takes it), or a
+/// ValueError that names the argument and lists the accepted values.
+pub fn parse_enum<T: ValueEnum>(arg: &str, value: &str) -> PyResult<T> {
+    T::from_str(value, true).map_err(|_| {
+        let names: Vec<String> = T::value_variants()
+            .iter()
+            .filter_map(|v| v.to_possible_value())
+            .map(|p| p.get_name().to_string())
+            .collect();
+        PyValueError::new_err(format!(
+            "{arg}: unknown value {value:?}; expected one of {}",
+            names.join(", ")
+        ))
+    })
+}
+
+/// `depth_bands` as the command line's text ("0,5,10") or a sequence of edges.
+fn bands_text(obj: &Bound<'_, PyAny>) -> PyResult<String> {
+    if let Ok(s) = obj.cast::<PyString>() {
+        return Ok(s.to_string());
+    }
+    let edges: Vec<f64> = obj.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "depth_bands must be a string such as \"0,5,10\" or a sequence of numbers, got {}",
+            type_name(obj)
+        ))
+    })?;
+    // Rust's shortest round-trip formatting: parse_bands reads back the same f64s.
+    Ok(edges.iter().map(|e| e.to_string()).collect::<Vec<_>>().join(","))
+}
+
+/// The preset(s), overrides and scales of one evaluation: the command line's
+/// `--dataset ... --protocol ...` and the override flags.
+#[derive(Clone, Debug)]
+pub struct Flags {
+    dataset: Dataset,
+    protocol: String,
+    configs: Vec<EvalConfig>,
+    /// The presets `protocol="all"` left out (no configuration for the dataset).
+    skipped: Vec<&'static str>,
+    gt_scale: DepthScale,
+    pred_scale: DepthScale,
+}
+
+/// The keyword flags, as Python passes them.
+pub struct FlagArgs<'py> {
+    pub split: Option<String>,
+    pub crop: Option<String>,
+    pub min_depth: Option<f64>,
+    pub max_depth: Option<f64>,
+    pub gt_min: Option<f64>,
+    pub gt_max: Option<f64>,
+    pub scale: Option<String>,
+    pub gt_scale: Option<f32>,
+    pub pred_scale: Option<f32>,
+    pub depth_bands: Option<Bound<'py, PyAny>>,
+    pub alignment_max_res: Option<usize>,
+}
+
+fn scale_of(explicit: Option<f32>, png: f32) -> DepthScale {
+    match explicit {
+        Some(s) => DepthScale { png: s, float: s },
+        None => DepthScale::png(png),
+    }
+}
+
+impl Flags {
+    pub fn new(dataset: &str, protocol_name: Option<&str>, a: &FlagArgs<'_>) -> PyResult<Self> {
+        let dataset: Dataset = parse_enum("dataset", dataset)?;
+        let name = protocol_name.unwrap_or("p3depth").to_string();
+        if dataset == Dataset::Ibims || name == "ibims" {
+            return Err(PyValueError::new_err(
+                "the ibims protocol scores the iBims-1 files (NAME.mat: planes, edges, masks), which arrays \
+                 do not carry; run `p3d-tools eval --dataset ibims`, or convert the set (p3d-tools adapt \
+                 ibims) and evaluate with dataset=\"generic\"",
+            ));
+        }
+        for (arg, v) in [("gt_scale", a.gt_scale), ("pred_scale", a.pred_scale)] {
+            if let Some(v) = v {
+                if !(v > 0.0) || !v.is_finite() {
+                    return Err(PyValueError::new_err(format!(
+                        "{arg} must be a positive number of values per metre, got {v}"
+                    )));
+                }
+            }
+        }
+        let overrides = Overrides {
+            split: a
+                .split
+                .as_deref()
+                .map(|s| parse_enum::<Split>("split", s))
+                .transpose()?,
+            min_depth: a.min_depth,
+            max_depth: a.max_depth,
+            gt_min: a.gt_min,
+            gt_max: a.gt_max,
+            crop: a
+                .crop
+                .as_deref()
+                .map(|s| parse_enum::<Crop>("crop", s))
+                .transpose()?,
+            scaling: a
+                .scale
+                .as_deref()
+                .map(|s| parse_enum::<Scaling>("scale", s))
+                .transpose()?,
+            alignment_max_res: a.alignment_max_res,
+        };
+        let err = |e: p3d_tools::Error| PyValueError::new_err(e.to_string());
+        let (presets, skipped) = if name == "all" {
+            let (run, skipped) = presets_for(dataset, &overrides);
+            if run.is_empty() {
+                return Err(PyValueError::new_err(format!(
+                    "no preset has a configuration for dataset {}: pass crop, min_depth and max_depth",
+                    dataset.name()
+                )));
+            }
+            (run, skipped)
+        } else {
+            (
+                vec![protocol(&name).map_err(|e| PyValueError::new_err(format!("protocol: {e}")))?],
+                Vec::new(),
+            )
+        };
+        let mut configs = presets
+            .into_iter()
+            .map(|p| EvalConfig::resolve(p, dataset, overrides))
+            .collect::<p3d_tools::Result<Vec<_>>>()
+            .map_err(err)?;
+        if let Some(b) = &a.depth_bands {
+            let bands = parse_bands(&bands_text(b)?)
+                .map_err(|e| PyValueError::new_err(format!("depth_bands: {e}")))?;
+            if configs
+                .iter()
+                .any(|c| c.protocol.metric_set == MetricSet::KittiDevkit)
+            {
+                return Err(PyValueError::new_err(
+                    "depth_bands scores the papers' metrics per band; the kitti-devkit protocol reports the \
+                     evaluation server's whole-image figures",
+                ));
+            }
+            for c in &mut configs {
+                c.bands = bands.clone();
+            }
+        }
+        let png = dataset.png_scale();
+        Ok(Flags {
+            dataset,
+            protocol: name,
+            configs,
+            skipped,
+            gt_scale: scale_of(a.gt_scale, png),
+            pred_scale: scale_of(a.pred_scale.or(a.gt_scale), png),
+        })
+    }
+
+    fn maps(
+        &self,
+        gt: &Bound<'_, PyAny>,
+        pred: &Bound<'_, PyAny>,
+        gt_name: &str,
+        pred_name: &str,
+    ) -> PyResult<(DepthMap, DepthMap)> {
+        Ok((
+            depth_map(gt, gt_name, self.gt_scale)?,
+            depth_map(pred, pred_name, self.pred_scale)?,
+        ))
+    }
+
+    /// Every config's score of one pair, or the first reason one failed.
+    fn score_all(&self, gt: &DepthMap, pred: &DepthMap) -> Result<Vec<ImageScore>, String> {
+        self.configs
+            .iter()
+            .map(|c| score(gt, pred, c).map_err(|why| format!("{} protocol: {why}", c.protocol.name)))
+            .collect()
+    }
+}
+
+/// One image's figures: the metric set's nine names (NaN kept as float NaN)
+/// and the valid pixel count.
+fn score_dict<'py>(py: Python<'py>, set: MetricSet, s: &ImageScore) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, v) in set.names().iter().zip(s.metrics.values()) {
+        d.set_item(*name, v)?;
+    }
+    d.set_item("valid_pixels", s.valid_pixels)?;
+    Ok(d)
+}
+
+/// The result of `evaluate`: one dict, or with protocol="all" one per preset.
+fn scores_to_py<'py>(py: Python<'py>, flags: &Flags, scores: &[ImageScore]) -> PyResult<Bound<'py, PyAny>> {
+    if flags.protocol != "all" {
+        return Ok(score_dict(py, flags.configs[0].protocol.metric_set, &scores[0])?.into_any());
+    }
+    let d = PyDict::new(py);
+    for (c, s) in flags.configs.iter().zip(scores) {
+        d.set_item(c.protocol.name, score_dict(py, c.protocol.metric_set, s)?)?;
+    }
+    Ok(d.into_any())
+}
+
+/// Score one image under an evaluation preset, exactly as `p3d-tools eval` does.
+///
+/// gt, pred: depth maps, H x W or H x W x 1 numpy arrays (or anything
+/// numpy.asarray takes): float32/float64 in metres, or uint16 stored integers
+/// divided by gt_scale / pred_scale (default: the dataset's PNG scale, 1000;
+/// KITTI 256). dataset: nyu, kitti, scannet, sunrgbd, diode, eth3d, generic.
+/// protocol: p3depth (default), p3depth-code, bts, zoedepth, monodepth2,
+/// monodepth2-benchmark, marigold, marigold-disparity, kitti-devkit, or "all".
+/// The keyword flags are the CLI's: split, crop, min_depth, max_depth, gt_min,
+/// gt_max, scale (none, median, mean, lstsq, lstsq-disparity), gt_scale,
+/// pred_scale, depth_bands, alignment_max_res.
+///
+/// Returns a dict of the protocol's nine metrics and valid_pixels (with
+/// protocol="all", one such dict per preset, keyed by its name). Raises
+/// ValueError where the CLI would report the image as failed (size mismatch,
+/// no valid pixel), TypeError for a dtype it cannot read.
+///
+/// Example:
+///     >>> import numpy as np, p3d_tools
+///     >>> gt = np.full((480, 640), 2.0, np.float32)
+///     >>> m = p3d_tools.evaluate(gt, gt * 1.1, dataset="nyu", protocol="bts")
+///     >>> round(m["abs_rel"], 3), m["valid_pixels"]
+///     (0.1, 238560)
+#[pyfunction]
+#[pyo3(signature = (gt, pred, dataset="nyu", protocol=None, *, split=None, crop=None, min_depth=None,
+    max_depth=None, gt_min=None, gt_max=None, scale=None, gt_scale=None, pred_scale=None,
+    depth_bands=None, alignment_max_res=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate<'py>(
+    py: Python<'py>,
+    gt: &Bound<'py, PyAny>,
+    pred: &Bound<'py, PyAny>,
+    dataset: &str,
+    protocol: Option<&str>,
+    split: Option<String>,
+    crop: Option<String>,
+    min_depth: Option<f64>,
+    max_depth: Option<f64>,
+    gt_min: Option<f64>,
+    gt_max: Option<f64>,
+    scale: Option<String>,
+    gt_scale: Option<f32>,
+    pred_scale: Option<f32>,
+    depth_bands: Option<Bound<'py, PyAny>>,
+    alignment_max_res: Option<usize>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let args = FlagArgs {
+        split,
+        crop,
+        min_depth,
+        max_depth,
+        gt_min,
+        gt_max,
+        scale,
+        gt_scale,
+        pred_scale,
+        depth_bands,
+        alignment_max_res,
+    };
+    let flags = Flags::new(dataset, protocol, &args)?;
+    let (g, p) = flags.maps(gt, pred, "gt", "pred")?;
+    let scores = py
+        .detach(|| flags.score_all(&g, &p))
+        .map_err(PyValueError::new_err)?;
+    scores_to_py(py, &flags, &scores)
+}
+
+/// Scores accumulated image by image or batch by batch, reported as
+/// `p3d-tools eval --json` reports them.
+///
+/// Evaluator(dataset="nyu", protocol="p3depth", **flags) takes the same
+/// arguments as evaluate(). The means are summed in the order the images were
+/// added (the CLI adds them in its pairing order, sorted by id).
+///
+/// Example:
+///     >>> import numpy as np, p3d_tools
+///     >>> ev = p3d_tools.Evaluator("nyu", "bts")
+///     >>> gts = np.full((4, 480, 640), 2.0, np.float32)
+///     >>> ev.add_batch(gts, gts * 1.1)
+///     >>> doc = ev.result(bootstrap=1000, ci=95)
+///     >>> doc["images"], round(doc["metrics"]["abs_rel"], 3)
+///     (4, 0.1)
+#[pyclass(module = "p3d_tools._native")]
+pub struct Evaluator {
+    flags: Flags,
+    /// (id, one score per config), in the order the images were added: the
+    /// order the means are summed in.
+    images: Vec<(String, Vec<ImageScore>)>,
+}
+
+impl Evaluator {
+    fn next_id(&self, offset: usize) -> String {
+        (self.images.len() + offset).to_string()
+    }
+
+    fn results(&self) -> Vec<ProtocolResult> {
+        self.flags
+            .configs
+            .iter()
+            .enumerate()
+            .map(|(k, c)| ProtocolResult {
+                images: self
+                    .images
+                    .iter()
+                    .map(|(id, s)| (id.clone(), s[k].clone()))
+                    .collect(),
+                ..ProtocolResult::new(c.clone())
+            })
+            .collect()
+    }
+}
+
+/// The items of a batch: a B x H x W (or B x H x W x 1) array's images, or a
+/// sequence's elements (which may differ in size).
+fn batch_items<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Vec<Bound<'py, PyAny>>> {
+    if let Ok(a) = obj.cast::<numpy::PyUntypedArray>() {
+        use numpy::PyUntypedArrayMethods;
+        if !matches!(a.ndim(), 3 | 4) {
+            return Err(PyValueError::new_err(format!(
+                "{name} must be a batch of shape B x H x W or B x H x W x 1, got {} dimension(s)",
+                a.ndim()
+            )));
+        }
+    }
+    if obj.cast::<PyString>().is_ok() {
+        return Err(PyTypeError::new_err(format!(
+            "{name} must be a batch of arrays, got a string"
+        )));
+    }
+    obj.try_iter()
+        .map_err(|_| {
+            PyTypeError::new_err(format!(
+                "{name} must be a batch (an array or a sequence of arrays), got {}",
+                type_name(obj)
+            ))
+        })?
+        .collect()
+}
+
+#[pymethods]
+impl Evaluator {
+    #[new]
+    #[pyo3(signature = (dataset="nyu", protocol=None, *, split=None, crop=None, min_depth=None,
+        max_depth=None, gt_min=None, gt_max=None, scale=None, gt_scale=None, pred_scale=None,
+        depth_bands=None, alignment_max_res=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        dataset: &str,
+        protocol: Option<&str>,
+        split: Option<String>,
+        crop: Option<String>,
+        min_depth: Option<f64>,
+        max_depth: Option<f64>,
+        gt_min: Option<f64>,
+        gt_max: Option<f64>,
+        scale: Option<String>,
+        gt_scale: Option<f32>,
+        pred_scale: Option<f32>,
+        depth_bands: Option<Bound<'_, PyAny>>,
+        alignment_max_res: Option<usize>,
+    ) -> PyResult<Self> {
+        let args = FlagArgs {
+            split,
+            crop,
+            min_depth,
+            max_depth,
+            gt_min,
+            gt_max,
+            scale,
+            gt_scale,
+            pred_scale,
+            depth_bands,
+            alignment_max_res,
+        };
+        Ok(Evaluator {
+            flags: Flags::new(dataset, protocol, &args)?,
+            images: Vec::new(),
+        })
+    }
+
+    /// Score one pair and keep it; id (default: its index) names it in per_image().
+    ///
+    /// Raises ValueError (and keeps nothing) where the image cannot be scored.
+    ///
+    /// Example:
+    ///     >>> ev = p3d_tools.Evaluator("nyu")
+    ///     >>> ev.add(gt, pred, id="00000")
+    #[pyo3(signature = (gt, pred, id=None))]
+    fn add(
+        &mut self,
+        py: Python<'_>,
+        gt: &Bound<'_, PyAny>,
+        pred: &Bound<'_, PyAny>,
+        id: Option<String>,
+    ) -> PyResult<()> {
+        let id = id.unwrap_or_else(|| self.next_id(0));
+        let (g, p) = self.flags.maps(gt, pred, "gt", "pred")?;
+        let flags = &self.flags;
+        let scores = py
+            .detach(|| flags.score_all(&g, &p))
+            .map_err(|why| PyValueError::new_err(format!("image {id}: {why}")))?;
+        self.images.push((id, scores));
+        Ok(())
+    }
+
+    /// Score a batch in parallel, without holding the GIL while scoring.
+    ///
+    /// gts, preds: B x H x W (or B x H x W x 1) arrays, or sequences of H x W
+    /// arrays; ids: one name per image (default: their indices). All or
+    /// nothing: if one image cannot be scored, ValueError names it and none of
+    /// the batch is kept.
+    ///
+    /// Example:
+    ///     >>> ev = p3d_tools.Evaluator("kitti", "bts", split="eigen")
+    ///     >>> ev.add_batch(gt_batch, pred_batch, ids=["a", "b"])
+    #[pyo3(signature = (gts, preds, ids=None))]
+    fn add_batch(
+        &mut self,
+        py: Python<'_>,
+        gts: &Bound<'_, PyAny>,
+        preds: &Bound<'_, PyAny>,
+        ids: Option<Vec<String>>,
+    ) -> PyResult<()> {
+        let gts = batch_items(gts, "gts")?;
+        let preds = batch_items(preds, "preds")?;
+        if gts.len() != preds.len() {
+            return Err(PyValueError::new_err(format!(
+                "gts has {} image(s) but preds has {}",
+                gts.len(),
+                preds.len()
+            )));
+        }
+        let ids = match ids {
+            Some(ids) if ids.len() != gts.len() => {
+                return Err(PyValueError::new_err(format!(
+                    "ids has {} entries for {} image(s)",
+                    ids.len(),
+                    gts.len()
+                )))
+            }
+            Some(ids) => ids,
+            None => (0..gts.len()).map(|k| self.next_id(k)).collect(),
+        };
+        // Copied into depth maps while holding the GIL (Python may still
+        // write to the arrays); scored in parallel without it.
+        let pairs = gts
+            .iter()
+            .zip(&preds)
+            .enumerate()
+            .map(|(k, (g, p))| {
+                self.flags
+                    .maps(g, p, &format!("gts[{k}]"), &format!("preds[{k}]"))
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let flags = &self.flags;
+        let scored: Vec<Result<Vec<ImageScore>, String>> =
+            py.detach(|| pairs.par_iter().map(|(g, p)| flags.score_all(g, p)).collect());
+        // All or nothing: a failed image leaves the evaluator as it was.
+        let mut scores = Vec::with_capacity(scored.len());
+        for (id, s) in ids.iter().zip(scored) {
+            scores.push(s.map_err(|why| PyValueError::new_err(format!("image {id}: {why}")))?);
+        }
+        self.images.extend(ids.into_iter().zip(scores));
+        Ok(())
+    }
+
+    /// The `eval --json` document of the images added so far: the protocol,
+    /// its settings, images, valid_pixels, metrics (means), failed (always
+    /// empty: add raises instead), and with bootstrap=N the percentile
+    /// intervals metrics_ci (ci percent, the CLI's random stream for seed).
+    ///
+    /// Example:
+    ///     >>> doc = ev.result(bootstrap=1000, ci=90, seed=7)
+    ///     >>> lo, hi = doc["metrics_ci"]["abs_rel"]
+    #[pyo3(signature = (bootstrap=None, ci=95.0, seed=p3d_tools::eval::stats::DEFAULT_SEED))]
+    fn result<'py>(
+        &self,
+        py: Python<'py>,
+        bootstrap: Option<usize>,
+        ci: f64,
+        seed: u64,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        if self.images.is_empty() {
+            return Err(PyValueError::new_err(
+                "nothing to evaluate: add images first (add or add_batch)",
+            ));
+        }
+        if !(ci > 0.0 && ci < 100.0) {
+            return Err(PyValueError::new_err(format!(
+                "ci: the interval must lie strictly between 0 and 100 percent, got {ci}"
+            )));
+        }
+        if bootstrap == Some(0) {
+            return Err(PyValueError::new_err(
+                "bootstrap: the number of resamples must be at least 1",
+            ));
+        }
+        let mut results = self.results();
+        let doc = py.detach(|| {
+            if let Some(n) = bootstrap {
+                results.iter_mut().for_each(|r| r.bootstrap(n, ci, seed));
+            }
+            let mut doc = report::json_document(&results, &[]);
+            if let (true, serde_json::Value::Object(map)) = (self.flags.protocol == "all", &mut doc) {
+                map.insert("skipped".into(), serde_json::json!(self.flags.skipped));
+            }
+            doc
+        });
+        json_to_py(py, &doc)
+    }
+
+    /// One dict per image (per image and preset with protocol="all"): id,
+    /// [protocol,] the nine metrics and valid_pixels, in the order added.
+    ///
+    /// Example:
+    ///     >>> rows = ev.per_image()
+    ///     >>> rows[0]["id"], rows[0]["abs_rel"]
+    fn per_image<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let list = PyList::empty(py);
+        let several = self.flags.configs.len() > 1;
+        for (id, scores) in &self.images {
+            for (c, s) in self.flags.configs.iter().zip(scores) {
+                let d = PyDict::new(py);
+                d.set_item("id", id)?;
+                if several {
+                    d.set_item("protocol", c.protocol.name)?;
+                }
+                d.update(score_dict(py, c.protocol.metric_set, s)?.as_mapping())?;
+                list.append(d)?;
+            }
+        }
+        Ok(list)
+    }
+
+    fn __len__(&self) -> usize {
+        self.images.len()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Evaluator(dataset={:?}, protocol={:?}, images={})",
+            self.flags.dataset.name(),
+            self.flags.protocol,
+            self.images.len()
+        )
+    }
+}
