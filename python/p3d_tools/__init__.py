@@ -15,6 +15,7 @@ Example (validation inside a training loop)::
 from ._native import (
     DEFAULT_SEED,
     Evaluator,
+    P3Depth,
     __version__,
     crop,
     evaluate,
@@ -27,6 +28,7 @@ from ._native import (
 __all__ = [
     "DEFAULT_SEED",
     "Evaluator",
+    "P3Depth",
     "__version__",
     "crop",
     "evaluate",

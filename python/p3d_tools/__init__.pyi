@@ -99,3 +99,23 @@ def fill_depth(
 def crop(array: ArrayLike, name: str) -> Any:
     """The evaluation crop `name` (eigen-nyu, eigen-nyu-toolbox, garg, eigen-kitti, kb, none) as a view."""
     ...
+
+class P3Depth:
+    """The P3Depth network on the CPU, loaded as `p3d-tools infer --checkpoint` loads it."""
+
+    def __init__(
+        self,
+        checkpoint: StrPath,
+        threads: Optional[int] = None,
+        *,
+        dataset: Optional[str] = None,
+        max_depth: Optional[float] = None,
+        refinement_steps: int = 3,
+    ) -> None: ...
+    def predict(
+        self, rgb: ArrayLike, dataset: Optional[str] = None
+    ) -> Dict[str, Optional[npt.NDArray[np.float32]]]:
+        """depth (framed as `infer --dataset`), depth_init, confidence, offsets, planes."""
+        ...
+    @property
+    def max_depth(self) -> float: ...

@@ -4,6 +4,7 @@
 //! repeated in p3d_tools/__init__.pyi for type checkers.
 mod convert;
 mod eval;
+mod model;
 mod prep;
 
 use pyo3::prelude::*;
@@ -12,6 +13,8 @@ use pyo3::prelude::*;
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
     m.add_class::<eval::Evaluator>()?;
+    m.add_class::<model::PyP3Depth>()?;
+    m.add_function(wrap_pyfunction!(model::_write_testweights, m)?)?;
     m.add_function(wrap_pyfunction!(prep::read_depth, m)?)?;
     m.add_function(wrap_pyfunction!(prep::write_depth, m)?)?;
     m.add_function(wrap_pyfunction!(prep::read_rgb, m)?)?;
