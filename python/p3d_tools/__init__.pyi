@@ -33,6 +33,31 @@ def evaluate(
     """One image's nine metrics and valid_pixels under a preset (protocol="all": one dict per preset)."""
     ...
 
+def evaluate_dirs(
+    gt: Optional[StrPath] = None,
+    pred: Optional[StrPath] = None,
+    dataset: str = "nyu",
+    protocol: Optional[str] = None,
+    *,
+    pairs: Optional[StrPath] = None,
+    bootstrap: Optional[int] = None,
+    ci: float = 95.0,
+    seed: int = ...,
+    split: Optional[str] = None,
+    crop: Optional[str] = None,
+    min_depth: Optional[float] = None,
+    max_depth: Optional[float] = None,
+    gt_min: Optional[float] = None,
+    gt_max: Optional[float] = None,
+    scale: Optional[str] = None,
+    gt_scale: Optional[float] = None,
+    pred_scale: Optional[float] = None,
+    depth_bands: Optional[Bands] = None,
+    alignment_max_res: Optional[int] = None,
+) -> Dict[str, Any]:
+    """Files scored as `p3d-tools eval --json` scores them (two directories, two files or pairs=LIST)."""
+    ...
+
 class Evaluator:
     """Scores accumulated image by image or batch by batch; result() is the `eval --json` document."""
 

@@ -564,3 +564,139 @@ impl Evaluator {
         )
     }
 }
+
+/// The (ground truth, prediction) pairs of a list file, two directories or two
+/// files: `pairing_of` of src/cmd/eval.rs (in the binary), the same library calls.
+fn pairing_of(
+    pairs: Option<&std::path::Path>,
+    gt: Option<&std::path::Path>,
+    pred: Option<&std::path::Path>,
+) -> PyResult<p3d_tools::eval::pairs::Pairing> {
+    use p3d_tools::eval::pairs::{last_digits, pair_directories, pair_from_list, Pair, Pairing};
+    use pyo3::exceptions::PyOSError;
+    if let Some(list) = pairs {
+        return pair_from_list(list, gt, pred).map_err(crate::convert::to_py_err);
+    }
+    let (Some(gt), Some(pred)) = (gt, pred) else {
+        return Err(PyValueError::new_err(
+            "give gt and pred (files or directories), or pairs=FILE",
+        ));
+    };
+    for p in [gt, pred] {
+        if !p.exists() {
+            return Err(PyOSError::new_err(format!("{}: no such file or directory", p.display())));
+        }
+    }
+    match (gt.is_dir(), pred.is_dir()) {
+        (true, true) => pair_directories(gt, pred).map_err(crate::convert::to_py_err),
+        (false, false) => {
+            let stem = gt
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            Ok(Pairing {
+                pairs: vec![Pair {
+                    id: last_digits(gt).unwrap_or(stem),
+                    gt: gt.to_path_buf(),
+                    pred: pred.to_path_buf(),
+                }],
+                ..Default::default()
+            })
+        }
+        _ => Err(PyValueError::new_err(format!(
+            "gt {} and pred {} must both be files or both be directories",
+            gt.display(),
+            pred.display()
+        ))),
+    }
+}
+
+/// Score files as `p3d-tools eval --json` does and return its document: gt
+/// and pred are two directories (paired by name, as the CLI pairs them), two
+/// files, or the roots of a pairs list (a BTS split file or a CSV with id, gt,
+/// pred columns). Images that cannot be scored are listed under "failed"
+/// (with their reason), as the CLI lists them; ground truths without a
+/// prediction too.
+///
+/// The flags are those of `evaluate` (split, crop, min_depth, max_depth,
+/// gt_min, gt_max, scale, gt_scale, pred_scale, depth_bands,
+/// alignment_max_res); bootstrap, ci and seed as `eval --bootstrap N --ci
+/// --seed`. Raises ValueError when no pair is found.
+///
+/// Example:
+///     >>> doc = p3d_tools.evaluate_dirs("nyu/test", "pred/nyu", dataset="nyu", protocol="bts")
+///     >>> doc["metrics"]["abs_rel"], len(doc["per_image"])
+#[pyfunction]
+#[pyo3(signature = (gt=None, pred=None, dataset="nyu", protocol=None, *, pairs=None, bootstrap=None,
+    ci=95.0, seed=p3d_tools::eval::stats::DEFAULT_SEED, split=None, crop=None, min_depth=None,
+    max_depth=None, gt_min=None, gt_max=None, scale=None, gt_scale=None, pred_scale=None,
+    depth_bands=None, alignment_max_res=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_dirs<'py>(
+    py: Python<'py>,
+    gt: Option<std::path::PathBuf>,
+    pred: Option<std::path::PathBuf>,
+    dataset: &str,
+    protocol: Option<&str>,
+    pairs: Option<std::path::PathBuf>,
+    bootstrap: Option<usize>,
+    ci: f64,
+    seed: u64,
+    split: Option<String>,
+    crop: Option<String>,
+    min_depth: Option<f64>,
+    max_depth: Option<f64>,
+    gt_min: Option<f64>,
+    gt_max: Option<f64>,
+    scale: Option<String>,
+    gt_scale: Option<f32>,
+    pred_scale: Option<f32>,
+    depth_bands: Option<Bound<'py, PyAny>>,
+    alignment_max_res: Option<usize>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let args = FlagArgs {
+        split,
+        crop,
+        min_depth,
+        max_depth,
+        gt_min,
+        gt_max,
+        scale,
+        gt_scale,
+        pred_scale,
+        depth_bands,
+        alignment_max_res,
+    };
+    let flags = Flags::new(dataset, protocol, &args)?;
+    if !(ci > 0.0 && ci < 100.0) {
+        return Err(PyValueError::new_err(format!(
+            "ci: the interval must lie strictly between 0 and 100 percent, got {ci}"
+        )));
+    }
+    if bootstrap == Some(0) {
+        return Err(PyValueError::new_err(
+            "bootstrap: the number of resamples must be at least 1",
+        ));
+    }
+    let pairing = pairing_of(pairs.as_deref(), gt.as_deref(), pred.as_deref())?;
+    if pairing.pairs.is_empty() {
+        let why: Vec<String> = pairing.missing.iter().map(|m| format!("{}: {}", m.id, m.reason)).collect();
+        return Err(PyValueError::new_err(format!(
+            "nothing to evaluate: no (ground truth, prediction) pairs were found{}",
+            if why.is_empty() { String::new() } else { format!(" ({})", why.join("; ")) }
+        )));
+    }
+    let doc = py.detach(|| {
+        let (mut results, failed) =
+            p3d_tools::eval::score_pairing(&pairing, &flags.configs, flags.gt_scale, flags.pred_scale, true);
+        if let Some(n) = bootstrap {
+            results.iter_mut().for_each(|r| r.bootstrap(n, ci, seed));
+        }
+        let mut doc = report::json_document(&results, &failed);
+        if let (true, serde_json::Value::Object(map)) = (flags.protocol == "all", &mut doc) {
+            map.insert("skipped".into(), serde_json::json!(flags.skipped));
+        }
+        doc
+    });
+    json_to_py(py, &doc)
+}

@@ -13,6 +13,7 @@ use pyo3::prelude::*;
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
     m.add_class::<eval::Evaluator>()?;
+    m.add_function(wrap_pyfunction!(eval::evaluate_dirs, m)?)?;
     m.add_class::<model::PyP3Depth>()?;
     m.add_function(wrap_pyfunction!(model::_write_testweights, m)?)?;
     m.add_function(wrap_pyfunction!(prep::read_depth, m)?)?;
