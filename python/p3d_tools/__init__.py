@@ -23,6 +23,7 @@ from ._native import (
     fill_depth,
     read_depth,
     read_rgb,
+    resize_depth,
     write_depth,
 )
 
@@ -37,5 +38,6 @@ __all__ = [
     "fill_depth",
     "read_depth",
     "read_rgb",
+    "resize_depth",
     "write_depth",
 ]

@@ -144,3 +144,9 @@ class P3Depth:
         ...
     @property
     def max_depth(self) -> float: ...
+
+def resize_depth(
+    array: ArrayLike, width: int, height: int, scale: Optional[float] = None
+) -> npt.NDArray[np.float32]:
+    """Nearest-resize to width x height (holes stay holes), as `p3d-tools resize --to WxH`."""
+    ...

@@ -21,6 +21,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(prep::read_rgb, m)?)?;
     m.add_function(wrap_pyfunction!(prep::fill_depth, m)?)?;
     m.add_function(wrap_pyfunction!(prep::crop, m)?)?;
+    m.add_function(wrap_pyfunction!(prep::resize_depth, m)?)?;
     m.add("DEFAULT_SEED", p3d_tools::eval::stats::DEFAULT_SEED)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

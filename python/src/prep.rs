@@ -154,3 +154,35 @@ pub fn crop<'py>(array: &Bound<'py, PyAny>, name: &str) -> PyResult<Bound<'py, P
     let cols = PySlice::new(py, r.left as isize, r.right as isize, 1);
     arr.get_item((rows, cols))
 }
+
+/// A depth map nearest-resized to width x height, as `p3d-tools resize --to
+/// WxH` resizes depth: the centre-aligned rule src = floor((dst + 0.5) * in /
+/// out), values never averaged, so holes (0, NaN) stay holes and edges stay
+/// sharp.
+///
+/// array: H x W float32/float64 metres or uint16 stored integers divided by
+/// scale (default 1000). Returns float32 metres, height x width.
+///
+/// Example:
+///     >>> small = p3d_tools.resize_depth(np.ones((968, 1296), np.float32), 640, 480)
+///     >>> small.shape
+///     (480, 640)
+#[pyfunction]
+#[pyo3(signature = (array, width, height, scale=None))]
+pub fn resize_depth<'py>(
+    py: Python<'py>,
+    array: &Bound<'py, PyAny>,
+    width: usize,
+    height: usize,
+    scale: Option<f32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    if width == 0 || height == 0 {
+        return Err(PyValueError::new_err(format!(
+            "width and height must be at least 1, got {width}x{height}"
+        )));
+    }
+    let scale = png_scale(scale)?;
+    let map = depth_map(array, "array", scale)?;
+    let out = py.detach(|| p3d_tools::depth::resize::resize_depth(&map, width, height));
+    depth_to_array(py, out)
+}

@@ -58,3 +58,26 @@ def test_crop():
     assert p3d_tools.crop(np.zeros((480, 640, 3), np.uint8), "eigen-nyu-toolbox").shape == (427, 561, 3)
     assert p3d_tools.crop(np.zeros((375, 1242)), "kb").shape == (352, 1216)
     assert p3d_tools.crop(a, "none").shape == a.shape
+
+
+def test_resize_depth_equals_the_cli(tmp_path):
+    src = FIXTURES / "eval" / "nyu" / "gt" / "sync_depth_00000.png"
+    for w, h in [(320, 240), (1000, 777), (33, 17)]:
+        out = tmp_path / f"r{w}.png"
+        run_cli("resize", "--to", f"{w}x{h}", src, out)
+        got = p3d_tools.resize_depth(p3d_tools.read_depth(src), w, h)
+        assert got.shape == (h, w) and got.dtype == np.float32
+        assert np.array_equal(got, p3d_tools.read_depth(out))
+        # uint16 stored integers at the PNG scale give the same map.
+        raw = np.round(p3d_tools.read_depth(src) * 1000).astype(np.uint16)
+        assert np.array_equal(p3d_tools.resize_depth(raw, w, h), got)
+    # Float metres with NaN holes through .npy: the holes stay, bit for bit.
+    a = np.linspace(0.5, 9.5, 48 * 64, dtype=np.float32).reshape(48, 64)
+    a[5:9, 10:20] = np.nan
+    np.save(tmp_path / "a.npy", a)
+    run_cli("resize", "--to", "100x70", tmp_path / "a.npy", tmp_path / "b.npy")
+    want = np.load(tmp_path / "b.npy")
+    got = p3d_tools.resize_depth(a[:, :, None], 100, 70)
+    assert np.array_equal(got, want, equal_nan=True) and np.isnan(got).any()
+    with pytest.raises(ValueError, match="width and height"):
+        p3d_tools.resize_depth(a, 0, 10)
