@@ -12,14 +12,14 @@ Example (validation inside a training loop)::
     doc = ev.result(bootstrap=1000)   # the document of `p3d-tools eval --json`
     print(doc["metrics"]["abs_rel"], doc["metrics_ci"]["abs_rel"])
 """
+from . import _native
+from ._tables import PerImage, Report
 from ._native import (
     DEFAULT_SEED,
-    Evaluator,
     P3Depth,
     __version__,
     crop,
     evaluate,
-    evaluate_dirs,
     fill_depth,
     read_depth,
     read_rgb,
@@ -27,10 +27,34 @@ from ._native import (
     write_depth,
 )
 
+
+class Evaluator(_native.Evaluator):
+    __doc__ = _native.Evaluator.__doc__
+
+    def result(self, bootstrap=None, ci=95.0, seed=DEFAULT_SEED):
+        return Report(super().result(bootstrap, ci, seed))
+
+    result.__doc__ = _native.Evaluator.result.__doc__
+
+    def per_image(self):
+        return PerImage(super().per_image())
+
+    per_image.__doc__ = _native.Evaluator.per_image.__doc__
+
+
+def evaluate_dirs(*args, **kwargs):
+    return Report(_native.evaluate_dirs(*args, **kwargs))
+
+
+evaluate_dirs.__doc__ = _native.evaluate_dirs.__doc__
+evaluate_dirs.__wrapped__ = _native.evaluate_dirs
+
 __all__ = [
     "DEFAULT_SEED",
     "Evaluator",
     "P3Depth",
+    "PerImage",
+    "Report",
     "__version__",
     "crop",
     "evaluate",

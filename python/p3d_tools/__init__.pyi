@@ -10,6 +10,21 @@ StrPath = Union[str, "PathLike[str]"]
 Bands = Union[str, Sequence[float]]
 
 DEFAULT_SEED: int
+
+class Report(Dict[str, Any]):
+    """The `eval --json` document; a table in Jupyter, a DataFrame with to_pandas()/to_polars()."""
+
+    def summary(self) -> List[Dict[str, Any]]: ...
+    def _repr_html_(self) -> str: ...
+    def to_pandas(self) -> Any: ...
+    def to_polars(self) -> Any: ...
+
+class PerImage(List[Dict[str, Any]]):
+    """Per-image rows; a table in Jupyter, a DataFrame with to_pandas()/to_polars()."""
+
+    def _repr_html_(self) -> str: ...
+    def to_pandas(self) -> Any: ...
+    def to_polars(self) -> Any: ...
 __version__: str
 
 def evaluate(
@@ -54,7 +69,7 @@ def evaluate_dirs(
     pred_scale: Optional[float] = None,
     depth_bands: Optional[Bands] = None,
     alignment_max_res: Optional[int] = None,
-) -> Dict[str, Any]:
+) -> Report:
     """Files scored as `p3d-tools eval --json` scores them (two directories, two files or pairs=LIST)."""
     ...
 
@@ -91,10 +106,10 @@ class Evaluator:
         ...
     def result(
         self, bootstrap: Optional[int] = None, ci: float = 95.0, seed: int = ...
-    ) -> Dict[str, Any]:
+    ) -> Report:
         """The `eval --json` document of the images added so far."""
         ...
-    def per_image(self) -> List[Dict[str, Any]]:
+    def per_image(self) -> PerImage:
         """One dict per image: id, [protocol,] the metrics and valid_pixels."""
         ...
     def __len__(self) -> int: ...

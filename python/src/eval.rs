@@ -299,7 +299,7 @@ pub fn evaluate<'py>(
 ///     >>> doc = ev.result(bootstrap=1000, ci=95)
 ///     >>> doc["images"], round(doc["metrics"]["abs_rel"], 3)
 ///     (4, 0.1)
-#[pyclass(module = "p3d_tools._native")]
+#[pyclass(module = "p3d_tools._native", subclass)]
 pub struct Evaluator {
     flags: Flags,
     /// (id, one score per config), in the order the images were added: the
