@@ -584,7 +584,10 @@ fn pairing_of(
     };
     for p in [gt, pred] {
         if !p.exists() {
-            return Err(PyOSError::new_err(format!("{}: no such file or directory", p.display())));
+            return Err(PyOSError::new_err(format!(
+                "{}: no such file or directory",
+                p.display()
+            )));
         }
     }
     match (gt.is_dir(), pred.is_dir()) {
@@ -680,10 +683,18 @@ pub fn evaluate_dirs<'py>(
     }
     let pairing = pairing_of(pairs.as_deref(), gt.as_deref(), pred.as_deref())?;
     if pairing.pairs.is_empty() {
-        let why: Vec<String> = pairing.missing.iter().map(|m| format!("{}: {}", m.id, m.reason)).collect();
+        let why: Vec<String> = pairing
+            .missing
+            .iter()
+            .map(|m| format!("{}: {}", m.id, m.reason))
+            .collect();
         return Err(PyValueError::new_err(format!(
             "nothing to evaluate: no (ground truth, prediction) pairs were found{}",
-            if why.is_empty() { String::new() } else { format!(" ({})", why.join("; ")) }
+            if why.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", why.join("; "))
+            }
         )));
     }
     let doc = py.detach(|| {
