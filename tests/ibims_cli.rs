@@ -178,6 +178,12 @@ fn planes_under_the_five_percent_rule_are_nan_and_skipped() {
         "-",
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("1 plane(s) have fewer valid pixels")
+            && stderr(&o).contains("synth_meeting_02 wall 3"),
+        "{}",
+        stderr(&o)
+    );
     let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
     let text = std::fs::read_to_string(&planes).unwrap();
     let small: Vec<&str> = text.lines().filter(|l| l.ends_with("nan,nan")).collect();

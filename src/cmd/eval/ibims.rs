@@ -116,6 +116,25 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
         if notes.len() > 10 {
             eprintln!("note [ibims]{label}: ... and {} more NaN notes", notes.len() - 10);
         }
+        let small: Vec<String> = s
+            .result
+            .images
+            .iter()
+            .flat_map(|(id, sc)| {
+                sc.planes
+                    .iter()
+                    .filter(|p| p.pe_fla.is_nan())
+                    .map(move |p| format!("{id} {} {} ({} px)", p.kind.name(), p.label, p.valid_pixels))
+            })
+            .collect();
+        if !small.is_empty() {
+            eprintln!(
+                "note [ibims]{label}: {} plane(s) have fewer valid pixels than the script's 5 % of 640x480 \
+                 (15360): pe_fla and pe_ori are nan there and left out of the pooled means: {}",
+                small.len(),
+                small.join(", ")
+            );
+        }
     }
 
     let data_on_stdout = to_stdout > 0;
