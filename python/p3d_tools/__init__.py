@@ -49,6 +49,14 @@ def evaluate_dirs(*args, **kwargs):
 evaluate_dirs.__doc__ = _native.evaluate_dirs.__doc__
 evaluate_dirs.__wrapped__ = _native.evaluate_dirs
 
+
+def evaluate_ibims(*args, **kwargs):
+    return Report(_native.evaluate_ibims(*args, **kwargs))
+
+
+evaluate_ibims.__doc__ = _native.evaluate_ibims.__doc__
+evaluate_ibims.__wrapped__ = _native.evaluate_ibims
+
 __all__ = [
     "DEFAULT_SEED",
     "Evaluator",
@@ -59,6 +67,7 @@ __all__ = [
     "crop",
     "evaluate",
     "evaluate_dirs",
+    "evaluate_ibims",
     "fill_depth",
     "read_depth",
     "read_rgb",

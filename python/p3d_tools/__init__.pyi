@@ -48,6 +48,18 @@ def evaluate(
     """One image's nine metrics and valid_pixels under a preset (protocol="all": one dict per preset)."""
     ...
 
+def evaluate_ibims(
+    gt: StrPath,
+    pred: StrPath,
+    *,
+    bootstrap: Optional[int] = None,
+    ci: float = 95.0,
+    seed: int = ...,
+    pred_scale: Optional[float] = None,
+) -> Dict[str, Any]:
+    """The iBims-1 script v0.9's 14 figures of two folders: eval --dataset ibims --json's document."""
+    ...
+
 def evaluate_dirs(
     gt: Optional[StrPath] = None,
     pred: Optional[StrPath] = None,

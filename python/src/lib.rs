@@ -4,6 +4,7 @@
 //! repeated in p3d_tools/__init__.pyi for type checkers.
 mod convert;
 mod eval;
+mod ibims;
 mod model;
 mod prep;
 
@@ -14,6 +15,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
     m.add_class::<eval::Evaluator>()?;
     m.add_function(wrap_pyfunction!(eval::evaluate_dirs, m)?)?;
+    m.add_function(wrap_pyfunction!(ibims::evaluate_ibims, m)?)?;
     m.add_class::<model::PyP3Depth>()?;
     m.add_function(wrap_pyfunction!(model::_write_testweights, m)?)?;
     m.add_function(wrap_pyfunction!(prep::read_depth, m)?)?;
