@@ -222,6 +222,8 @@ fn truncated_files_give_clear_errors() {
             msg.contains("truncated") && msg.contains(&p.display().to_string()),
             "{msg}"
         );
+        // The copies go with the test (they used to pile up in /tmp, one folder a run).
+        std::fs::remove_dir_all(p.parent().expect("a folder")).ok();
     }
     let err = weights::read_state_dict(fixture("does-not-exist.pth")).unwrap_err();
     assert!(matches!(err, P3dError::WeightsFile { .. }));
