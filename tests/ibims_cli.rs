@@ -582,3 +582,29 @@ fn compare_gives_each_figure_as_the_script_aggregates_it() {
     );
     assert_eq!(doc["metrics"]["pe_fla"]["permutation"], "exact");
 }
+
+/// A float64 .npy keeps its dtype, so the work dtype (and every value) is
+/// that of the float64 .mat prediction.
+#[test]
+fn a_float64_npy_prediction_scores_as_its_float64_mat() {
+    let g = golden();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("npy64");
+    std::fs::create_dir_all(&out).unwrap();
+    for name in ["synth_office_01", "synth_meeting_02", "synth_storage_03"] {
+        let m = read_mat(&pred_file("noisy_f64", name)).unwrap();
+        let v = m.matrix("pred_depths").unwrap().to_f64();
+        let mut header = "{'descr': '<f8', 'fortran_order': False, 'shape': (480, 640), }".to_string();
+        header.push_str(&" ".repeat(63 - (10 + header.len()) % 64));
+        header.push('\n');
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        v.iter().for_each(|x| bytes.extend_from_slice(&x.to_le_bytes()));
+        std::fs::write(out.join(format!("{name}.npy")), bytes).unwrap();
+    }
+    let a = eval_json(&g.join("gt"), &g.join("pred_noisy_f64"), 0);
+    let b = eval_json(&g.join("gt"), &out, 0);
+    assert_eq!(b["work_dtype"], "float64");
+    assert_eq!(a["metrics"], b["metrics"]);
+}

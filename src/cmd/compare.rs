@@ -482,23 +482,6 @@ fn paired_rows(metrics: &Value, header: &[String], metric_names: &[&str], images
             format!("{}/{images}", v["b_better"]),
         ]);
     }
-    let width: Vec<usize> = (0..rows[0].len())
-        .map(|i| rows.iter().map(|r| r[i].chars().count()).max().unwrap_or(0))
-        .collect();
-    for r in &rows {
-        let cells: Vec<String> = r
-            .iter()
-            .enumerate()
-            .map(|(i, c)| {
-                if i == 0 {
-                    format!("{c:<w$}", w = width[i])
-                } else {
-                    format!("{c:>w$}", w = width[i])
-                }
-            })
-            .collect();
-        out += cells.join("  ").trim_end();
-        out.push('\n');
-    }
+    out += &p3d_tools::eval::report::align(&rows, 1);
     out
 }

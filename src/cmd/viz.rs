@@ -542,8 +542,10 @@ fn run_edges(a: EdgesArgs) -> Result<Outcome> {
     if !(a.max_ori.is_finite() && a.max_ori > 0.0) {
         bail!("--max-ori must be > 0 degrees; got {}", a.max_ori);
     }
-    let scene = Scene::read(&a.gt)?;
-    let rgb = edges::read_scene_rgb(&a.gt)?;
+    // One decode of the ground-truth file for the scene and its RGB.
+    let mat = p3d_tools::io::mat::read_mat(&a.gt)?;
+    let scene = Scene::from_mat(&mat)?;
+    let rgb = edges::scene_rgb(&mat)?;
     let (ph, pw, pred) = read_prediction(&a.pred, a.depth_scale)?;
     if (ph, pw) != (scene.height, scene.width) {
         bail!(

@@ -249,11 +249,12 @@ fn caps(c: &crate::eval::protocol::EvalConfig) -> String {
     s
 }
 
-/// Columns before `text_columns` are left-aligned, the numbers right-aligned.
-fn align(rows: &[Vec<String>], text_columns: usize) -> String {
+/// A people's table: columns before `text_columns` left-aligned, the numbers
+/// right-aligned, two spaces apart (every table the commands print).
+pub fn align(rows: &[Vec<String>], text_columns: usize) -> String {
     let ncol = rows[0].len();
     let width: Vec<usize> = (0..ncol)
-        .map(|i| rows.iter().map(|r| r[i].len()).max().unwrap_or(0))
+        .map(|i| rows.iter().map(|r| r[i].chars().count()).max().unwrap_or(0))
         .collect();
     let mut out = String::new();
     for row in rows {

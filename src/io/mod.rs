@@ -33,7 +33,7 @@ mod png;
 
 pub use atomic::{remove_in_flight, write_atomically, AtomicFile};
 pub(crate) use npy::{check_header as npy_check_header, check_shape as npy_check_shape};
-pub use npy::{read_npy_f64, write_npy_f32};
+pub use npy::{read_npy_f64, read_npy_float, write_npy_f32};
 #[doc(hidden)]
 pub use png::check_fast_path as check_png16_fast_path;
 #[doc(hidden)]

@@ -7,6 +7,13 @@ use std::path::Path;
 
 /// A 2-D float array as f64 (the golden answers are float64), with its shape.
 pub fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
+    read_npy_float(path).map(|(shape, values, _)| (shape, values))
+}
+
+/// [`read_npy_f64`], and whether the file stored float64 (true) or float32
+/// (the values then widen exactly): for readers whose arithmetic follows the
+/// stored dtype (the iBims-1 script's).
+pub fn read_npy_float(path: &Path) -> Result<(Vec<usize>, Vec<f64>, bool)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     check_header(&bytes).map_err(|r| Error::format(path, format!("not a readable .npy: {r}")))?;
     let npy = npyz::NpyFile::new(&bytes[..])
@@ -15,6 +22,7 @@ pub fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
     check_shape(&shape, bytes.len()).map_err(|r| Error::format(path, format!("not a readable .npy: {r}")))?;
     let fortran = npy.order() == npyz::Order::Fortran;
     let descr = npy.dtype().descr();
+    let is_f64 = matches!(descr.as_str(), "'<f8'" | "'>f8'");
     let values: Vec<f64> = match descr.as_str() {
         "'<f4'" | "'>f4'" => npy
             .into_vec::<f32>()
@@ -45,7 +53,7 @@ pub fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
     } else {
         values
     };
-    Ok((shape, values))
+    Ok((shape, values, is_f64))
 }
 
 /// What npyz takes on trust, checked first (found by fuzzing): the header

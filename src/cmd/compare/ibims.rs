@@ -13,6 +13,7 @@ use p3d_tools::eval::ibims::{lower_is_better, IbimsResult, IbimsScore, IMAGE_NAM
 use p3d_tools::eval::report::write_json;
 use p3d_tools::eval::stats::{bootstrap_ci, sign_flip_p};
 use serde_json::{json, Value};
+use std::collections::HashSet;
 
 pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
     let p = &args.protocol;
@@ -39,18 +40,6 @@ pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
     p3d_tools::batch::set_threads(args.jobs);
     let png_scale = p.pred_scale.or(p.gt_scale).unwrap_or(1000.0);
     let scores = score_dataset(gt, &sets, png_scale, args.quiet)?;
-    // The images both sets scored, in list order.
-    let (ra, rb) = (&scores.sets[0].result, &scores.sets[1].result);
-    let in_b: std::collections::HashMap<&str, &IbimsScore> =
-        rb.images.iter().map(|(id, s)| (id.as_str(), s)).collect();
-    let joint: Vec<(String, IbimsScore, IbimsScore)> = ra
-        .images
-        .iter()
-        .filter_map(|(id, a)| {
-            in_b.get(id.as_str())
-                .map(|b| (id.clone(), a.clone(), (*b).clone()))
-        })
-        .collect();
     for f in &scores.failed {
         eprintln!(
             "failed [{}]: {}: {}",
@@ -59,19 +48,28 @@ pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
             f.reason
         );
     }
-    if joint.is_empty() {
-        bail!("the two prediction sets have no scored image in common; nothing to compare");
-    }
-    let only = |k: usize| IbimsResult {
-        images: joint
-            .iter()
-            .map(|(id, a, b)| (id.clone(), if k == 0 { a.clone() } else { b.clone() }))
+    // The images both sets scored, in list order, so a.images[i] and
+    // b.images[i] are the same image.
+    let failed = scores.failed;
+    let mut results = scores.sets.into_iter().map(|s| s.result);
+    let (ra, rb) = (results.next().expect("set A"), results.next().expect("set B"));
+    let ids = |r: &IbimsResult| -> HashSet<String> { r.images.iter().map(|(id, _)| id.clone()).collect() };
+    let common: HashSet<String> = ids(&ra).intersection(&ids(&rb)).cloned().collect();
+    let keep = |r: IbimsResult| IbimsResult {
+        images: r
+            .images
+            .into_iter()
+            .filter(|(id, _)| common.contains(id))
             .collect(),
     };
-    let (a, b) = (only(0), only(1));
+    let (a, b) = (keep(ra), keep(rb));
+    if a.images.is_empty() {
+        bail!("the two prediction sets have no scored image in common; nothing to compare");
+    }
+    let pairs = || a.images.iter().zip(&b.images).map(|((id, x), (_, y))| (id, x, y));
     let (fig_a, fig_b) = (a.mean(), b.mean());
     let bounds: [(f64, f64); 14] = bootstrap_ci(
-        joint.len(),
+        a.images.len(),
         args.bootstrap as usize,
         args.ci,
         args.seed,
@@ -82,10 +80,7 @@ pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
     );
     let mut metrics = serde_json::Map::new();
     for (k, m) in NAMES.iter().enumerate() {
-        let d: Vec<f64> = joint
-            .iter()
-            .filter_map(|(_, x, y)| per_image_diff(m, x, y))
-            .collect();
+        let d: Vec<f64> = pairs().filter_map(|(_, x, y)| per_image_diff(m, x, y)).collect();
         let (pv, kind) = if d.is_empty() {
             (f64::NAN, None)
         } else {
@@ -104,7 +99,7 @@ pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
         );
     }
     let rel = |s: &IbimsScore| s.values[0] as f64;
-    let mut by_gap: Vec<&(String, IbimsScore, IbimsScore)> = joint.iter().collect();
+    let mut by_gap: Vec<(&String, &IbimsScore, &IbimsScore)> = pairs().collect();
     by_gap.sort_by(|x, y| {
         (rel(&y.2) - rel(&y.1))
             .abs()
@@ -120,12 +115,12 @@ pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
         "protocol": "ibims",
         "dataset": "ibims",
         "names": names,
-        "images": joint.len(),
+        "images": a.images.len(),
         "planes": a.planes(),
         "bootstrap": {"n": args.bootstrap, "ci": args.ci, "seed": args.seed},
         "metrics": metrics,
         "largest_differences": largest,
-        "failed": scores.failed,
+        "failed": failed,
     });
     let table = super::human_table(&doc, names, args.ci, &NAMES, "rel");
     if args.json.as_deref() == Some("-") {
@@ -136,7 +131,7 @@ pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
     if let Some(target) = &args.json {
         write_json(target, &doc).context("writing --json")?;
     }
-    Ok(if scores.failed.is_empty() {
+    Ok(if failed.is_empty() {
         Outcome::Success
     } else {
         Outcome::SomeFailed

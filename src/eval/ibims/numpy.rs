@@ -144,21 +144,6 @@ pub fn nanmean<T: Real>(values: &[T]) -> Option<T> {
     Some(T::from_f64(sum.to_f64() / count as f64))
 }
 
-/// `np.median` of float64 values (`np.nanmedian` after the NaN are dropped):
-/// the middle value, or the mean of the two middle values for an even count.
-pub fn median(values: &mut [f64]) -> f64 {
-    let n = values.len();
-    assert!(n > 0, "median of no values");
-    let (_, upper, _) = values.select_nth_unstable_by(n / 2, f64::total_cmp);
-    let upper = *upper;
-    if n % 2 == 1 {
-        return upper;
-    }
-    let lower = values[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    // np.median's mean of the two: (a + b) summed, then halved.
-    (lower + upper) / 2.0
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -194,12 +179,5 @@ mod tests {
         assert_eq!(nanmean(&[1.0f32, f32::NAN, 3.0]), Some(2.0));
         assert_eq!(nanmean(&[f32::NAN, f32::NAN]), None);
         assert_eq!(nanmean::<f64>(&[]), None);
-    }
-
-    #[test]
-    fn median_of_odd_and_even_counts() {
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
-        assert_eq!(median(&mut [5.0]), 5.0);
     }
 }

@@ -28,10 +28,9 @@
 use super::scene::{Depth, Scene};
 use super::{boundary_errors, canny, distance, score_image, PlaneScore, DBE_RADIUS_PX};
 use crate::error::{Error, Result};
-use crate::io::mat::{read_mat, MatData};
+use crate::io::mat::{MatData, MatFile};
 use crate::viz::Cmap;
 use image::{Rgb, RgbImage};
-use std::path::Path;
 
 /// Ground-truth edge pixel with a predicted edge within the radius.
 pub const GT_MATCHED: Rgb<u8> = Rgb([0, 255, 0]);
@@ -469,9 +468,9 @@ fn draw_label(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32) {
     }
 }
 
-/// `data.rgb` of an iBims-1 file: uint8 H x W x 3.
-pub fn read_scene_rgb(path: &Path) -> Result<RgbImage> {
-    let mat = read_mat(path)?;
+/// `data.rgb` of a decoded iBims-1 file: uint8 H x W x 3.
+pub fn scene_rgb(mat: &MatFile) -> Result<RgbImage> {
+    let path = mat.path.as_path();
     let m = mat.field("data", "rgb")?;
     let bad = |why: String| Error::format(path, format!("field `rgb` of `data` {why}"));
     let MatData::U8(bytes) = &m.data else {

@@ -3,7 +3,8 @@
 //! back-projected, fitted with a least-squares plane; flatness is the RMS
 //! distance to that plane (cm), orientation the angle to the annotated normal
 //! (degrees).
-use super::numpy::{median, pairwise_sum};
+use super::numpy::pairwise_sum;
+use crate::eval::scaling::median;
 
 /// The script's 5 % rule: a plane counts only with at least 5 % of a
 /// 640 x 480 image's pixels valid on it. The denominator is hard-coded in the
@@ -57,8 +58,13 @@ pub fn fit_plane(
     if (n as f64) / SCRIPT_IMAGE_PIXELS < MIN_PLANE_FRACTION {
         return None;
     }
-    // Scale the prediction to the ground truth's median on this plane.
-    let ratio = median(&mut pred.to_vec()) / median(&mut gt.to_vec());
+    // Scale the prediction to the ground truth's median on this plane
+    // (np.nanmedian: the mean of the two middle values for an even count, the
+    // same rule as the median scaling of the papers' presets).
+    let (Some(med_pred), Some(med_gt)) = (median(pred), median(gt)) else {
+        return None; // a NaN ground truth (a damaged file): no fit
+    };
+    let ratio = med_pred / med_gt;
     // Back-projection with 1-based pixel coordinates, as the script's meshgrid.
     let points: Vec<[f64; 3]> = pixels
         .iter()

@@ -164,26 +164,7 @@ pub fn table(sets: &[SetResult], ci: &[Option<IbimsBootstrap>]) -> String {
         }
         grid.push(row);
     }
-    let width: Vec<usize> = (0..grid[0].len())
-        .map(|i| grid.iter().map(|r| r[i].chars().count()).max().unwrap_or(0))
-        .collect();
-    let mut out = String::new();
-    for row in &grid {
-        let cells: Vec<String> = row
-            .iter()
-            .enumerate()
-            .map(|(i, c)| {
-                if i < 2 {
-                    format!("{c:<w$}", w = width[i])
-                } else {
-                    format!("{c:>w$}", w = width[i])
-                }
-            })
-            .collect();
-        out += cells.join("  ").trim_end();
-        out.push('\n');
-    }
-    out
+    crate::eval::report::align(&grid, 2)
 }
 
 fn csv_to(path: &Path, rows: impl FnOnce(&mut csv::Writer<&mut dyn Write>) -> csv::Result<()>) -> Result<()> {

@@ -108,7 +108,13 @@ impl Scene {
     /// Reads `NAME.mat`: every field the script uses must be there, of the
     /// depth's size, with 0/1 masks and edges.
     pub fn read(path: &Path) -> Result<Scene> {
-        let mat = read_mat(path)?;
+        Scene::from_mat(&read_mat(path)?)
+    }
+
+    /// [`Scene::read`] of a file already decoded (`viz edges` also takes
+    /// its RGB from it).
+    pub fn from_mat(mat: &MatFile) -> Result<Scene> {
+        let path = mat.path.as_path();
         let name = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -262,8 +268,7 @@ pub fn read_prediction(path: &Path, png_scale: f32) -> Result<(usize, usize, Dep
             (h, w, depth_of(path, PRED_VAR, m)?)
         }
         Some("npy") => {
-            let (shape, values) = crate::io::read_npy_f64(path)?;
-            let is_f64 = npy_is_f64(path)?;
+            let (shape, values, is_f64) = crate::io::read_npy_float(path)?;
             let (h, w) = match shape[..] {
                 [h, w] | [h, w, 1] => (h, w),
                 _ => {
@@ -287,16 +292,6 @@ pub fn read_prediction(path: &Path, png_scale: f32) -> Result<(usize, usize, Dep
     };
     depth.nan_to_zero();
     Ok((h, w, depth))
-}
-
-/// Whether a .npy stores float64 (its header's descr).
-fn npy_is_f64(path: &Path) -> Result<bool> {
-    use std::io::Read;
-    let mut head = [0u8; 128];
-    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let n = f.read(&mut head).map_err(|e| Error::io(path, e))?;
-    let text = String::from_utf8_lossy(&head[..n]);
-    Ok(text.contains("f8"))
 }
 
 /// Where the image names came from: the list file, or the folder's `.mat`
