@@ -101,10 +101,10 @@ pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
     let rel = |s: &IbimsScore| s.values[0] as f64;
     let mut by_gap: Vec<(&String, &IbimsScore, &IbimsScore)> = pairs().collect();
     by_gap.sort_by(|x, y| {
-        (rel(&y.2) - rel(&y.1))
+        (rel(y.2) - rel(y.1))
             .abs()
-            .total_cmp(&(rel(&x.2) - rel(&x.1)).abs())
-            .then(x.0.cmp(&y.0))
+            .total_cmp(&(rel(x.2) - rel(x.1)).abs())
+            .then(x.0.cmp(y.0))
     });
     let largest: Vec<Value> = by_gap
         .iter()
