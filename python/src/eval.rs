@@ -566,14 +566,13 @@ impl Evaluator {
 }
 
 /// The (ground truth, prediction) pairs of a list file, two directories or two
-/// files: `pairing_of` of src/cmd/eval.rs (in the binary), the same library calls.
+/// files: the library's `pair_from_list` / `pair_paths`, as `eval` calls them.
 fn pairing_of(
     pairs: Option<&std::path::Path>,
     gt: Option<&std::path::Path>,
     pred: Option<&std::path::Path>,
 ) -> PyResult<p3d_tools::eval::pairs::Pairing> {
-    use p3d_tools::eval::pairs::{last_digits, pair_directories, pair_from_list, Pair, Pairing};
-    use pyo3::exceptions::PyOSError;
+    use p3d_tools::eval::pairs::pair_from_list;
     if let Some(list) = pairs {
         return pair_from_list(list, gt, pred).map_err(crate::convert::to_py_err);
     }
@@ -582,36 +581,7 @@ fn pairing_of(
             "give gt and pred (files or directories), or pairs=FILE",
         ));
     };
-    for p in [gt, pred] {
-        if !p.exists() {
-            return Err(PyOSError::new_err(format!(
-                "{}: no such file or directory",
-                p.display()
-            )));
-        }
-    }
-    match (gt.is_dir(), pred.is_dir()) {
-        (true, true) => pair_directories(gt, pred).map_err(crate::convert::to_py_err),
-        (false, false) => {
-            let stem = gt
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            Ok(Pairing {
-                pairs: vec![Pair {
-                    id: last_digits(gt).unwrap_or(stem),
-                    gt: gt.to_path_buf(),
-                    pred: pred.to_path_buf(),
-                }],
-                ..Default::default()
-            })
-        }
-        _ => Err(PyValueError::new_err(format!(
-            "gt {} and pred {} must both be files or both be directories",
-            gt.display(),
-            pred.display()
-        ))),
-    }
+    p3d_tools::eval::pairs::pair_paths(gt, pred).map_err(crate::convert::to_py_err)
 }
 
 /// Score files as `p3d-tools eval --json` does and return its document: gt

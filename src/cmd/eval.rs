@@ -7,7 +7,7 @@ use p3d_tools::depth::crop::Crop;
 use p3d_tools::eval::html::{render_html, ReportInput};
 use p3d_tools::eval::kitti_devkit;
 use p3d_tools::eval::metric_set::MetricSet;
-use p3d_tools::eval::pairs::{pair_directories, pair_from_list, Pair, Pairing};
+use p3d_tools::eval::pairs::{pair_from_list, pair_paths, Pairing};
 use p3d_tools::eval::paper_table::{self, Format};
 use p3d_tools::eval::protocol::{
     parse_bands, presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split,
@@ -582,35 +582,7 @@ pub fn pairing_of(pairs: Option<&Path>, gt: Option<&Path>, pred: Option<&Path>) 
     let (Some(gt), Some(pred)) = (gt, pred) else {
         bail!("give --gt and --pred (files or directories), or --pairs FILE");
     };
-    for p in [gt, pred] {
-        if !p.exists() {
-            bail!("{}: no such file or directory", p.display());
-        }
-    }
-    match (gt.is_dir(), pred.is_dir()) {
-        (true, true) => Ok(pair_directories(gt, pred)?),
-        (false, false) => Ok(Pairing {
-            pairs: vec![Pair {
-                id: single_id(gt),
-                gt: gt.to_path_buf(),
-                pred: pred.to_path_buf(),
-            }],
-            ..Default::default()
-        }),
-        _ => bail!(
-            "--gt {} and --pred {} must both be files or both be directories",
-            gt.display(),
-            pred.display()
-        ),
-    }
-}
-
-fn single_id(path: &Path) -> String {
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    p3d_tools::eval::pairs::last_digits(path).unwrap_or(stem)
+    Ok(pair_paths(gt, pred)?)
 }
 
 fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {

@@ -317,6 +317,41 @@ fn find_prediction(pred_root: &Path, rgb: &Path, depth: &Path) -> Option<PathBuf
     })
 }
 
+/// The pairs of a ground truth and a prediction given as two directories
+/// (paired by [`pair_directories`]) or two files (one pair, its id the file's
+/// last digits or its stem): the rule `eval`, `compare` and the Python
+/// package share. A missing path is an I/O error naming it.
+pub fn pair_paths(gt: &Path, pred: &Path) -> Result<Pairing> {
+    for p in [gt, pred] {
+        if !p.exists() {
+            let missing = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory");
+            return Err(Error::io(p, missing));
+        }
+    }
+    match (gt.is_dir(), pred.is_dir()) {
+        (true, true) => pair_directories(gt, pred),
+        (false, false) => {
+            let stem = gt
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            Ok(Pairing {
+                pairs: vec![Pair {
+                    id: last_digits(gt).unwrap_or(stem),
+                    gt: gt.to_path_buf(),
+                    pred: pred.to_path_buf(),
+                }],
+                ..Default::default()
+            })
+        }
+        _ => Err(Error::Invalid(format!(
+            "the ground truth {} and the predictions {} must both be files or both be directories",
+            gt.display(),
+            pred.display()
+        ))),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
