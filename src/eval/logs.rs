@@ -7,6 +7,12 @@
 /// a degree-9 polynomial in m - 1, ln 2 split in two parts); within 1 ulp of
 /// the correctly rounded value on the depths metrics see, like numpy's own
 /// float32 `np.log`, which is what the float32 reference code calls.
+///
+/// The polynomial's Horner steps are fused multiply-adds: they form one
+/// dependency chain, which FMA shortens by half (a third of the float32
+/// scoring time). The hot loops that call this are compiled with FMA (their
+/// AVX2 builds); anywhere else `mul_add` is libm's `fmaf`, correctly rounded
+/// too, so every build gives the same values, only slower.
 #[inline(always)]
 pub fn ln_f32(x: f32) -> f32 {
     let bits = x.to_bits();
@@ -27,7 +33,7 @@ pub fn ln_f32(x: f32) -> f32 {
         -0.249_999_94,
         0.333_333_3,
     ] {
-        y = y * x + c;
+        y = y.mul_add(x, c);
     }
     y = y * x * z;
     y += -0.000_212_194_44 * k;

@@ -144,6 +144,24 @@ pub fn millimetres_f64(g: f32) -> f64 {
 /// truth, one pixel after another (numpy's `np.maximum(gt / pred, pred / gt)`,
 /// `np.abs(gt - pred) / gt`, ... in float64; `np.log(pred)` in float32).
 fn accumulate_mixed(gt: &[f32], pred: &[f32]) -> Sums {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { accumulate_mixed_avx2(gt, pred) };
+    }
+    accumulate_mixed_body(gt, pred)
+}
+
+/// [`accumulate_mixed`] compiled for AVX2 and FMA: `ln_f32`'s fused
+/// multiply-adds become one instruction each instead of a call to libm's `fmaf`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn accumulate_mixed_avx2(gt: &[f32], pred: &[f32]) -> Sums {
+    accumulate_mixed_body(gt, pred)
+}
+
+#[inline(always)]
+fn accumulate_mixed_body(gt: &[f32], pred: &[f32]) -> Sums {
     let mut s = Sums::default();
     for (&g32, &p32) in gt.iter().zip(pred) {
         let (g, p) = (millimetres_f64(g32), f64::from(p32));
