@@ -8,7 +8,7 @@ CARGO := cargo
 
 PREFIX ?= /usr/local
 
-.PHONY: deps build test demo bench bench-infer lint fmt clean install fuzz
+.PHONY: deps build test demo bench bench-infer bench-python lint fmt clean install fuzz
 
 # System packages the build needs (Debian). Safe to rerun.
 # HDF5 (for `nyu extract`) is no system package: hdf5-metno's `static` feature
@@ -42,6 +42,8 @@ deps:
 	    apt-get update -qq && apt-get install -y -qq cmake; \
 	  fi; \
 	fi
+	@# The Python package's tests build it in a virtual environment (python3-venv).
+	@python3 -c "import ensurepip, venv" 2> /dev/null || { apt-get update -qq && apt-get install -y -qq python3 python3-venv; }
 	@# Headless Chromium renders `eval --report` pages in the report test.
 	@command -v chromium > /dev/null || { apt-get update -qq && apt-get install -y -qq chromium; }
 	@command -v cargo > /dev/null || { echo "cargo not found: install Rust (rustup) first" >&2; exit 1; }
@@ -49,8 +51,10 @@ deps:
 build: deps
 	$(CARGO) build --release
 
+# The Rust tests, then the Python package's (built into $(PY_VENV)).
 test: deps
 	$(CARGO) test --release --workspace
+	$(MAKE) python-test
 
 # A real job on data the repo ships: the golden NYU and KITTI frames under
 # every protocol, with JSON, per-image CSV and a per-scene Parquet summary; the
@@ -77,6 +81,11 @@ demo: build
 
 bench: build
 	bench/bench_eval.sh
+
+# The Python package's in-memory evaluation against numpy (BENCHMARKS.md,
+# section "Python package").
+bench-python: python
+	$(PY_VENV)/bin/python bench/bench_python.py
 
 # The binary, one man page per subcommand and the bash completion, under
 # $(DESTDIR)$(PREFIX) (e.g. make install PREFIX=$$HOME/.local).
@@ -112,16 +121,19 @@ fmt:
 clean:
 	rm -rf demo-out bench/out
 
-# The Python package (python/: PyO3 + maturin, `import p3d_tools`) built into a
-# virtual environment of its own and tested against the CLI built above. The
-# extension has its own Cargo workspace and target directory: its pyo3 build
-# must not change the features of the CLI's dependencies.
+# The Python package (python/: PyO3 + maturin, `import p3d_tools`), built into
+# a virtual environment of its own from the same target directory as the CLI
+# (python/ is a workspace member: the extension reuses every compiled
+# dependency), then its pytest suite, which compares it with the CLI built by
+# `build`. pandas and polars are installed so that the DataFrame tests run.
 PY_VENV ?= /var/tmp/p3d-pyvenv
-PY_TARGET_DIR ?= /var/tmp/p3d-py-target
-.PHONY: python
+PY_PACKAGES := "maturin>=1.5,<2" numpy pytest pandas polars
+.PHONY: python python-test
 python: build
 	test -x $(PY_VENV)/bin/python || python3 -m venv $(PY_VENV)
-	$(PY_VENV)/bin/pip install -q maturin numpy pytest
-	cd python && CARGO_TARGET_DIR=$(PY_TARGET_DIR) VIRTUAL_ENV=$(PY_VENV) PATH=$(PY_VENV)/bin:$$PATH \
-	  maturin develop --release
+	$(PY_VENV)/bin/python -c "import maturin, numpy, pytest, pandas, polars" 2> /dev/null \
+	  || $(PY_VENV)/bin/pip install -q $(PY_PACKAGES)
+	cd python && VIRTUAL_ENV=$(PY_VENV) PATH=$(PY_VENV)/bin:$$PATH $(PY_VENV)/bin/maturin develop --release -q
+
+python-test: python
 	cd python && P3D_TOOLS_BIN=$(BIN) $(PY_VENV)/bin/python -m pytest -q tests

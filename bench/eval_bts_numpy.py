@@ -10,7 +10,6 @@ import json
 import os
 import sys
 
-import cv2
 import numpy as np
 
 MIN_DEPTH, MAX_DEPTH = 1e-3, 10.0
@@ -32,6 +31,8 @@ def compute_errors(gt, pred):
 
 
 def main():
+    import cv2  # here, so that bench_python.py can import compute_errors without OpenCV
+
     argv = sys.argv[1:]
     if "--check" in argv:
         i = argv.index("--check")

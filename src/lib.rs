@@ -42,5 +42,5 @@ pub mod progress;
 pub mod submission;
 pub mod viz;
 
-pub use depth::{DepthMap, Rect};
+pub use depth::{DepthMap, DepthView, Rect};
 pub use error::{Error, Result};

@@ -213,6 +213,16 @@ fn bad_arguments_exit_2_with_a_reason() {
         (vec!["--protocol", "nope"], "unknown protocol"),
         (vec!["--split", "garg"], "garg"),
         (vec!["--min-depth", "5", "--max-depth", "1"], "min < max"),
+        // A zero scale would turn every depth into infinity, then a score.
+        (vec!["--gt-scale", "0"], "--gt-scale must be a positive number"),
+        (
+            vec!["--pred-scale=-256"],
+            "--pred-scale must be a positive number",
+        ),
+        (
+            vec!["--pred-scale", "nan"],
+            "--pred-scale must be a positive number",
+        ),
     ] {
         let mut a = vec!["eval", "--dataset", "nyu", "--gt", p(&gt), "--pred", p(&pred)];
         a.extend(args);

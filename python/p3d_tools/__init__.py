@@ -13,12 +13,13 @@ Example (validation inside a training loop)::
     print(doc["metrics"]["abs_rel"], doc["metrics_ci"]["abs_rel"])
 """
 from . import _native
-from ._tables import PerImage, Report
+from ._tables import Comparison, PerImage, Report
 from ._native import (
     DEFAULT_SEED,
     P3Depth,
     __version__,
     crop,
+    compare_evaluators as _compare_evaluators,
     evaluate,
     fill_depth,
     read_depth,
@@ -50,6 +51,22 @@ evaluate_dirs.__doc__ = _native.evaluate_dirs.__doc__
 evaluate_dirs.__wrapped__ = _native.evaluate_dirs
 
 
+def compare(*args, **kwargs):
+    return Comparison(_native.compare(*args, **kwargs))
+
+
+compare.__doc__ = _native.compare.__doc__
+compare.__wrapped__ = _native.compare
+
+
+def compare_evaluators(*args, **kwargs):
+    return Comparison(_compare_evaluators(*args, **kwargs))
+
+
+compare_evaluators.__doc__ = _native.compare_evaluators.__doc__
+compare_evaluators.__wrapped__ = _native.compare_evaluators
+
+
 def evaluate_ibims(*args, **kwargs):
     return Report(_native.evaluate_ibims(*args, **kwargs))
 
@@ -58,12 +75,15 @@ evaluate_ibims.__doc__ = _native.evaluate_ibims.__doc__
 evaluate_ibims.__wrapped__ = _native.evaluate_ibims
 
 __all__ = [
+    "Comparison",
     "DEFAULT_SEED",
     "Evaluator",
     "P3Depth",
     "PerImage",
     "Report",
     "__version__",
+    "compare",
+    "compare_evaluators",
     "crop",
     "evaluate",
     "evaluate_dirs",

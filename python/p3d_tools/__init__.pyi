@@ -1,6 +1,8 @@
 # Type stubs of the native module, re-exported by p3d_tools/__init__.py.
 from os import PathLike
-from typing import Any, Dict, List, Optional, Sequence, Union
+from typing import Any, Dict, List, Optional, Sequence, TypedDict, Union
+
+from typing_extensions import Unpack
 
 import numpy as np
 import numpy.typing as npt
@@ -11,8 +13,32 @@ Bands = Union[str, Sequence[float]]
 
 DEFAULT_SEED: int
 
+class EvalFlags(TypedDict, total=False):
+    """The keyword flags of evaluate, Evaluator, evaluate_dirs and compare: the CLI's
+    override flags (`--max-depth 80` is max_depth=80); None or absent: the preset's."""
+
+    split: Optional[str]
+    crop: Optional[str]
+    min_depth: Optional[float]
+    max_depth: Optional[float]
+    gt_min: Optional[float]
+    gt_max: Optional[float]
+    scale: Optional[str]
+    gt_scale: Optional[float]
+    pred_scale: Optional[float]
+    depth_bands: Optional[Bands]
+    alignment_max_res: Optional[int]
+
 class Report(Dict[str, Any]):
     """The `eval --json` document; a table in Jupyter, a DataFrame with to_pandas()/to_polars()."""
+
+    def summary(self) -> List[Dict[str, Any]]: ...
+    def _repr_html_(self) -> str: ...
+    def to_pandas(self) -> Any: ...
+    def to_polars(self) -> Any: ...
+
+class Comparison(Dict[str, Any]):
+    """The `compare --json` document; one row per metric in Jupyter and in to_pandas()/to_polars()."""
 
     def summary(self) -> List[Dict[str, Any]]: ...
     def _repr_html_(self) -> str: ...
@@ -32,18 +58,7 @@ def evaluate(
     pred: ArrayLike,
     dataset: str = "nyu",
     protocol: Optional[str] = None,
-    *,
-    split: Optional[str] = None,
-    crop: Optional[str] = None,
-    min_depth: Optional[float] = None,
-    max_depth: Optional[float] = None,
-    gt_min: Optional[float] = None,
-    gt_max: Optional[float] = None,
-    scale: Optional[str] = None,
-    gt_scale: Optional[float] = None,
-    pred_scale: Optional[float] = None,
-    depth_bands: Optional[Bands] = None,
-    alignment_max_res: Optional[int] = None,
+    **flags: Unpack[EvalFlags],
 ) -> Dict[str, Any]:
     """One image's nine metrics and valid_pixels under a preset (protocol="all": one dict per preset)."""
     ...
@@ -70,19 +85,42 @@ def evaluate_dirs(
     bootstrap: Optional[int] = None,
     ci: float = 95.0,
     seed: int = ...,
-    split: Optional[str] = None,
-    crop: Optional[str] = None,
-    min_depth: Optional[float] = None,
-    max_depth: Optional[float] = None,
-    gt_min: Optional[float] = None,
-    gt_max: Optional[float] = None,
-    scale: Optional[str] = None,
-    gt_scale: Optional[float] = None,
-    pred_scale: Optional[float] = None,
-    depth_bands: Optional[Bands] = None,
-    alignment_max_res: Optional[int] = None,
+    **flags: Unpack[EvalFlags],
 ) -> Report:
     """Files scored as `p3d-tools eval --json` scores them (two directories, two files or pairs=LIST)."""
+    ...
+
+def compare(
+    gt: Optional[StrPath] = None,
+    pred_a: Optional[StrPath] = None,
+    pred_b: Optional[StrPath] = None,
+    dataset: str = "nyu",
+    protocol: Optional[str] = None,
+    *,
+    names: Optional[Sequence[str]] = None,
+    pairs: Optional[StrPath] = None,
+    bootstrap: int = 1000,
+    ci: float = 95.0,
+    permutations: int = 10000,
+    seed: int = ...,
+    top: int = 10,
+    **flags: Unpack[EvalFlags],
+) -> Comparison:
+    """Two prediction sets on the same ground truth: `p3d-tools compare --json`'s document."""
+    ...
+
+def compare_evaluators(
+    a: "Evaluator",
+    b: "Evaluator",
+    names: Optional[Sequence[str]] = None,
+    *,
+    bootstrap: int = 1000,
+    ci: float = 95.0,
+    permutations: int = 10000,
+    seed: int = ...,
+    top: int = 10,
+) -> Comparison:
+    """compare()'s paired statistics over two Evaluators' scores, joined by id."""
     ...
 
 class Evaluator:
@@ -92,18 +130,7 @@ class Evaluator:
         self,
         dataset: str = "nyu",
         protocol: Optional[str] = None,
-        *,
-        split: Optional[str] = None,
-        crop: Optional[str] = None,
-        min_depth: Optional[float] = None,
-        max_depth: Optional[float] = None,
-        gt_min: Optional[float] = None,
-        gt_max: Optional[float] = None,
-        scale: Optional[str] = None,
-        gt_scale: Optional[float] = None,
-        pred_scale: Optional[float] = None,
-        depth_bands: Optional[Bands] = None,
-        alignment_max_res: Optional[int] = None,
+        **flags: Unpack[EvalFlags],
     ) -> None: ...
     def add(self, gt: ArrayLike, pred: ArrayLike, id: Optional[str] = None) -> None:
         """Score one pair and keep it."""

@@ -58,7 +58,24 @@ class PerImage(list):
         return pl.DataFrame(list(self))
 
 
-class Report(dict):
+class _Frames:
+    """to_pandas() / to_polars() of the rows summary() gives."""
+
+    def summary(self) -> List[Dict[str, Any]]:
+        raise NotImplementedError
+
+    def to_pandas(self) -> Any:
+        """The summary rows as a pandas DataFrame."""
+        pd = _import("pandas", "to_pandas()")
+        return pd.DataFrame.from_records(self.summary())
+
+    def to_polars(self) -> Any:
+        """The summary rows as a polars DataFrame."""
+        pl = _import("polars", "to_polars()")
+        return pl.DataFrame(self.summary())
+
+
+class Report(_Frames, dict):
     """The ``p3d-tools eval --json`` document (a dict), shown as a table of the
     means (with the bootstrap intervals when there are some), one row per preset.
 
@@ -96,12 +113,42 @@ class Report(dict):
         failed = len(self.get("failed") or [])
         return _html(rows, f"{failed} failed" if failed else "")
 
-    def to_pandas(self) -> Any:
-        """The summary rows as a pandas DataFrame (one row per preset)."""
-        pd = _import("pandas", "to_pandas()")
-        return pd.DataFrame.from_records(self.summary())
 
-    def to_polars(self) -> Any:
-        """The summary rows as a polars DataFrame (one row per preset)."""
-        pl = _import("polars", "to_polars()")
-        return pl.DataFrame(self.summary())
+class Comparison(_Frames, dict):
+    """The ``p3d-tools compare --json`` document (a dict), shown as one row
+    per metric: both sets' figures, B - A, its interval, p and the images B
+    wins.
+
+    Example:
+        >>> doc = p3d_tools.compare_evaluators(ev_base, ev_ours, names=["base", "ours"])
+        >>> doc                      # in Jupyter: the paired table
+        >>> doc.to_pandas().set_index("metric").loc["abs_rel", "p"]
+    """
+
+    def summary(self) -> List[Dict[str, Any]]:
+        """One flat row per metric (and per depth band, with a band column):
+        metric, A's and B's figures under their names, diff, ci_lo, ci_hi, p,
+        permutation, b_better."""
+        names = self.get("names") or ["A", "B"]
+        blocks = [(None, self.get("metrics") or {})]
+        for band in self.get("bands") or []:
+            lo, hi = band["range"]
+            blocks.append((f"[{lo:g}, {hi:g}) m", band.get("metrics") or {}))
+        rows = []
+        for band, metrics in blocks:
+            for metric, v in metrics.items():
+                row: Dict[str, Any] = {} if band is None else {"band": band}
+                row.update({"metric": metric, names[0]: v["a"], names[1]: v["b"], "diff": v["diff"],
+                            "ci_lo": v["ci"][0], "ci_hi": v["ci"][1], "p": v["p"],
+                            "permutation": v["permutation"], "b_better": v["b_better"]})
+                rows.append(row)
+        return rows
+
+    def _repr_html_(self) -> str:
+        names = self.get("names") or ["A", "B"]
+        caption = (f"{names[1]} - {names[0]} under {self.get('protocol')} on {self.get('dataset')}: "
+                   f"{self.get('images')} image(s) in common")
+        missing, failed = len(self.get("missing") or []), len(self.get("failed") or [])
+        if missing or failed:
+            caption += f"; {missing} missing, {failed} failed"
+        return _html(self.summary(), caption)

@@ -3,7 +3,7 @@
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray2, PyReadonlyArrayDyn, PyUntypedArray, PyUntypedArrayMethods};
 use p3d_tools::io::DepthScale;
-use p3d_tools::DepthMap;
+use p3d_tools::{DepthMap, DepthView};
 use pyo3::exceptions::{PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -19,17 +19,25 @@ pub fn to_py_err(e: p3d_tools::Error) -> PyErr {
     }
 }
 
-/// Any array-like as a numpy array: torch CPU tensors, lists and objects with
-/// `__array__` go through `numpy.asarray` (which keeps a numpy array as it is,
-/// so a C-contiguous float32 array is not copied here).
+/// Any array-like as a numpy array, without a copy where its memory allows:
+/// torch CPU tensors, lists and objects with `__array__` go through
+/// `numpy.asarray`, objects that only speak DLPack (`__dlpack__`) through
+/// `numpy.from_dlpack`. A numpy array is kept as it is.
 pub fn as_ndarray<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Bound<'py, PyUntypedArray>> {
     if let Ok(a) = obj.cast::<PyUntypedArray>() {
         return Ok(a.clone());
     }
     let np = obj.py().import("numpy")?;
-    let a = np.call_method1("asarray", (obj,)).map_err(|e| {
+    let dlpack_only = !obj.hasattr("__array__")? && obj.hasattr("__dlpack__")?;
+    let (how, a) = if dlpack_only {
+        ("numpy.from_dlpack", np.call_method1("from_dlpack", (obj,)))
+    } else {
+        ("numpy.asarray", np.call_method1("asarray", (obj,)))
+    };
+    let a = a.map_err(|e| {
         PyTypeError::new_err(format!(
-            "{name} must be a numpy array (or convertible with numpy.asarray), got {}: {e}",
+            "{name} must be a numpy array (or convertible with numpy.asarray or numpy.from_dlpack), got {}; \
+             {how} says: {e}",
             type_name(obj)
         ))
     })?;
@@ -59,9 +67,9 @@ pub fn image_shape(shape: &[usize], name: &str) -> PyResult<(usize, usize)> {
     }
 }
 
-/// The values in C (row-major) order. A C-contiguous array is read as one
-/// slice; any other layout (transposed, sliced, negative strides) element by
-/// element. DepthMap owns its buffer, so this is the one copy.
+/// The values in C (row-major) order, copied: a C-contiguous array as one
+/// slice, any other layout (transposed, sliced, negative strides) element by
+/// element.
 fn collect<T: numpy::Element + Copy, U>(a: &PyReadonlyArrayDyn<'_, T>, f: impl Fn(T) -> U) -> Vec<U> {
     // as_slice also accepts Fortran order (memory order, not C order): test C first.
     match a.is_c_contiguous().then(|| a.as_slice().ok()).flatten() {
@@ -70,14 +78,57 @@ fn collect<T: numpy::Element + Copy, U>(a: &PyReadonlyArrayDyn<'_, T>, f: impl F
     }
 }
 
+/// A depth map as the scorer reads it: a float32 C-contiguous array in
+/// metres borrowed as it is (no copy), anything else converted into a map of
+/// its own.
+pub enum DepthInput<'py> {
+    Borrowed {
+        array: PyReadonlyArrayDyn<'py, f32>,
+        width: usize,
+        height: usize,
+    },
+    Owned(DepthMap),
+}
+
+impl DepthInput<'_> {
+    /// The values, row-major. A borrowed array must not be written to by
+    /// another Python thread while it is scored with the GIL released (the
+    /// rule numpy's own GIL-free loops ask of their callers).
+    pub fn view(&self) -> DepthView<'_> {
+        match self {
+            DepthInput::Borrowed { array, width, height } => {
+                let data = array.as_slice().expect("checked C-contiguous when borrowed");
+                DepthView::new(*width, *height, data).expect("checked H x W when borrowed")
+            }
+            DepthInput::Owned(map) => map.view(),
+        }
+    }
+
+    pub fn into_map(self) -> DepthMap {
+        match self {
+            DepthInput::Owned(map) => map,
+            borrowed => borrowed.view().to_map(),
+        }
+    }
+}
+
 /// One depth map in metres from float32, float64 (cast to float32, as
 /// `astype(np.float32)`) or uint16 (stored integers) input. The division by
 /// the scale is the file readers': `value as f32 / scale` for uint16 (the PNG
-/// reader), `value /= scale` for floats only where the scale is not 1.
-pub fn depth_map(obj: &Bound<'_, PyAny>, name: &str, scale: DepthScale) -> PyResult<DepthMap> {
+/// reader), `value /= scale` for floats only where the scale is not 1. A
+/// float32 C-contiguous array with scale 1 is borrowed, not copied.
+pub fn depth_input<'py>(obj: &Bound<'py, PyAny>, name: &str, scale: DepthScale) -> PyResult<DepthInput<'py>> {
     let arr = as_ndarray(obj, name)?;
     let (h, w) = image_shape(arr.shape(), name)?;
-    let data: Vec<f32> = if let Ok(a) = arr.extract::<PyReadonlyArrayDyn<f32>>() {
+    let data: Vec<f32> = if let Ok(a) = arr.extract::<PyReadonlyArrayDyn<'py, f32>>() {
+        // as_slice also accepts Fortran order (memory order, not C order): test C first.
+        if scale.float == 1.0 && a.is_c_contiguous() && a.as_slice().is_ok() {
+            return Ok(DepthInput::Borrowed {
+                array: a,
+                width: w,
+                height: h,
+            });
+        }
         scaled(collect(&a, |v| v), scale.float)
     } else if let Ok(a) = arr.extract::<PyReadonlyArrayDyn<f64>>() {
         scaled(collect(&a, |v| v as f32), scale.float)
@@ -90,7 +141,12 @@ pub fn depth_map(obj: &Bound<'_, PyAny>, name: &str, scale: DepthScale) -> PyRes
             arr.dtype()
         )));
     };
-    DepthMap::new(w, h, data).map_err(to_py_err)
+    Ok(DepthInput::Owned(DepthMap::new(w, h, data).map_err(to_py_err)?))
+}
+
+/// [`depth_input`] as a map of its own (for the functions that keep or change it).
+pub fn depth_map(obj: &Bound<'_, PyAny>, name: &str, scale: DepthScale) -> PyResult<DepthMap> {
+    Ok(depth_input(obj, name, scale)?.into_map())
 }
 
 fn scaled(mut v: Vec<f32>, scale: f32) -> Vec<f32> {
@@ -167,4 +223,19 @@ pub fn json_to_py<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>
             dict.into_any()
         }
     })
+}
+
+/// Test hook: whether `array` is scored in place (borrowed) by evaluate and
+/// the Evaluator, rather than converted into a map of its own first.
+#[pyfunction]
+#[pyo3(signature = (array, scale=None))]
+pub fn _scored_in_place(array: &Bound<'_, PyAny>, scale: Option<f32>) -> PyResult<bool> {
+    let scale = match scale {
+        Some(s) => DepthScale { png: s, float: s },
+        None => DepthScale::png(1000.0),
+    };
+    Ok(matches!(
+        depth_input(array, "array", scale)?,
+        DepthInput::Borrowed { .. }
+    ))
 }

@@ -2,15 +2,16 @@
 //! mapped onto the library exactly as `eval`'s command line is (ProtocolFlags
 //! in src/cmd/eval.rs), and the document comes from the same report code, so
 //! both front ends give the same numbers and the same JSON.
-use crate::convert::{depth_map, json_to_py, type_name};
+use crate::convert::{depth_input, json_to_py, to_py_err, type_name, DepthInput};
 use clap::ValueEnum;
 use p3d_tools::depth::crop::Crop;
 use p3d_tools::eval::metric_set::MetricSet;
-use p3d_tools::eval::protocol::{parse_bands, presets_for, protocol, Dataset, EvalConfig, Overrides, Split};
+use p3d_tools::eval::protocol::{parse_bands, protocol, Dataset, EvalConfig, Overrides, Split};
+use p3d_tools::eval::request::{ProtocolRequest, Resolved};
 use p3d_tools::eval::scaling::Scaling;
-use p3d_tools::eval::{report, score, ImageScore, ProtocolResult};
+use p3d_tools::eval::{report, score_views, ImageScore, ProtocolResult};
 use p3d_tools::io::DepthScale;
-use p3d_tools::DepthMap;
+use p3d_tools::DepthView;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString};
@@ -47,20 +48,35 @@ fn bands_text(obj: &Bound<'_, PyAny>) -> PyResult<String> {
     Ok(edges.iter().map(|e| e.to_string()).collect::<Vec<_>>().join(","))
 }
 
-/// The preset(s), overrides and scales of one evaluation: the command line's
-/// `--dataset ... --protocol ...` and the override flags.
-#[derive(Clone, Debug)]
-pub struct Flags {
-    dataset: Dataset,
-    protocol: String,
-    configs: Vec<EvalConfig>,
-    /// The presets `protocol="all"` left out (no configuration for the dataset).
-    skipped: Vec<&'static str>,
-    gt_scale: DepthScale,
-    pred_scale: DepthScale,
+/// `bootstrap=` and `ci=` as `--bootstrap N` (N >= 1) and `--ci` (0 < ci < 100) take them.
+pub fn check_interval(bootstrap: Option<usize>, ci: f64) -> PyResult<()> {
+    if !(ci > 0.0 && ci < 100.0) {
+        return Err(PyValueError::new_err(format!(
+            "ci: the interval must lie strictly between 0 and 100 percent, got {ci}"
+        )));
+    }
+    if bootstrap == Some(0) {
+        return Err(PyValueError::new_err(
+            "bootstrap: the number of resamples must be at least 1",
+        ));
+    }
+    Ok(())
 }
 
-/// The keyword flags, as Python passes them.
+/// The preset(s), overrides and scales of one evaluation: the command line's
+/// `--dataset ... --protocol ...` and the override flags, resolved by the
+/// library's [`ProtocolRequest`] as the CLI resolves them.
+#[derive(Clone, Debug)]
+pub struct Flags {
+    pub dataset: Dataset,
+    pub protocol: String,
+    pub resolved: Resolved,
+    pub gt_scale: DepthScale,
+    pub pred_scale: DepthScale,
+}
+
+/// The keyword flags (`**flags`), as Python passes them.
+#[derive(Default)]
 pub struct FlagArgs<'py> {
     pub split: Option<String>,
     pub crop: Option<String>,
@@ -75,11 +91,78 @@ pub struct FlagArgs<'py> {
     pub alignment_max_res: Option<usize>,
 }
 
-fn scale_of(explicit: Option<f32>, png: f32) -> DepthScale {
-    match explicit {
-        Some(s) => DepthScale { png: s, float: s },
-        None => DepthScale::png(png),
+/// The flags' keywords: the CLI's override flags, spelled with underscores.
+pub const FLAG_NAMES: [&str; 11] = [
+    "split",
+    "crop",
+    "min_depth",
+    "max_depth",
+    "gt_min",
+    "gt_max",
+    "scale",
+    "gt_scale",
+    "pred_scale",
+    "depth_bands",
+    "alignment_max_res",
+];
+
+impl<'py> FlagArgs<'py> {
+    /// The `**flags` of `function`: a keyword it does not know is a
+    /// TypeError, as Python's own; None is "not given"; a value of the
+    /// wrong type is a TypeError naming the keyword.
+    pub fn from_kwargs(function: &str, kwargs: Option<&Bound<'py, PyDict>>) -> PyResult<Self> {
+        let mut a = FlagArgs::default();
+        let Some(kwargs) = kwargs else {
+            return Ok(a);
+        };
+        for (key, value) in kwargs.iter() {
+            let key: String = key.extract()?;
+            if value.is_none() {
+                continue;
+            }
+            fn typed<'py, T: FromPyObjectOwned<'py>>(
+                key: &str,
+                what: &str,
+                v: &Bound<'py, PyAny>,
+            ) -> PyResult<T> {
+                v.extract::<T>()
+                    .map_err(|_| PyTypeError::new_err(format!("{key} must be {what}, got {}", type_name(v))))
+            }
+            let text = |v: &Bound<'py, PyAny>| typed::<String>(&key, "a string", v);
+            let number = |v: &Bound<'py, PyAny>| typed::<f64>(&key, "a number", v);
+            match key.as_str() {
+                "split" => a.split = Some(text(&value)?),
+                "crop" => a.crop = Some(text(&value)?),
+                "scale" => a.scale = Some(text(&value)?),
+                "min_depth" => a.min_depth = Some(number(&value)?),
+                "max_depth" => a.max_depth = Some(number(&value)?),
+                "gt_min" => a.gt_min = Some(number(&value)?),
+                "gt_max" => a.gt_max = Some(number(&value)?),
+                "gt_scale" => a.gt_scale = Some(number(&value)? as f32),
+                "pred_scale" => a.pred_scale = Some(number(&value)? as f32),
+                "depth_bands" => a.depth_bands = Some(value),
+                "alignment_max_res" => {
+                    a.alignment_max_res = Some(typed::<usize>(&key, "a whole number >= 0", &value)?)
+                }
+                other => {
+                    let hint = FLAG_NAMES
+                        .iter()
+                        .find(|n| **n == other.replace('-', "_").to_lowercase())
+                        .map(|n| format!(" (did you mean {n}?)"))
+                        .unwrap_or_default();
+                    return Err(PyTypeError::new_err(format!(
+                        "{function}() got an unexpected keyword argument {other:?}{hint}; the flags are {}",
+                        FLAG_NAMES.join(", ")
+                    )));
+                }
+            }
+        }
+        Ok(a)
     }
+}
+
+fn enum_flag<T: ValueEnum>(arg: &str, value: &Option<String>) -> PyResult<Option<T>> {
+    value.as_deref().map(|s| parse_enum::<T>(arg, s)).transpose()
 }
 
 impl Flags {
@@ -93,6 +176,7 @@ impl Flags {
                  ibims) and evaluate with dataset=\"generic\"",
             ));
         }
+        // The argument named the Python way; the library then checks the same.
         for (arg, v) in [("gt_scale", a.gt_scale), ("pred_scale", a.pred_scale)] {
             if let Some(v) = v {
                 if !(v > 0.0) || !v.is_finite() {
@@ -102,94 +186,63 @@ impl Flags {
                 }
             }
         }
-        let overrides = Overrides {
-            split: a
-                .split
-                .as_deref()
-                .map(|s| parse_enum::<Split>("split", s))
-                .transpose()?,
-            min_depth: a.min_depth,
-            max_depth: a.max_depth,
-            gt_min: a.gt_min,
-            gt_max: a.gt_max,
-            crop: a
-                .crop
-                .as_deref()
-                .map(|s| parse_enum::<Crop>("crop", s))
-                .transpose()?,
-            scaling: a
-                .scale
-                .as_deref()
-                .map(|s| parse_enum::<Scaling>("scale", s))
-                .transpose()?,
-            alignment_max_res: a.alignment_max_res,
-        };
-        let err = |e: p3d_tools::Error| PyValueError::new_err(e.to_string());
-        let (presets, skipped) = if name == "all" {
-            let (run, skipped) = presets_for(dataset, &overrides);
-            if run.is_empty() {
-                return Err(PyValueError::new_err(format!(
-                    "no preset has a configuration for dataset {}: pass crop, min_depth and max_depth",
-                    dataset.name()
-                )));
-            }
-            (run, skipped)
-        } else {
-            (
-                vec![protocol(&name).map_err(|e| PyValueError::new_err(format!("protocol: {e}")))?],
-                Vec::new(),
-            )
-        };
-        let mut configs = presets
-            .into_iter()
-            .map(|p| EvalConfig::resolve(p, dataset, overrides))
-            .collect::<p3d_tools::Result<Vec<_>>>()
-            .map_err(err)?;
-        if let Some(b) = &a.depth_bands {
-            let bands = parse_bands(&bands_text(b)?)
-                .map_err(|e| PyValueError::new_err(format!("depth_bands: {e}")))?;
-            if configs
-                .iter()
-                .any(|c| c.protocol.metric_set == MetricSet::KittiDevkit)
-            {
-                return Err(PyValueError::new_err(
-                    "depth_bands scores the papers' metrics per band; the kitti-devkit protocol reports the \
-                     evaluation server's whole-image figures",
-                ));
-            }
-            for c in &mut configs {
-                c.bands = bands.clone();
-            }
+        if name != "all" {
+            protocol(&name).map_err(|e| PyValueError::new_err(format!("protocol: {e}")))?;
         }
-        let png = dataset.png_scale();
+        let depth_bands = a.depth_bands.as_ref().map(bands_text).transpose()?;
+        if let Some(text) = &depth_bands {
+            parse_bands(text).map_err(|e| PyValueError::new_err(format!("depth_bands: {e}")))?;
+        }
+        let request = ProtocolRequest {
+            dataset,
+            protocol: Some(name.clone()),
+            overrides: Overrides {
+                split: enum_flag::<Split>("split", &a.split)?,
+                min_depth: a.min_depth,
+                max_depth: a.max_depth,
+                gt_min: a.gt_min,
+                gt_max: a.gt_max,
+                crop: enum_flag::<Crop>("crop", &a.crop)?,
+                scaling: enum_flag::<Scaling>("scale", &a.scale)?,
+                alignment_max_res: a.alignment_max_res,
+            },
+            depth_bands,
+            gt_scale: a.gt_scale,
+            pred_scale: a.pred_scale,
+        };
+        let resolved = request.resolve(true).map_err(to_py_err)?;
+        let (gt_scale, pred_scale) = request.scales().map_err(to_py_err)?;
         Ok(Flags {
             dataset,
             protocol: name,
-            configs,
-            skipped,
-            gt_scale: scale_of(a.gt_scale, png),
-            pred_scale: scale_of(a.pred_scale.or(a.gt_scale), png),
+            resolved,
+            gt_scale,
+            pred_scale,
         })
     }
 
-    fn maps(
+    pub fn configs(&self) -> &[EvalConfig] {
+        &self.resolved.configs
+    }
+
+    fn maps<'py>(
         &self,
-        gt: &Bound<'_, PyAny>,
-        pred: &Bound<'_, PyAny>,
+        gt: &Bound<'py, PyAny>,
+        pred: &Bound<'py, PyAny>,
         gt_name: &str,
         pred_name: &str,
-    ) -> PyResult<(DepthMap, DepthMap)> {
+    ) -> PyResult<(DepthInput<'py>, DepthInput<'py>)> {
         Ok((
-            depth_map(gt, gt_name, self.gt_scale)?,
-            depth_map(pred, pred_name, self.pred_scale)?,
+            depth_input(gt, gt_name, self.gt_scale)?,
+            depth_input(pred, pred_name, self.pred_scale)?,
         ))
     }
 
     /// Every config's score of one pair, or the first reason one failed.
-    fn score_all(&self, gt: &DepthMap, pred: &DepthMap) -> Result<Vec<ImageScore>, String> {
-        self.configs
+    fn score_all(&self, gt: DepthView<'_>, pred: DepthView<'_>) -> Result<Vec<ImageScore>, String> {
+        self.configs()
             .iter()
-            .map(|c| score(gt, pred, c).map_err(|why| format!("{} protocol: {why}", c.protocol.name)))
+            .map(|c| score_views(gt, pred, c).map_err(|why| format!("{} protocol: {why}", c.protocol.name)))
             .collect()
     }
 }
@@ -208,10 +261,10 @@ fn score_dict<'py>(py: Python<'py>, set: MetricSet, s: &ImageScore) -> PyResult<
 /// The result of `evaluate`: one dict, or with protocol="all" one per preset.
 fn scores_to_py<'py>(py: Python<'py>, flags: &Flags, scores: &[ImageScore]) -> PyResult<Bound<'py, PyAny>> {
     if flags.protocol != "all" {
-        return Ok(score_dict(py, flags.configs[0].protocol.metric_set, &scores[0])?.into_any());
+        return Ok(score_dict(py, flags.configs()[0].protocol.metric_set, &scores[0])?.into_any());
     }
     let d = PyDict::new(py);
-    for (c, s) in flags.configs.iter().zip(scores) {
+    for (c, s) in flags.configs().iter().zip(scores) {
         d.set_item(c.protocol.name, score_dict(py, c.protocol.metric_set, s)?)?;
     }
     Ok(d.into_any())
@@ -241,45 +294,21 @@ fn scores_to_py<'py>(py: Python<'py>, flags: &Flags, scores: &[ImageScore]) -> P
 ///     >>> round(m["abs_rel"], 3), m["valid_pixels"]
 ///     (0.1, 238560)
 #[pyfunction]
-#[pyo3(signature = (gt, pred, dataset="nyu", protocol=None, *, split=None, crop=None, min_depth=None,
-    max_depth=None, gt_min=None, gt_max=None, scale=None, gt_scale=None, pred_scale=None,
-    depth_bands=None, alignment_max_res=None))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (gt, pred, dataset="nyu", protocol=None, **flags))]
 pub fn evaluate<'py>(
     py: Python<'py>,
     gt: &Bound<'py, PyAny>,
     pred: &Bound<'py, PyAny>,
     dataset: &str,
     protocol: Option<&str>,
-    split: Option<String>,
-    crop: Option<String>,
-    min_depth: Option<f64>,
-    max_depth: Option<f64>,
-    gt_min: Option<f64>,
-    gt_max: Option<f64>,
-    scale: Option<String>,
-    gt_scale: Option<f32>,
-    pred_scale: Option<f32>,
-    depth_bands: Option<Bound<'py, PyAny>>,
-    alignment_max_res: Option<usize>,
+    flags: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let args = FlagArgs {
-        split,
-        crop,
-        min_depth,
-        max_depth,
-        gt_min,
-        gt_max,
-        scale,
-        gt_scale,
-        pred_scale,
-        depth_bands,
-        alignment_max_res,
-    };
+    let args = FlagArgs::from_kwargs("evaluate", flags)?;
     let flags = Flags::new(dataset, protocol, &args)?;
     let (g, p) = flags.maps(gt, pred, "gt", "pred")?;
+    let (g, p) = (g.view(), p.view());
     let scores = py
-        .detach(|| flags.score_all(&g, &p))
+        .detach(|| flags.score_all(g, p))
         .map_err(PyValueError::new_err)?;
     scores_to_py(py, &flags, &scores)
 }
@@ -301,10 +330,10 @@ pub fn evaluate<'py>(
 ///     (4, 0.1)
 #[pyclass(module = "p3d_tools._native", subclass)]
 pub struct Evaluator {
-    flags: Flags,
+    pub(crate) flags: Flags,
     /// (id, one score per config), in the order the images were added: the
     /// order the means are summed in.
-    images: Vec<(String, Vec<ImageScore>)>,
+    pub(crate) images: Vec<(String, Vec<ImageScore>)>,
 }
 
 impl Evaluator {
@@ -314,7 +343,7 @@ impl Evaluator {
 
     fn results(&self) -> Vec<ProtocolResult> {
         self.flags
-            .configs
+            .configs()
             .iter()
             .enumerate()
             .map(|(k, c)| ProtocolResult {
@@ -359,38 +388,9 @@ fn batch_items<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Vec<Bound<'
 #[pymethods]
 impl Evaluator {
     #[new]
-    #[pyo3(signature = (dataset="nyu", protocol=None, *, split=None, crop=None, min_depth=None,
-        max_depth=None, gt_min=None, gt_max=None, scale=None, gt_scale=None, pred_scale=None,
-        depth_bands=None, alignment_max_res=None))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        dataset: &str,
-        protocol: Option<&str>,
-        split: Option<String>,
-        crop: Option<String>,
-        min_depth: Option<f64>,
-        max_depth: Option<f64>,
-        gt_min: Option<f64>,
-        gt_max: Option<f64>,
-        scale: Option<String>,
-        gt_scale: Option<f32>,
-        pred_scale: Option<f32>,
-        depth_bands: Option<Bound<'_, PyAny>>,
-        alignment_max_res: Option<usize>,
-    ) -> PyResult<Self> {
-        let args = FlagArgs {
-            split,
-            crop,
-            min_depth,
-            max_depth,
-            gt_min,
-            gt_max,
-            scale,
-            gt_scale,
-            pred_scale,
-            depth_bands,
-            alignment_max_res,
-        };
+    #[pyo3(signature = (dataset="nyu", protocol=None, **flags))]
+    fn new(dataset: &str, protocol: Option<&str>, flags: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let args = FlagArgs::from_kwargs("Evaluator", flags)?;
         Ok(Evaluator {
             flags: Flags::new(dataset, protocol, &args)?,
             images: Vec::new(),
@@ -414,9 +414,10 @@ impl Evaluator {
     ) -> PyResult<()> {
         let id = id.unwrap_or_else(|| self.next_id(0));
         let (g, p) = self.flags.maps(gt, pred, "gt", "pred")?;
+        let (g, p) = (g.view(), p.view());
         let flags = &self.flags;
         let scores = py
-            .detach(|| flags.score_all(&g, &p))
+            .detach(|| flags.score_all(g, p))
             .map_err(|why| PyValueError::new_err(format!("image {id}: {why}")))?;
         self.images.push((id, scores));
         Ok(())
@@ -460,9 +461,9 @@ impl Evaluator {
             Some(ids) => ids,
             None => (0..gts.len()).map(|k| self.next_id(k)).collect(),
         };
-        // Copied into depth maps while holding the GIL (Python may still
-        // write to the arrays); scored in parallel without it.
-        let pairs = gts
+        // Read (float32 C-contiguous arrays borrowed, others converted)
+        // while holding the GIL; scored in parallel without it.
+        let inputs = gts
             .iter()
             .zip(&preds)
             .enumerate()
@@ -471,9 +472,11 @@ impl Evaluator {
                     .maps(g, p, &format!("gts[{k}]"), &format!("preds[{k}]"))
             })
             .collect::<PyResult<Vec<_>>>()?;
+        let views: Vec<(DepthView<'_>, DepthView<'_>)> =
+            inputs.iter().map(|(g, p)| (g.view(), p.view())).collect();
         let flags = &self.flags;
         let scored: Vec<Result<Vec<ImageScore>, String>> =
-            py.detach(|| pairs.par_iter().map(|(g, p)| flags.score_all(g, p)).collect());
+            py.detach(|| views.par_iter().map(|&(g, p)| flags.score_all(g, p)).collect());
         // All or nothing: a failed image leaves the evaluator as it was.
         let mut scores = Vec::with_capacity(scored.len());
         for (id, s) in ids.iter().zip(scored) {
@@ -504,26 +507,13 @@ impl Evaluator {
                 "nothing to evaluate: add images first (add or add_batch)",
             ));
         }
-        if !(ci > 0.0 && ci < 100.0) {
-            return Err(PyValueError::new_err(format!(
-                "ci: the interval must lie strictly between 0 and 100 percent, got {ci}"
-            )));
-        }
-        if bootstrap == Some(0) {
-            return Err(PyValueError::new_err(
-                "bootstrap: the number of resamples must be at least 1",
-            ));
-        }
+        check_interval(bootstrap, ci)?;
         let mut results = self.results();
         let doc = py.detach(|| {
             if let Some(n) = bootstrap {
                 results.iter_mut().for_each(|r| r.bootstrap(n, ci, seed));
             }
-            let mut doc = report::json_document(&results, &[]);
-            if let (true, serde_json::Value::Object(map)) = (self.flags.protocol == "all", &mut doc) {
-                map.insert("skipped".into(), serde_json::json!(self.flags.skipped));
-            }
-            doc
+            report::request_document(&self.flags.resolved, &results, &[])
         });
         json_to_py(py, &doc)
     }
@@ -536,9 +526,9 @@ impl Evaluator {
     ///     >>> rows[0]["id"], rows[0]["abs_rel"]
     fn per_image<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let list = PyList::empty(py);
-        let several = self.flags.configs.len() > 1;
+        let several = self.flags.configs().len() > 1;
         for (id, scores) in &self.images {
-            for (c, s) in self.flags.configs.iter().zip(scores) {
+            for (c, s) in self.flags.configs().iter().zip(scores) {
                 let d = PyDict::new(py);
                 d.set_item("id", id)?;
                 if several {
@@ -566,22 +556,18 @@ impl Evaluator {
 }
 
 /// The (ground truth, prediction) pairs of a list file, two directories or two
-/// files: the library's `pair_from_list` / `pair_paths`, as `eval` calls them.
-fn pairing_of(
+/// files: the library's rule, as `eval` applies it.
+pub fn pairing_of(
     pairs: Option<&std::path::Path>,
     gt: Option<&std::path::Path>,
     pred: Option<&std::path::Path>,
 ) -> PyResult<p3d_tools::eval::pairs::Pairing> {
-    use p3d_tools::eval::pairs::pair_from_list;
-    if let Some(list) = pairs {
-        return pair_from_list(list, gt, pred).map_err(crate::convert::to_py_err);
-    }
-    let (Some(gt), Some(pred)) = (gt, pred) else {
-        return Err(PyValueError::new_err(
+    match p3d_tools::eval::pairs::pair_inputs(pairs, gt, pred) {
+        Some(pairing) => pairing.map_err(to_py_err),
+        None => Err(PyValueError::new_err(
             "give gt and pred (files or directories), or pairs=FILE",
-        ));
-    };
-    p3d_tools::eval::pairs::pair_paths(gt, pred).map_err(crate::convert::to_py_err)
+        )),
+    }
 }
 
 /// Score files as `p3d-tools eval --json` does and return its document: gt
@@ -601,9 +587,7 @@ fn pairing_of(
 ///     >>> doc["metrics"]["abs_rel"], len(doc["per_image"])
 #[pyfunction]
 #[pyo3(signature = (gt=None, pred=None, dataset="nyu", protocol=None, *, pairs=None, bootstrap=None,
-    ci=95.0, seed=p3d_tools::eval::stats::DEFAULT_SEED, split=None, crop=None, min_depth=None,
-    max_depth=None, gt_min=None, gt_max=None, scale=None, gt_scale=None, pred_scale=None,
-    depth_bands=None, alignment_max_res=None))]
+    ci=95.0, seed=p3d_tools::eval::stats::DEFAULT_SEED, **flags))]
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate_dirs<'py>(
     py: Python<'py>,
@@ -615,42 +599,11 @@ pub fn evaluate_dirs<'py>(
     bootstrap: Option<usize>,
     ci: f64,
     seed: u64,
-    split: Option<String>,
-    crop: Option<String>,
-    min_depth: Option<f64>,
-    max_depth: Option<f64>,
-    gt_min: Option<f64>,
-    gt_max: Option<f64>,
-    scale: Option<String>,
-    gt_scale: Option<f32>,
-    pred_scale: Option<f32>,
-    depth_bands: Option<Bound<'py, PyAny>>,
-    alignment_max_res: Option<usize>,
+    flags: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let args = FlagArgs {
-        split,
-        crop,
-        min_depth,
-        max_depth,
-        gt_min,
-        gt_max,
-        scale,
-        gt_scale,
-        pred_scale,
-        depth_bands,
-        alignment_max_res,
-    };
+    let args = FlagArgs::from_kwargs("evaluate_dirs", flags)?;
     let flags = Flags::new(dataset, protocol, &args)?;
-    if !(ci > 0.0 && ci < 100.0) {
-        return Err(PyValueError::new_err(format!(
-            "ci: the interval must lie strictly between 0 and 100 percent, got {ci}"
-        )));
-    }
-    if bootstrap == Some(0) {
-        return Err(PyValueError::new_err(
-            "bootstrap: the number of resamples must be at least 1",
-        ));
-    }
+    check_interval(bootstrap, ci)?;
     let pairing = pairing_of(pairs.as_deref(), gt.as_deref(), pred.as_deref())?;
     if pairing.pairs.is_empty() {
         let why: Vec<String> = pairing
@@ -669,15 +622,11 @@ pub fn evaluate_dirs<'py>(
     }
     let doc = py.detach(|| {
         let (mut results, failed) =
-            p3d_tools::eval::score_pairing(&pairing, &flags.configs, flags.gt_scale, flags.pred_scale, true);
+            p3d_tools::eval::score_pairing(&pairing, flags.configs(), flags.gt_scale, flags.pred_scale, true);
         if let Some(n) = bootstrap {
             results.iter_mut().for_each(|r| r.bootstrap(n, ci, seed));
         }
-        let mut doc = report::json_document(&results, &failed);
-        if let (true, serde_json::Value::Object(map)) = (flags.protocol == "all", &mut doc) {
-            map.insert("skipped".into(), serde_json::json!(flags.skipped));
-        }
-        doc
+        report::request_document(&flags.resolved, &results, &failed)
     });
     json_to_py(py, &doc)
 }

@@ -31,16 +31,7 @@ pub fn evaluate_ibims<'py>(
     seed: u64,
     pred_scale: Option<f32>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    if !(ci > 0.0 && ci < 100.0) {
-        return Err(PyValueError::new_err(format!(
-            "ci: the interval must lie strictly between 0 and 100 percent, got {ci}"
-        )));
-    }
-    if bootstrap == Some(0) {
-        return Err(PyValueError::new_err(
-            "bootstrap: the number of resamples must be at least 1",
-        ));
-    }
+    crate::eval::check_interval(bootstrap, ci)?;
     for (arg, dir) in [("gt", &gt), ("pred", &pred)] {
         if !dir.is_dir() {
             return Err(PyValueError::new_err(format!(

@@ -2,6 +2,7 @@
 //! library the CLI uses, so Python and the CLI give bit-identical numbers.
 //! The docstrings are the functions' doc comments; the signatures are
 //! repeated in p3d_tools/__init__.pyi for type checkers.
+mod compare;
 mod convert;
 mod eval;
 mod ibims;
@@ -15,9 +16,12 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
     m.add_class::<eval::Evaluator>()?;
     m.add_function(wrap_pyfunction!(eval::evaluate_dirs, m)?)?;
+    m.add_function(wrap_pyfunction!(compare::compare, m)?)?;
+    m.add_function(wrap_pyfunction!(compare::compare_evaluators, m)?)?;
     m.add_function(wrap_pyfunction!(ibims::evaluate_ibims, m)?)?;
     m.add_class::<model::PyP3Depth>()?;
     m.add_function(wrap_pyfunction!(model::_write_testweights, m)?)?;
+    m.add_function(wrap_pyfunction!(convert::_scored_in_place, m)?)?;
     m.add_function(wrap_pyfunction!(prep::read_depth, m)?)?;
     m.add_function(wrap_pyfunction!(prep::write_depth, m)?)?;
     m.add_function(wrap_pyfunction!(prep::read_rgb, m)?)?;

@@ -73,19 +73,6 @@ pub fn write_depth(
         .map_err(to_py_err)
 }
 
-/// Fill the holes of a raw depth map: the NYU toolbox's colorization
-/// (fill_depth_colorization.m), solved exactly, as `p3d-tools inpaint`.
-///
-/// rgb: H x W x 3 uint8; depth: H x W metres (float32/float64; 0, 10 m and
-/// NaN are missing) or uint16 stored integers divided by scale (default
-/// 1000); alpha: the data term's weight; paste_known: copy measured depths
-/// back (not the toolbox's behaviour). Returns float64 metres (the CLI's
-/// output files hold these values as float32).
-///
-/// Example:
-///     >>> rgb = imageio.imread("rgb_00000.png")
-///     >>> raw = p3d_tools.read_depth("raw_depth_00000.png")
-///     >>> filled = p3d_tools.fill_depth(rgb, raw)
 /// Read an RGB image (.png or .jpg, decoded as the CLI decodes it) as an
 /// H x W x 3 uint8 array: the rgb argument fill_depth takes.
 ///
@@ -102,6 +89,19 @@ pub fn read_rgb<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAr
     Ok(a.into_pyarray(py))
 }
 
+/// Fill the holes of a raw depth map: the NYU toolbox's colorization
+/// (fill_depth_colorization.m), solved exactly, as `p3d-tools inpaint`.
+///
+/// rgb: H x W x 3 uint8; depth: H x W metres (float32/float64; 0, 10 m and
+/// NaN are missing) or uint16 stored integers divided by scale (default
+/// 1000); alpha: the data term's weight; paste_known: copy measured depths
+/// back (not the toolbox's behaviour). Returns float64 metres (the CLI's
+/// output files hold these values as float32).
+///
+/// Example:
+///     >>> rgb = p3d_tools.read_rgb("rgb_00000.png")
+///     >>> raw = p3d_tools.read_depth("raw_depth_00000.png")
+///     >>> filled = p3d_tools.fill_depth(rgb, raw)
 #[pyfunction]
 #[pyo3(signature = (rgb, depth, scale=None, alpha=1.0, paste_known=false))]
 pub fn fill_depth<'py>(

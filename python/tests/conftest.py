@@ -12,10 +12,16 @@ FIXTURES = ROOT / "fixtures"
 BIN = os.environ.get("P3D_TOOLS_BIN", "/var/tmp/p3d-target/release/p3d-tools")
 
 
+def require_bin():
+    """The tests compare with the CLI: without it they fail (a skipped parity
+    test would pass for nothing)."""
+    if not Path(BIN).exists():
+        pytest.fail(f"the p3d-tools binary is not at {BIN}: build it (make build) or set P3D_TOOLS_BIN")
+
+
 def run_cli(*args):
     """Run the CLI; return its stdout (the tests ask for --json -)."""
-    if not Path(BIN).exists():
-        pytest.skip(f"the p3d-tools binary is not at {BIN} (set P3D_TOOLS_BIN)")
+    require_bin()
     out = subprocess.run([BIN, *map(str, args)], capture_output=True, text=True)
     assert out.returncode == 0, f"{args}: exit {out.returncode}: {out.stderr}"
     return out.stdout

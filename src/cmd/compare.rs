@@ -6,18 +6,13 @@ use crate::cmd::eval::{pairing_of, parse_ci, ProtocolFlags};
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use p3d_tools::eval::compare::{self, CompareSettings};
 use p3d_tools::eval::html::{render_compare_html, CompareInput};
 use p3d_tools::eval::metric_set::MetricSet;
-use p3d_tools::eval::metrics::Metrics;
-use p3d_tools::eval::pairs::Pair;
 use p3d_tools::eval::paper_table::{self, Format, Row};
 use p3d_tools::eval::report::write_json;
-use p3d_tools::eval::stats::{paired_diff_ci, sign_flip_p, PermutationKind, DEFAULT_SEED};
-use p3d_tools::eval::{score, ImageScore};
-use p3d_tools::io::read_depth;
-use rayon::prelude::*;
+use p3d_tools::eval::stats::{PermutationKind, DEFAULT_SEED};
 use serde_json::{json, Value};
-use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::PathBuf;
 
 mod ibims;
@@ -104,11 +99,6 @@ pub struct CompareArgs {
     rgb: Option<PathBuf>,
 }
 
-/// Lower is better for the errors, higher for the delta accuracies.
-fn lower_is_better(metric: &str) -> bool {
-    !matches!(metric, "d1" | "d2" | "d3")
-}
-
 pub fn run(args: CompareArgs) -> Result<Outcome> {
     if args.pred.len() != 2 {
         bail!(
@@ -116,9 +106,9 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
             args.pred.len()
         );
     }
-    let names: Vec<String> = match args.name.len() {
-        0 => vec!["A".into(), "B".into()],
-        2 => args.name.clone(),
+    let names: [String; 2] = match args.name.len() {
+        0 => ["A".into(), "B".into()],
+        2 => [args.name[0].clone(), args.name[1].clone()],
         n => bail!("give no --name or two (one per --pred), got {n}"),
     };
     if args.protocol.is_ibims()? {
@@ -149,7 +139,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
             .collect::<Vec<_>>(),
         &inputs,
     )?;
-    let (gt_scale, pred_scale) = args.protocol.scales();
+    let (gt_scale, pred_scale) = args.protocol.scales()?;
     p3d_tools::batch::set_threads(args.jobs);
 
     // Pair the ground truth with each set, then score the images both sets
@@ -163,135 +153,31 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         }
         pairings.push(pairing);
     }
-    let in_b: HashMap<&str, &Pair> = pairings[1].pairs.iter().map(|p| (p.id.as_str(), p)).collect();
-    let in_a: HashSet<&str> = pairings[0].pairs.iter().map(|p| p.id.as_str()).collect();
-    let joint: Vec<(&Pair, &Pair)> = pairings[0]
-        .pairs
-        .iter()
-        .filter_map(|a| in_b.get(a.id.as_str()).map(|b| (a, *b)))
-        .collect();
-    // Every ground truth one of the sets lacks a prediction for.
-    let all_ids: BTreeSet<&str> = pairings
-        .iter()
-        .flat_map(|p| {
-            p.pairs
-                .iter()
-                .map(|x| x.id.as_str())
-                .chain(p.missing.iter().map(|m| m.id.as_str()))
-        })
-        .collect();
-    let missing: Vec<Value> = all_ids
-        .into_iter()
-        .filter_map(|id| match (in_a.contains(id), in_b.contains_key(id)) {
-            (true, true) => None,
-            (true, false) => Some(json!({"id": id, "missing_in": names[1]})),
-            (false, true) => Some(json!({"id": id, "missing_in": names[0]})),
-            (false, false) => Some(json!({"id": id, "missing_in": "both"})),
-        })
-        .collect();
-
     let config = &configs[0];
-    let bar = p3d_tools::progress::bar(joint.len(), "compare", args.quiet);
-    let read = |path: &std::path::Path, scale| read_depth(path, scale).map_err(|e| e.to_string());
-    // An error names the set whose file failed (None: the ground truth).
-    type Scored = Result<(ImageScore, ImageScore), (Option<usize>, String)>;
-    let outcomes: Vec<(&str, Scored)> = joint
-        .par_iter()
-        .map(|(pa, pb)| {
-            let scored = (|| {
-                let gt = read(&pa.gt, gt_scale).map_err(|e| (None, e))?;
-                let mut both = Vec::with_capacity(2);
-                for (set, pair) in [pa, pb].into_iter().enumerate() {
-                    let pred = read(&pair.pred, pred_scale).map_err(|e| (Some(set), e))?;
-                    both.push(score(&gt, &pred, config).map_err(|e| (Some(set), e))?);
-                }
-                let b = both.pop().expect("two scores");
-                let a = both.pop().expect("two scores");
-                Ok((a, b))
-            })();
-            bar.inc(1);
-            (pa.id.as_str(), scored)
-        })
-        .collect();
-    bar.finish_and_clear();
-    let (mut a, mut b) = (BTreeMap::new(), BTreeMap::new());
-    let mut failed: Vec<(String, String, String)> = Vec::new();
-    for (id, outcome) in outcomes {
-        match outcome {
-            Ok((sa, sb)) => {
-                a.insert(id.to_string(), sa);
-                b.insert(id.to_string(), sb);
-            }
-            Err((set, reason)) => {
-                let set = set.map_or("both".to_string(), |k| names[k].clone());
-                failed.push((set, id.to_string(), reason))
-            }
-        }
-    }
+    let sets = compare::score_two_sets(
+        [&pairings[0], &pairings[1]],
+        &names,
+        config,
+        (gt_scale, pred_scale),
+        args.quiet,
+    );
+    let settings = CompareSettings {
+        bootstrap: args.bootstrap as usize,
+        ci: args.ci,
+        permutations: args.permutations as usize,
+        seed: args.seed,
+        top: args.top,
+    };
+    let doc = compare::document(config, &names, &sets, &settings)?;
+    let (a, b, failed, missing) = (&sets.a, &sets.b, &sets.failed, &sets.missing);
     let common: Vec<&String> = a.keys().collect();
-    if common.is_empty() {
-        bail!("the two prediction sets have no scored image in common; nothing to compare");
-    }
-
-    let set = configs[0].protocol.metric_set;
-    let value = |s: &ImageScore, k: usize| s.metrics.values()[k];
-    let pairs: Vec<(&Metrics, &Metrics)> = common
-        .iter()
-        .map(|id| (&a[*id].metrics, &b[*id].metrics))
-        .collect();
-    let metrics = paired(set, &pairs, &args);
-    // `--depth-bands`: the same per band, over the images both sets have
-    // pixels of the band in (the same pixels: the band is the ground truth's).
-    let bands: Vec<Value> = configs[0]
-        .bands
-        .iter()
-        .enumerate()
-        .map(|(k, &range)| {
-            let pairs: Vec<(&Metrics, &Metrics)> = common
-                .iter()
-                .filter_map(|id| Some((band_metrics(&a[*id], k)?, band_metrics(&b[*id], k)?)))
-                .collect();
-            let metrics = if pairs.is_empty() {
-                Value::Null
-            } else {
-                Value::Object(paired(set, &pairs, &args))
-            };
-            json!({"range": [range.0, range.1], "images": pairs.len(), "metrics": metrics})
-        })
-        .collect();
-    // The images ranked by the gap in the set's primary metric (abs_rel; the
-    // devkit's scale_invariant_log, the server's ranking).
-    let primary = set.primary();
-    let primary_name = set.names()[primary];
-    let mut by_gap: Vec<(&String, f64, f64)> = common
-        .iter()
-        .map(|id| (*id, value(&a[*id], primary), value(&b[*id], primary)))
-        .collect();
-    by_gap.sort_by(|x, y| (y.2 - y.1).abs().total_cmp(&(x.2 - x.1).abs()).then(x.0.cmp(y.0)));
-    let largest: Vec<Value> = by_gap
-        .iter()
-        .take(args.top)
-        .map(|(id, x, y)| json!({"id": id, format!("{primary_name}_a"): x, format!("{primary_name}_b"): y}))
-        .collect();
-    let config = &configs[0];
-    let doc = json!({
-        "protocol": config.protocol.name,
-        "dataset": config.dataset.name(),
-        "names": names,
-        "images": common.len(),
-        "bootstrap": {"n": args.bootstrap, "ci": args.ci, "seed": args.seed},
-        "metrics": metrics,
-        "bands": bands,
-        "largest_differences": largest,
-        "missing": missing,
-        "failed": failed.iter().map(|(set, id, reason)| json!({"set": set, "id": id, "reason": reason})).collect::<Vec<_>>(),
-    });
-
+    let set = config.protocol.metric_set;
+    let primary_name = set.names()[set.primary()];
     let table = human_table(&doc, &names, args.ci, &set.names(), primary_name);
     let metric_set = set;
     let to_stdout = args.json.as_deref() == Some("-");
     let paper = args.format.map(|f| {
-        let rows: Vec<Row> = [&a, &b]
+        let rows: Vec<Row> = [a, b]
             .iter()
             .zip(&names)
             .filter_map(|(set, name)| {
@@ -320,8 +206,8 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
             config,
             names: &names,
             doc: &doc,
-            a: &a,
-            b: &b,
+            a,
+            b,
             pairs: [&pairings[0].pairs, &pairings[1].pairs],
             rgb_dir: args.rgb.as_deref(),
             gt_scale,
@@ -331,10 +217,10 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         p3d_tools::io::write_atomically(path, |f| std::io::Write::write_all(f, page.as_bytes()))
             .with_context(|| format!("writing --report {}", path.display()))?;
     }
-    for (set, id, reason) in &failed {
+    for (set, id, reason) in failed {
         eprintln!("failed [{set}]: {id}: {reason}");
     }
-    for m in &missing {
+    for m in missing {
         eprintln!(
             "missing: {} has no score in {}",
             m["id"].as_str().unwrap_or(""),
@@ -364,39 +250,6 @@ fn report_configs(args: &CompareArgs, configs: &mut [p3d_tools::eval::protocol::
         c.scene_depth = true;
     }
     Ok(())
-}
-
-fn band_metrics(s: &ImageScore, k: usize) -> Option<&Metrics> {
-    s.bands.get(k).and_then(Option::as_ref).map(|x| &x.metrics)
-}
-
-/// Per metric: both sets' figures as the protocol aggregates them, the mean
-/// paired difference B - A, its bootstrap interval, the sign-flip p-value and
-/// the images where B is better, over `pairs` (A's metrics, B's) of one image each.
-fn paired(
-    set: MetricSet,
-    pairs: &[(&Metrics, &Metrics)],
-    args: &CompareArgs,
-) -> serde_json::Map<String, Value> {
-    let fig_a = set.mean(pairs.iter().map(|p| p.0));
-    let fig_b = set.mean(pairs.iter().map(|p| p.1));
-    let mut metrics = serde_json::Map::new();
-    for (k, m) in set.names().iter().enumerate() {
-        let d: Vec<f64> = pairs.iter().map(|(x, y)| y.values()[k] - x.values()[k]).collect();
-        let mean = d.iter().sum::<f64>() / d.len() as f64;
-        let (lo, hi) = paired_diff_ci(&d, args.bootstrap as usize, args.ci, args.seed);
-        let (p, kind) = sign_flip_p(&d, args.permutations as usize, args.seed);
-        let b_better = d
-            .iter()
-            .filter(|&&x| if lower_is_better(m) { x < 0.0 } else { x > 0.0 })
-            .count();
-        metrics.insert(
-            m.to_string(),
-            json!({"a": fig_a.map(|f| f.values()[k]), "b": fig_b.map(|f| f.values()[k]), "diff": mean, "ci": [lo, hi], "p": p,
-                   "permutation": kind, "b_better": b_better}),
-        );
-    }
-    metrics
 }
 
 fn human_table(doc: &Value, names: &[String], ci: f64, metric_names: &[&str], primary: &str) -> String {

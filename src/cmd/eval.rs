@@ -7,12 +7,11 @@ use p3d_tools::depth::crop::Crop;
 use p3d_tools::eval::html::{render_html, ReportInput};
 use p3d_tools::eval::kitti_devkit;
 use p3d_tools::eval::metric_set::MetricSet;
-use p3d_tools::eval::pairs::{pair_from_list, pair_paths, Pairing};
+use p3d_tools::eval::pairs::{pair_inputs, Pairing};
 use p3d_tools::eval::paper_table::{self, Format};
-use p3d_tools::eval::protocol::{
-    parse_bands, presets_for, protocol, sources_text, Dataset, EvalConfig, Overrides, Split,
-};
+use p3d_tools::eval::protocol::{sources_text, Dataset, EvalConfig, Overrides, Split};
 use p3d_tools::eval::report;
+use p3d_tools::eval::request::ProtocolRequest;
 use p3d_tools::eval::scaling::Scaling;
 use p3d_tools::eval::score_sets;
 use p3d_tools::eval::{Failure, ProtocolResult};
@@ -164,7 +163,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
             c.scene_depth = true;
         }
     }
-    let (gt_scale, pred_scale) = args.protocol.scales();
+    let (gt_scale, pred_scale) = args.protocol.scales()?;
     let outputs: Vec<(&str, &Path)> = [
         (
             "--json",
@@ -421,93 +420,50 @@ pub struct ProtocolFlags {
 }
 
 impl ProtocolFlags {
-    /// The preset's name: as given, or the dataset's default.
-    pub fn name(&self) -> &str {
-        match (&self.protocol, self.dataset) {
-            (Some(p), _) => p,
-            (None, Dataset::Ibims) => "ibims",
-            (None, _) => "p3depth",
+    /// The flags as the library's request (the Python package fills in the same).
+    pub fn request(&self) -> ProtocolRequest {
+        ProtocolRequest {
+            dataset: self.dataset,
+            protocol: self.protocol.clone(),
+            overrides: Overrides {
+                split: self.split,
+                min_depth: self.min_depth,
+                max_depth: self.max_depth,
+                gt_min: self.gt_min,
+                gt_max: self.gt_max,
+                crop: self.crop,
+                scaling: self.scale,
+                alignment_max_res: self.alignment_max_res,
+            },
+            depth_bands: self.depth_bands.clone(),
+            gt_scale: self.gt_scale,
+            pred_scale: self.pred_scale,
         }
     }
 
     /// Whether this is the iBims-1 protocol; it and its dataset go together.
     pub fn is_ibims(&self) -> Result<bool> {
-        match (self.dataset == Dataset::Ibims, self.name() == "ibims") {
-            (true, true) => Ok(true),
-            (false, false) => Ok(false),
-            (true, false) => bail!(
-                "--dataset ibims is scored by the ibims protocol (the official script's metrics); to run \
-                 --protocol {} on iBims-1, convert it first (p3d-tools adapt ibims) and evaluate the \
-                 result with --dataset generic",
-                self.name()
-            ),
-            (false, true) => bail!("--protocol ibims scores the iBims-1 files: give --dataset ibims"),
-        }
+        Ok(self.request().is_ibims()?)
     }
 
     /// The preset(s) bound to the dataset with the overrides; `all` (where
     /// allowed) is every preset with a configuration for the dataset.
-    pub fn overrides(&self) -> Overrides {
-        Overrides {
-            split: self.split,
-            min_depth: self.min_depth,
-            max_depth: self.max_depth,
-            gt_min: self.gt_min,
-            gt_max: self.gt_max,
-            crop: self.crop,
-            scaling: self.scale,
-            alignment_max_res: self.alignment_max_res,
-        }
-    }
-
     pub fn configs(&self, allow_all: bool, quiet: bool) -> Result<Vec<EvalConfig>> {
-        let overrides = self.overrides();
-        let presets: Vec<_> = if allow_all && self.name() == "all" {
-            let (run, skipped) = presets_for(self.dataset, &overrides);
-            if !skipped.is_empty() && !quiet {
-                eprintln!(
-                    "note: --protocol all skips {} (no configuration for {}; give --crop, --min-depth \
-                     and --max-depth to run them)",
-                    skipped.join(", "),
-                    self.dataset.name()
-                );
-            }
-            if run.is_empty() {
-                bail!(
-                    "no preset has a configuration for dataset {}: pass --crop, --min-depth and --max-depth",
-                    self.dataset.name()
-                );
-            }
-            run
-        } else {
-            vec![protocol(self.name())?]
-        };
-        let mut configs = presets
-            .into_iter()
-            .map(|p| EvalConfig::resolve(p, self.dataset, overrides))
-            .collect::<p3d_tools::Result<Vec<_>>>()?;
-        if let Some(text) = &self.depth_bands {
-            let bands = parse_bands(text)?;
-            if configs
-                .iter()
-                .any(|c| c.protocol.metric_set == MetricSet::KittiDevkit)
-            {
-                bail!("--depth-bands scores the papers' metrics per band; the kitti-devkit protocol reports the evaluation server's whole-image figures");
-            }
-            for c in &mut configs {
-                c.bands = bands.clone();
-            }
+        let resolved = self.request().resolve(allow_all)?;
+        if !resolved.skipped.is_empty() && !quiet {
+            eprintln!(
+                "note: --protocol all skips {} (no configuration for {}; give --crop, --min-depth \
+                 and --max-depth to run them)",
+                resolved.skipped.join(", "),
+                self.dataset.name()
+            );
         }
-        Ok(configs)
+        Ok(resolved.configs)
     }
 
     /// The ground-truth and prediction scales (PNG values per metre).
-    pub fn scales(&self) -> (DepthScale, DepthScale) {
-        let png = self.dataset.png_scale();
-        (
-            scale_of(self.gt_scale, png),
-            scale_of(self.pred_scale.or(self.gt_scale), png),
-        )
+    pub fn scales(&self) -> Result<(DepthScale, DepthScale)> {
+        Ok(self.request().scales()?)
     }
 }
 
@@ -520,13 +476,6 @@ pub fn parse_ci(s: &str) -> std::result::Result<f64, String> {
         Err(format!(
             "the interval must lie strictly between 0 and 100 percent, got {v}"
         ))
-    }
-}
-
-fn scale_of(explicit: Option<f32>, png: f32) -> DepthScale {
-    match explicit {
-        Some(s) => DepthScale { png: s, float: s },
-        None => DepthScale::png(png),
     }
 }
 
@@ -576,13 +525,10 @@ fn set_names(preds: &[PathBuf], names: &[String]) -> Result<Vec<Option<String>>>
 
 /// The (ground truth, prediction) pairs of a list file, two directories or two files.
 pub fn pairing_of(pairs: Option<&Path>, gt: Option<&Path>, pred: Option<&Path>) -> Result<Pairing> {
-    if let Some(list) = pairs {
-        return Ok(pair_from_list(list, gt, pred)?);
+    match pair_inputs(pairs, gt, pred) {
+        Some(pairing) => Ok(pairing?),
+        None => bail!("give --gt and --pred (files or directories), or --pairs FILE"),
     }
-    let (Some(gt), Some(pred)) = (gt, pred) else {
-        bail!("give --gt and --pred (files or directories), or --pairs FILE");
-    };
-    Ok(pair_paths(gt, pred)?)
 }
 
 fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {
@@ -610,15 +556,8 @@ fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Resu
         eprint!("{people}");
     }
     if let Some(target) = &args.json {
-        let mut doc = report::json_document(results, failed);
-        if args.protocol.name() == "all" {
-            // The presets --protocol all left out: no configuration for the dataset.
-            let ov = args.protocol.overrides();
-            let (_, skipped) = presets_for(args.protocol.dataset, &ov);
-            if let serde_json::Value::Object(map) = &mut doc {
-                map.insert("skipped".into(), serde_json::json!(skipped));
-            }
-        }
+        // Resolved again (cheap) for what --protocol all skipped.
+        let doc = report::request_document(&args.protocol.request().resolve(true)?, results, failed);
         report::write_json(target, &doc).context("writing --json")?;
     }
     if let Some(path) = &args.per_image {

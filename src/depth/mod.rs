@@ -29,6 +29,93 @@ pub struct DepthMap {
     data: Vec<f32>,
 }
 
+/// A depth map borrowed from someone else's buffer, row-major H x W: a
+/// [`DepthMap`]'s own ([`DepthMap::view`]) or, from the Python package, a
+/// numpy array's, so that a float32 C-contiguous array is scored without
+/// being copied.
+#[derive(Clone, Copy, Debug)]
+pub struct DepthView<'a> {
+    width: usize,
+    height: usize,
+    data: &'a [f32],
+}
+
+impl<'a> DepthView<'a> {
+    pub fn new(width: usize, height: usize, data: &'a [f32]) -> Result<Self> {
+        if width.checked_mul(height) != Some(data.len()) {
+            return Err(Error::Invalid(format!(
+                "depth map of {width}x{height} needs {} values, got {}",
+                width as u128 * height as u128,
+                data.len()
+            )));
+        }
+        Ok(DepthView { width, height, data })
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    /// (height, width), as [`DepthMap::shape`].
+    pub fn shape(&self) -> (usize, usize) {
+        (self.height, self.width)
+    }
+    pub fn data(&self) -> &'a [f32] {
+        self.data
+    }
+    pub fn row(&self, row: usize) -> &'a [f32] {
+        &self.data[row * self.width..(row + 1) * self.width]
+    }
+
+    /// An owned copy.
+    pub fn to_map(&self) -> DepthMap {
+        DepthMap {
+            width: self.width,
+            height: self.height,
+            data: self.data.to_vec(),
+        }
+    }
+
+    /// A copy of the window `rect` (which must lie inside the map).
+    pub fn crop(&self, rect: Rect) -> Result<DepthMap> {
+        if rect.bottom > self.height || rect.right > self.width {
+            return Err(Error::Invalid(format!(
+                "crop {rect} does not fit a {}x{} depth map",
+                self.height, self.width
+            )));
+        }
+        let mut data = Vec::with_capacity(rect.height() * rect.width());
+        for r in rect.top..rect.bottom {
+            data.extend_from_slice(&self.row(r)[rect.left..rect.right]);
+        }
+        DepthMap::new(rect.width(), rect.height(), data)
+    }
+
+    /// This map placed at (`top`, `left`) of a zero canvas of `height` x `width`.
+    pub fn paste_into(&self, height: usize, width: usize, top: usize, left: usize) -> Result<DepthMap> {
+        if top + self.height > height || left + self.width > width {
+            return Err(Error::Invalid(format!(
+                "a {}x{} map does not fit a {height}x{width} canvas at ({top}, {left})",
+                self.height, self.width
+            )));
+        }
+        let mut canvas = DepthMap::zeros(width, height);
+        for r in 0..self.height {
+            let dst = (top + r) * width + left;
+            canvas.data[dst..dst + self.width].copy_from_slice(self.row(r));
+        }
+        Ok(canvas)
+    }
+}
+
+impl<'a> From<&'a DepthMap> for DepthView<'a> {
+    fn from(map: &'a DepthMap) -> Self {
+        map.view()
+    }
+}
+
 /// A half-open pixel window `rows top..bottom`, `cols left..right`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct Rect {
@@ -128,34 +215,22 @@ impl DepthMap {
         &self.data[row * self.width..(row + 1) * self.width]
     }
 
+    /// The map borrowed as a view (what the scorer reads).
+    pub fn view(&self) -> DepthView<'_> {
+        DepthView {
+            width: self.width,
+            height: self.height,
+            data: &self.data,
+        }
+    }
+
     /// A copy of the window `rect` (which must lie inside the map).
     pub fn crop(&self, rect: Rect) -> Result<DepthMap> {
-        if rect.bottom > self.height || rect.right > self.width {
-            return Err(Error::Invalid(format!(
-                "crop {rect} does not fit a {}x{} depth map",
-                self.height, self.width
-            )));
-        }
-        let mut data = Vec::with_capacity(rect.height() * rect.width());
-        for r in rect.top..rect.bottom {
-            data.extend_from_slice(&self.row(r)[rect.left..rect.right]);
-        }
-        DepthMap::new(rect.width(), rect.height(), data)
+        self.view().crop(rect)
     }
 
     /// This map placed at (`top`, `left`) of a zero canvas of `height` x `width`.
     pub fn paste_into(&self, height: usize, width: usize, top: usize, left: usize) -> Result<DepthMap> {
-        if top + self.height > height || left + self.width > width {
-            return Err(Error::Invalid(format!(
-                "a {}x{} map does not fit a {height}x{width} canvas at ({top}, {left})",
-                self.height, self.width
-            )));
-        }
-        let mut canvas = DepthMap::zeros(width, height);
-        for r in 0..self.height {
-            let dst = (top + r) * width + left;
-            canvas.data[dst..dst + self.width].copy_from_slice(self.row(r));
-        }
-        Ok(canvas)
+        self.view().paste_into(height, width, top, left)
     }
 }

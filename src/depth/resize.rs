@@ -6,7 +6,7 @@
 //! valid depth never blends with a hole or with the other side of an edge.
 //! RGB is resized by area averaging (exact pixel-overlap weights, OpenCV's
 //! INTER_AREA for downscaling) or bilinearly.
-use crate::depth::{DepthMap, Rect};
+use crate::depth::{DepthMap, DepthView, Rect};
 use crate::error::{Error, Result};
 use image::RgbImage;
 
@@ -225,7 +225,7 @@ fn linear_taps(src: usize, dst: usize, align_corners: bool) -> Vec<(usize, usize
         .collect()
 }
 
-fn bilinear_depth(map: &DepthMap, width: usize, height: usize, align_corners: bool) -> DepthMap {
+fn bilinear_depth(map: DepthView<'_>, width: usize, height: usize, align_corners: bool) -> DepthMap {
     let xs = linear_taps(map.width(), width, align_corners);
     let ys = linear_taps(map.height(), height, align_corners);
     let mut data = Vec::with_capacity(width * height);
@@ -243,16 +243,20 @@ fn bilinear_depth(map: &DepthMap, width: usize, height: usize, align_corners: bo
 /// `torch.nn.functional.interpolate(mode="bilinear", align_corners=True)` of
 /// a float32 map (what ZoeDepth's `compute_metrics` does to a prediction whose
 /// size differs from the ground truth). Holes are blended like any value.
-pub fn resize_bilinear_align_corners(map: &DepthMap, width: usize, height: usize) -> DepthMap {
-    bilinear_depth(map, width, height, true)
+pub fn resize_bilinear_align_corners<'a>(
+    map: impl Into<DepthView<'a>>,
+    width: usize,
+    height: usize,
+) -> DepthMap {
+    bilinear_depth(map.into(), width, height, true)
 }
 
 /// `cv2.resize(x, (width, height))` with the default INTER_LINEAR on a float32
 /// map: half-pixel centres, edges clamped (monodepth2 resizes its disparities so).
 /// This is OpenCV's own code path; pip's `opencv-python` wheels route float32
 /// bilinear resizes through Intel IPP, whose weights differ from it by ~1e-5.
-pub fn resize_bilinear_cv2(map: &DepthMap, width: usize, height: usize) -> DepthMap {
-    bilinear_depth(map, width, height, false)
+pub fn resize_bilinear_cv2<'a>(map: impl Into<DepthView<'a>>, width: usize, height: usize) -> DepthMap {
+    bilinear_depth(map.into(), width, height, false)
 }
 
 #[cfg(test)]

@@ -37,6 +37,7 @@
 //! assert!(s.valid_pixels < 640 * 480); // the Eigen crop
 //! # Ok::<(), p3d_tools::Error>(())
 //! ```
+pub mod compare;
 pub mod html;
 pub mod ibims;
 pub mod kitti_devkit;
@@ -47,10 +48,11 @@ pub mod pairs;
 pub mod paper_table;
 pub mod protocol;
 pub mod report;
+pub mod request;
 pub mod result;
 pub mod scaling;
 pub mod score;
 pub mod stats;
 
 pub use result::{BandMean, BandScore, Bootstrap, Failure, ImageScore, ProtocolResult, ScoreError};
-pub use score::{score, score_pairing, score_sets};
+pub use score::{score, score_pairing, score_sets, score_views};

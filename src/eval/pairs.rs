@@ -317,6 +317,18 @@ fn find_prediction(pred_root: &Path, rgb: &Path, depth: &Path) -> Option<PathBuf
     })
 }
 
+/// The pairs the front ends' inputs name: a pairs list (resolved under the
+/// `gt` and `pred` roots where given), else the two paths ([`pair_paths`]).
+/// None when neither is given, for the caller to say in its own words
+/// (`--gt`/`--pred`, or Python's `gt=`/`pred=`).
+pub fn pair_inputs(list: Option<&Path>, gt: Option<&Path>, pred: Option<&Path>) -> Option<Result<Pairing>> {
+    match (list, gt, pred) {
+        (Some(list), gt, pred) => Some(pair_from_list(list, gt, pred)),
+        (None, Some(gt), Some(pred)) => Some(pair_paths(gt, pred)),
+        _ => None,
+    }
+}
+
 /// The pairs of a ground truth and a prediction given as two directories
 /// (paired by [`pair_directories`]) or two files (one pair, its id the file's
 /// last digits or its stem): the rule `eval`, `compare` and the Python

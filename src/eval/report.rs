@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use crate::eval::kitti_devkit::SERVER_COLUMNS;
 use crate::eval::metric_set::MetricSet;
 use crate::eval::metrics::Metrics;
+use crate::eval::request::Resolved;
 use crate::eval::result::{Failure, ImageScore, ProtocolResult};
 use crate::io::write_atomically;
 use serde_json::{json, Value};
@@ -127,6 +128,17 @@ pub fn json_document(results: &[ProtocolResult], failed: &[Failure]) -> Value {
         "results": results.iter().map(|r| r.to_json(failed)).collect::<Vec<_>>(),
         "failed": failed,
     })
+}
+
+/// [`json_document`] of a request's results; with `--protocol all` (or
+/// Python's `protocol="all"`) also `skipped`, the presets left out for want
+/// of a configuration for the dataset.
+pub fn request_document(resolved: &Resolved, results: &[ProtocolResult], failed: &[Failure]) -> Value {
+    let mut doc = json_document(results, failed);
+    if let (true, Value::Object(map)) = (resolved.all, &mut doc) {
+        map.insert("skipped".into(), json!(resolved.skipped));
+    }
+    doc
 }
 
 /// Several prediction sets: `{"sets": [{"name": A, ...that set's document},

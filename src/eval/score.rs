@@ -12,7 +12,7 @@
 //! 6. metrics on the valid pixels.
 use crate::depth::crop::{KB_HEIGHT, KB_WIDTH};
 use crate::depth::resize::{resize_bilinear_align_corners, resize_bilinear_cv2};
-use crate::depth::{DepthMap, Rect};
+use crate::depth::{DepthMap, DepthView, Rect};
 use crate::eval::kitti_devkit;
 use crate::eval::metric_set::MetricSet;
 use crate::eval::metrics::{aligned, masked_f32, Aligned, Metrics, PixelRule, Precision};
@@ -24,15 +24,35 @@ use crate::io::{read_depth, DepthScale};
 use rayon::prelude::*;
 use std::borrow::Cow;
 
+/// A map of a frame: the caller's, borrowed, or one this stage made (cut,
+/// pasted, resized).
+enum Plane<'a> {
+    Borrowed(DepthView<'a>),
+    Owned(DepthMap),
+}
+
+impl Plane<'_> {
+    fn view(&self) -> DepthView<'_> {
+        match self {
+            Plane::Borrowed(v) => *v,
+            Plane::Owned(m) => m.view(),
+        }
+    }
+}
+
 /// The two maps on a common frame, plus the window where the prediction exists.
 struct Frame<'a> {
-    gt: Cow<'a, DepthMap>,
-    pred: Cow<'a, DepthMap>,
+    gt: Plane<'a>,
+    pred: Plane<'a>,
     window: Rect,
     resized_from: Option<(usize, usize)>,
 }
 
-fn match_frames<'a>(gt: &'a DepthMap, pred: &'a DepthMap, cfg: &EvalConfig) -> Result<Frame<'a>, ScoreError> {
+fn match_frames<'a>(
+    gt: DepthView<'a>,
+    pred: DepthView<'a>,
+    cfg: &EvalConfig,
+) -> Result<Frame<'a>, ScoreError> {
     let err = |e: crate::Error| e.to_string();
     let full = gt.shape();
     // 1. The data loader's window: the ground truth is cut to it first (unless
@@ -44,10 +64,10 @@ fn match_frames<'a>(gt: &'a DepthMap, pred: &'a DepthMap, cfg: &EvalConfig) -> R
         _ => None,
     };
     let gt = match cut {
-        Some(rect) => Cow::Owned(gt.crop(rect).map_err(err)?),
-        None => Cow::Borrowed(gt),
+        Some(rect) => Plane::Owned(gt.crop(rect).map_err(err)?),
+        None => Plane::Borrowed(gt),
     };
-    let (h, w) = gt.shape();
+    let (h, w) = gt.view().shape();
     let full_window = Rect::full(h, w);
     let on_gt = |pred, window, resized_from| Frame {
         gt,
@@ -56,14 +76,14 @@ fn match_frames<'a>(gt: &'a DepthMap, pred: &'a DepthMap, cfg: &EvalConfig) -> R
         resized_from,
     };
     if pred.shape() == (h, w) {
-        return Ok(on_gt(Cow::Borrowed(pred), full_window, None));
+        return Ok(on_gt(Plane::Borrowed(pred), full_window, None));
     }
     // A full-size prediction is cut with the ground truth (where the code base
     // has no resize rule that would claim it).
     if let (Some(rect), ResizeRule::Refuse) = (cut, cfg.protocol.resize) {
         if pred.shape() == full {
             return Ok(on_gt(
-                Cow::Owned(pred.crop(rect).map_err(err)?),
+                Plane::Owned(pred.crop(rect).map_err(err)?),
                 full_window,
                 None,
             ));
@@ -79,23 +99,23 @@ fn match_frames<'a>(gt: &'a DepthMap, pred: &'a DepthMap, cfg: &EvalConfig) -> R
         // Pixels outside the pasted window have no prediction; with the
         // standard crops they lie outside the crop anyway.
         let pasted = pred.paste_into(h, w, kb.top, kb.left).map_err(err)?;
-        return Ok(on_gt(Cow::Owned(pasted), kb, None));
+        return Ok(on_gt(Plane::Owned(pasted), kb, None));
     }
     // 3. The code base's own resize, or a refusal.
     let from = Some(pred.shape());
     match cfg.protocol.resize {
         ResizeRule::BilinearAlignCorners => Ok(on_gt(
-            Cow::Owned(resize_bilinear_align_corners(pred, w, h)),
+            Plane::Owned(resize_bilinear_align_corners(pred, w, h)),
             full_window,
             from,
         )),
         ResizeRule::Disparity => {
-            let inverse = |m: &DepthMap| {
+            let inverse = |m: DepthView<'_>| {
                 DepthMap::new(m.width(), m.height(), m.data().iter().map(|d| 1.0 / d).collect())
             };
             let disparity = resize_bilinear_cv2(&inverse(pred).map_err(err)?, w, h);
             Ok(on_gt(
-                Cow::Owned(inverse(&disparity).map_err(err)?),
+                Plane::Owned(inverse(disparity.view()).map_err(err)?),
                 full_window,
                 from,
             ))
@@ -118,11 +138,22 @@ fn match_frames<'a>(gt: &'a DepthMap, pred: &'a DepthMap, cfg: &EvalConfig) -> R
 
 /// Scores one pair. Errors are per-image reasons, meant for the failure list.
 pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageScore, ScoreError> {
+    score_views(gt.view(), pred.view(), cfg)
+}
+
+/// [`score`] of two borrowed maps (the Python package's numpy buffers):
+/// nothing is copied unless the protocol cuts, pastes or resizes.
+pub fn score_views(
+    gt: DepthView<'_>,
+    pred: DepthView<'_>,
+    cfg: &EvalConfig,
+) -> Result<ImageScore, ScoreError> {
     let p = &cfg.protocol;
     let frame = match_frames(gt, pred, cfg)?;
-    let (h, w) = frame.gt.shape();
+    let (fgt, fpred) = (frame.gt.view(), frame.pred.view());
+    let (h, w) = fgt.shape();
     if p.metric_set == MetricSet::KittiDevkit {
-        let s = kitti_devkit::score(frame.gt.data(), frame.pred.data(), w, h)?;
+        let s = kitti_devkit::score(fgt.data(), fpred.data(), w, h)?;
         return Ok(ImageScore {
             valid_pixels: s.n_gt_valid,
             metrics: Metrics::from_values(s.values.map(f64::from)),
@@ -160,8 +191,8 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
         let rows: Vec<(&[f32], &[f32])> = (crop.top..crop.bottom)
             .map(|r| {
                 (
-                    &frame.gt.row(r)[crop.left..crop.right],
-                    &frame.pred.row(r)[crop.left..crop.right],
+                    &fgt.row(r)[crop.left..crop.right],
+                    &fpred.row(r)[crop.left..crop.right],
                 )
             })
             .collect();
@@ -191,8 +222,8 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
     let (mut n, mut nan) = (0usize, 0usize);
     let (clip_first, nan_to_min) = (p.clip_before_scaling, p.nan_to_min);
     for r in crop.top..crop.bottom {
-        let grow = &frame.gt.row(r)[crop.left..crop.right];
-        let prow = &frame.pred.row(r)[crop.left..crop.right];
+        let grow = &fgt.row(r)[crop.left..crop.right];
+        let prow = &fpred.row(r)[crop.left..crop.right];
         for (&gv, &pv) in grow.iter().zip(prow) {
             let valid = is_valid(gv);
             let pv = if clip_first { clip(pv, min, max) } else { pv };
@@ -236,7 +267,7 @@ pub fn score(gt: &DepthMap, pred: &DepthMap, cfg: &EvalConfig) -> Result<ImageSc
             let (mut fg, mut fp) = (Vec::new(), Vec::new());
             let mut k = 0;
             for r in crop.top..crop.bottom {
-                let grow = &frame.gt.row(r)[crop.left..crop.right];
+                let grow = &fgt.row(r)[crop.left..crop.right];
                 for (&gv, &keep) in grow.iter().zip(&cols[crop.left..crop.right]) {
                     if is_valid(gv) {
                         if keep {

@@ -144,6 +144,14 @@ pub fn sign_flip_p(d: &[f64], random: usize, seed: u64) -> (f64, PermutationKind
     ((1 + hits) as f64 / (1 + random) as f64, PermutationKind::Random)
 }
 
+/// How many paired differences d = b - a favour B: d < 0 where lower is
+/// better (the errors), d > 0 where higher is (the delta accuracies).
+pub fn wins(d: &[f64], lower_is_better: bool) -> usize {
+    d.iter()
+        .filter(|&&x| if lower_is_better { x < 0.0 } else { x > 0.0 })
+        .count()
+}
+
 /// The paired bootstrap interval of mean(b) - mean(a): images resampled
 /// together, `replicates` times, central `ci` percent.
 pub fn paired_diff_ci(d: &[f64], replicates: usize, ci: f64, seed: u64) -> (f64, f64) {

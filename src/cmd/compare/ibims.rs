@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use p3d_tools::eval::ibims::dataset::{score_dataset, PredictionSet};
 use p3d_tools::eval::ibims::{lower_is_better, IbimsResult, IbimsScore, IMAGE_NAMES, NAMES};
 use p3d_tools::eval::report::write_json;
-use p3d_tools::eval::stats::{bootstrap_ci, sign_flip_p};
+use p3d_tools::eval::stats::{bootstrap_ci, sign_flip_p, wins};
 use serde_json::{json, Value};
 use std::collections::HashSet;
 
@@ -87,10 +87,7 @@ pub fn run(args: &CompareArgs, names: &[String]) -> Result<Outcome> {
             let (pv, kind) = sign_flip_p(&d, args.permutations as usize, args.seed);
             (pv, Some(kind))
         };
-        let b_better = d
-            .iter()
-            .filter(|&&x| if lower_is_better(m) { x < 0.0 } else { x > 0.0 })
-            .count();
+        let b_better = wins(&d, lower_is_better(m));
         metrics.insert(
             m.to_string(),
             json!({"a": num(fig_a[k]), "b": num(fig_b[k]), "diff": num(fig_b[k] - fig_a[k]),
