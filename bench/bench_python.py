@@ -15,7 +15,10 @@ of --repeats each:
 and the per-call cost of p3d_tools.evaluate on a 10x10 image (crop="none").
 The means of numpy and of the package are checked to agree first.
 
-Usage: bench_python.py [--n 654] [--repeats 5] [--protocol bts]
+With --protocol p3depth the reference is the P3Depth paper's protocol (median
+scaling in float64, then the caps) written the same way.
+
+Usage: bench_python.py [--n 654] [--repeats 5] [--protocol bts|p3depth]
 Prints a Markdown table for BENCHMARKS.md.
 """
 import argparse
@@ -36,6 +39,25 @@ from eval_bts_numpy import MAX_DEPTH, MIN_DEPTH, compute_errors  # noqa: E402  (
 NAMES = ["silog", "log10", "abs_rel", "sq_rel", "rmse", "rmse_log", "d1", "d2", "d3"]
 
 
+def eigen_valid(gt):
+    valid = np.logical_and(gt > MIN_DEPTH, gt < MAX_DEPTH)
+    eval_mask = np.zeros(valid.shape, bool)
+    eval_mask[45:471, 41:601] = True
+    return np.logical_and(valid, eval_mask)
+
+
+def numpy_p3depth(gts, preds):
+    """The P3Depth paper's protocol (the p3depth preset) written straightforwardly:
+    Eigen crop, caps, per-image median scaling in float64, then the clip."""
+    measures = np.zeros((len(gts), 9))
+    for i, (gt, pred) in enumerate(zip(gts, preds)):
+        valid = eigen_valid(gt)
+        g, p = gt[valid].astype(np.float64), pred[valid].astype(np.float64)
+        p = np.clip(p * (np.median(g) / np.median(p)), MIN_DEPTH, MAX_DEPTH)
+        measures[i] = compute_errors(g, p)
+    return dict(zip(NAMES, measures.mean(0).tolist()))
+
+
 def numpy_eval(gts, preds):
     """BTS's NYU evaluation on arrays already decoded (metres, float32)."""
     measures = np.zeros((len(gts), 9), np.float32)
@@ -44,10 +66,7 @@ def numpy_eval(gts, preds):
         pred[pred < MIN_DEPTH] = MIN_DEPTH
         pred[pred > MAX_DEPTH] = MAX_DEPTH
         pred[np.isinf(pred)] = MAX_DEPTH
-        valid = np.logical_and(gt > MIN_DEPTH, gt < MAX_DEPTH)
-        eval_mask = np.zeros(valid.shape, bool)
-        eval_mask[45:471, 41:601] = True
-        valid = np.logical_and(valid, eval_mask)
+        valid = eigen_valid(gt)
         measures[i] = compute_errors(gt[valid], pred[valid])
     return dict(zip(NAMES, measures.mean(0).tolist()))
 
@@ -65,7 +84,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=654)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--protocol", default="bts")
+    ap.add_argument("--protocol", default="bts", choices=["bts", "p3depth"])
     args = ap.parse_args()
 
     gt0 = p3d_tools.read_depth(ROOT / "fixtures/eval/nyu/gt/sync_depth_00000.png")
@@ -85,7 +104,8 @@ def main():
         ev.add_batch(batch_gt, batch_pred)
         return ev.result()["metrics"]
 
-    t_np, m_np = best_of(args.repeats, lambda: numpy_eval(gts, preds))
+    reference = {"bts": numpy_eval, "p3depth": numpy_p3depth}[args.protocol]
+    t_np, m_np = best_of(args.repeats, lambda: reference(gts, preds))
     t_add, m_add = best_of(args.repeats, run_add)
     t_batch, m_batch = best_of(args.repeats, run_batch)
     assert m_add == m_batch

@@ -45,8 +45,10 @@ pub fn ln_f32(x: f32) -> f32 {
 /// loops over it vectorize (libm's `ln` is a call per pixel and was half of
 /// the scoring time). x = 2^k * m with m in [sqrt(1/2), sqrt(2)); ln m =
 /// 2 atanh(s), s = (m-1)/(m+1), |s| < 0.172, summed to s^21: relative error
-/// below 1e-15, far inside what any metric can show.
-#[inline]
+/// below 1e-15, far inside what any metric can show. The polynomial's steps
+/// are fused multiply-adds, as in [`ln_f32`] (and for the same reason, always
+/// inlined into the AVX2+FMA builds of the loops).
+#[inline(always)]
 pub fn ln(x: f64) -> f64 {
     const SQRT2: f64 = std::f64::consts::SQRT_2;
     // The exponent as an f64 through the 2^52 trick (integer-to-float
@@ -60,9 +62,9 @@ pub fn ln(x: f64) -> f64 {
     let k = exp_field - 1023.0 + if big { 1.0 } else { 0.0 };
     let s = (m - 1.0) / (m + 1.0);
     let s2 = s * s;
-    let mut poly = 1.0 / 21.0;
+    let mut poly: f64 = 1.0 / 21.0;
     for c in [19.0, 17.0, 15.0, 13.0, 11.0, 9.0, 7.0, 5.0, 3.0, 1.0] {
-        poly = poly * s2 + 1.0 / c;
+        poly = poly.mul_add(s2, 1.0 / c);
     }
     2.0 * s * poly + k * std::f64::consts::LN_2
 }
