@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import p3d_tools
-from conftest import cli_json
+from conftest import FIXTURES, cli_json
 
 IDS = ["00000", "00001", "00002", "00003", "00004"]
 
@@ -118,3 +118,19 @@ def test_gil_is_released_during_add_batch(nyu_pair):
     assert len(ev) == n
     # The copies (GIL held) are a small part of the call; scoring is the rest.
     assert during > 1000, f"the counter advanced {during} times during {elapsed:.3f}s of add_batch"
+
+
+def test_kitti_devkit_on_arrays_equals_the_cli():
+    """The benchmark server's metrics (the devkit's float32 arithmetic and
+    its background interpolation) on arrays, as `eval --protocol kitti-devkit`."""
+    root = FIXTURES / "kitti_devkit"
+    names = sorted(p.stem for p in (root / "gt").glob("*.png"))
+    ev = p3d_tools.Evaluator("kitti", "kitti-devkit")
+    for n in names:
+        ev.add(p3d_tools.read_depth(root / "gt" / f"{n}.png", scale=256),
+               p3d_tools.read_depth(root / "pred_holes" / f"{n}.png", scale=256), id=n)
+    want = cli_json("--dataset", "kitti", "--protocol", "kitti-devkit",
+                    "--gt", root / "gt", "--pred", root / "pred_holes")
+    got = ev.result()
+    assert got["metrics"] == want["metrics"] and got["images"] == want["images"] == len(names)
+    assert [r["id"] for r in ev.per_image()] == names
