@@ -472,11 +472,14 @@ pub struct PixelRule {
 }
 
 impl PixelRule {
+    /// `pred[pred < min] = min; pred[pred > max] = max` (NaN passes), as two
+    /// selects one after the other: the same values (min < max), and a form
+    /// LLVM turns into two vector blends, where the else-if chain became a
+    /// compare and branch per lane.
     #[inline(always)]
     fn clip(&self, x: f32) -> f32 {
-        if x < self.min {
-            self.min
-        } else if x > self.max {
+        let x = if x < self.min { self.min } else { x };
+        if x > self.max {
             self.max
         } else {
             x
@@ -629,13 +632,9 @@ impl Aligned {
         if let Some((lo, hi)) = self.clip {
             // pred[pred < lo] = lo; pred[pred > hi] = hi: NaN passes through.
             let (lo, hi) = (lo as f32, hi as f32);
-            x = if x < lo {
-                lo
-            } else if x > hi {
-                hi
-            } else {
-                x
-            };
+            // Two selects in turn (lo < hi), which vectorise; see PixelRule::clip.
+            x = if x < lo { lo } else { x };
+            x = if x > hi { hi } else { x };
         }
         if let Some(f) = self.floor {
             x = x.max(f as f32);
@@ -650,13 +649,8 @@ impl Aligned {
             x = 1.0 / x.max(1e-3);
         }
         if let Some((lo, hi)) = self.clip {
-            x = if x < lo {
-                lo
-            } else if x > hi {
-                hi
-            } else {
-                x
-            };
+            x = if x < lo { lo } else { x };
+            x = if x > hi { hi } else { x };
         }
         if let Some(f) = self.floor {
             x = x.max(f);

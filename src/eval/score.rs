@@ -476,9 +476,9 @@ pub fn score_sets(
 /// `pred[pred < min] = min; pred[pred > max] = max; pred[isinf] = max`, in
 /// that order, so -inf ends at min and +inf at max; NaN passes through.
 fn clip(v: f32, min: f32, max: f32) -> f32 {
-    if v < min {
-        min
-    } else if v > max {
+    // Two selects in turn (min < max), which vectorise; see PixelRule::clip.
+    let v = if v < min { min } else { v };
+    if v > max {
         max
     } else {
         v
