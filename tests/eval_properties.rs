@@ -80,8 +80,14 @@ proptest! {
         let disp = |k: f32, t: f32| DepthMap::new(W, H, pred.data().iter().map(|&d| k / d + t).collect()).unwrap();
         let x = score(&gt, &disp(1.0, 0.0), &cfg).unwrap();
         let y = score(&gt, &disp(a, b), &cfg).unwrap();
-        for (u, v) in x.metrics.values().iter().zip(y.metrics.values()) {
-            prop_assert!((u - v).abs() <= 2e-4 * u.abs().max(1e-2), "{} vs {}", u, v);
+        // The fit recovers the map up to float32 rounding, so a pixel whose
+        // ratio lies within rounding of 1.25 (or 1.25^2, 1.25^3) may flip:
+        // d1-d3 may differ by one pixel's share (a case of this is kept in
+        // eval_properties.proptest-regressions).
+        let one_pixel = 1.0 / x.valid_pixels as f64;
+        for (k, (u, v)) in x.metrics.values().iter().zip(y.metrics.values()).enumerate() {
+            let tolerance = if k >= 6 { one_pixel + 1e-12 } else { 2e-4 * u.abs().max(1e-2) };
+            prop_assert!((u - v).abs() <= tolerance, "metric {}: {} vs {}", k, u, v);
         }
     }
 

@@ -48,17 +48,33 @@ impl Scaling {
 /// a widened copy) or f64.
 pub trait Sample: Copy + Into<f64> {
     fn total_cmp(&self, other: &Self) -> std::cmp::Ordering;
+    /// The top 16 bits of an unsigned key in `total_cmp`'s order (the sign
+    /// bit flipped for positives, every bit for negatives): the median's
+    /// radix pass buckets by them.
+    fn bucket(self) -> usize;
 }
 
 impl Sample for f32 {
     fn total_cmp(&self, other: &Self) -> std::cmp::Ordering {
         f32::total_cmp(self, other)
     }
+    #[inline(always)]
+    fn bucket(self) -> usize {
+        let b = self.to_bits();
+        let key = if b >> 31 == 1 { !b } else { b | 1 << 31 };
+        (key >> 16) as usize
+    }
 }
 
 impl Sample for f64 {
     fn total_cmp(&self, other: &Self) -> std::cmp::Ordering {
         f64::total_cmp(self, other)
+    }
+    #[inline(always)]
+    fn bucket(self) -> usize {
+        let b = self.to_bits();
+        let key = if b >> 63 == 1 { !b } else { b | 1 << 63 };
+        (key >> 48) as usize
     }
 }
 
@@ -67,19 +83,51 @@ pub fn median<T: Sample>(values: &[T]) -> Option<f64> {
     if values.is_empty() || values.iter().any(|v| (*v).into().is_nan()) {
         return None;
     }
-    let mut v = values.to_vec();
-    let n = v.len();
-    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
+    let n = values.len();
+    let (lo, hi) = middle(values, n / 2);
     let hi: f64 = hi.into();
-    if n % 2 == 1 {
-        Some(hi)
+    Some(if n % 2 == 1 { hi } else { (lo.into() + hi) / 2.0 })
+}
+
+/// The `k`-th and the `k-1`-th smallest (from 0; `k >= 1` unless there is
+/// one value, which is then both) of `values` in `total_cmp`'s order. Large
+/// inputs go through one radix pass first: a histogram of the keys' top 16
+/// bits finds the buckets that hold the two ranks, and only their values are
+/// copied and selected in (depths fall into a few hundred buckets, so the
+/// copy is small; a constant image keeps everything in one, as a plain
+/// selection would).
+fn middle<T: Sample>(values: &[T], k: usize) -> (T, T) {
+    let (mut v, k) = if values.len() < 1 << 14 {
+        (values.to_vec(), k)
     } else {
-        let lo = v[..n / 2]
+        let mut counts = vec![0usize; 1 << 16];
+        for &x in values {
+            counts[x.bucket()] += 1;
+        }
+        // The buckets of ranks k - 1 and k (adjacent ranks: the same bucket
+        // or two neighbours with nothing between them).
+        let first = k.saturating_sub(1);
+        let (mut below, mut from) = (0, 0);
+        while below + counts[from] <= first {
+            below += counts[from];
+            from += 1;
+        }
+        let mut to = from;
+        let mut through = below + counts[from];
+        while through <= k {
+            to += 1;
+            through += counts[to];
+        }
+        let inside: Vec<T> = values
             .iter()
-            .map(|&x| x.into())
-            .fold(f64::NEG_INFINITY, f64::max);
-        Some((lo + hi) / 2.0)
-    }
+            .copied()
+            .filter(|x| (from..=to).contains(&x.bucket()))
+            .collect();
+        (inside, k - below)
+    };
+    let (left, &mut hi, _) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+    let lo = left.iter().copied().max_by(|a, b| a.total_cmp(b)).unwrap_or(hi);
+    (lo, hi)
 }
 
 pub fn mean<T: Sample>(values: &[T]) -> Option<f64> {
@@ -138,6 +186,44 @@ mod tests {
         assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
         assert_eq!(median::<f64>(&[]), None);
         assert_eq!(median(&[1.0, f64::NAN]), None);
+    }
+
+    #[test]
+    fn the_radix_pass_selects_what_a_plain_selection_does() {
+        // Past the radix threshold, with ties, both zeros, negatives,
+        // infinities, a constant run and values sharing a bucket.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let specials = [0.0f32, -0.0, f32::INFINITY, f32::NEG_INFINITY, 1e-3, 10.0, -5.5];
+        for len in [1 << 14, (1 << 14) + 1, 50_001, 200_000] {
+            let v: Vec<f32> = (0..len)
+                .map(|i| match next() % 10 {
+                    0 => specials[i % specials.len()],
+                    1 => 2.5,
+                    2 => 2.5 + (next() % 64) as f32 * 1e-6,
+                    _ => (next() % 1_000_000) as f32 * 1e-4 - 10.0,
+                })
+                .collect();
+            let mut sorted = v.clone();
+            sorted.sort_by(|a, b| a.total_cmp(b));
+            for k in [1, 2, len / 2, len / 2 + 1, len - 1] {
+                let (lo, hi) = middle(&v, k);
+                assert_eq!(
+                    (lo.to_bits(), hi.to_bits()),
+                    (sorted[k - 1].to_bits(), sorted[k].to_bits()),
+                    "len {len}, k {k}"
+                );
+            }
+            let widened: Vec<f64> = v.iter().map(|&f| f64::from(f)).collect();
+            assert_eq!(median(&v), median(&widened));
+            assert_eq!(middle(&widened, len / 2).1, f64::from(sorted[len / 2]));
+        }
+        assert_eq!(median(&[3.25f32; 70_000]), Some(3.25));
     }
 
     #[test]
