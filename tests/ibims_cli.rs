@@ -68,22 +68,20 @@ fn preds(dir: &Path, case: &str, names: &[&str]) -> PathBuf {
     out
 }
 
+/// `eval --dataset ibims --gt GT --pred PRED` and the `extra` flags.
+fn ibims_args<'a>(gt: &'a str, pred: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec!["eval", "--dataset", "ibims", "--gt", gt, "--pred", pred];
+    args.extend(extra);
+    args
+}
+
+fn ibims_eval(gt: &str, pred: &str, extra: &[&str]) -> std::process::Output {
+    run(&ibims_args(gt, pred, extra))
+}
+
 fn eval_json(gt: &Path, pred: &Path, code: i32) -> Value {
-    run_json(
-        &[
-            "eval",
-            "--dataset",
-            "ibims",
-            "--gt",
-            gt.to_str().unwrap(),
-            "--pred",
-            pred.to_str().unwrap(),
-            "--json",
-            "-",
-            "-q",
-        ],
-        code,
-    )
+    let (gt, pred) = (gt.to_str().unwrap(), pred.to_str().unwrap());
+    run_json(&ibims_args(gt, pred, &["--json", "-", "-q"]), code)
 }
 
 fn set(fields: &mut [(String, Matrix)], name: &str, m: Matrix) {
@@ -113,19 +111,11 @@ fn an_image_without_ground_truth_edges_has_nan_boundary_errors_left_out_of_the_m
     );
     let pred = preds(dir.path(), "noisy", &["synth_office_01", "synth_meeting_02"]);
     let csv = dir.path().join("images.csv");
-    let o = run(&[
-        "eval",
-        "--dataset",
-        "ibims",
-        "--gt",
+    let o = ibims_eval(
         gt.to_str().unwrap(),
-        "--pred",
         pred.to_str().unwrap(),
-        "--json",
-        "-",
-        "--per-image",
-        csv.to_str().unwrap(),
-    ]);
+        &["--json", "-", "--per-image", csv.to_str().unwrap()],
+    );
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("synth_office_01: dbe_acc and dbe_com are NaN"),
@@ -164,19 +154,11 @@ fn planes_under_the_five_percent_rule_are_nan_and_skipped() {
     let g = golden();
     let dir = tempfile::tempdir().unwrap();
     let planes = dir.path().join("planes.csv");
-    let o = run(&[
-        "eval",
-        "--dataset",
-        "ibims",
-        "--gt",
+    let o = ibims_eval(
         g.join("gt").to_str().unwrap(),
-        "--pred",
         g.join("pred_near_perfect").to_str().unwrap(),
-        "--per-plane",
-        planes.to_str().unwrap(),
-        "--json",
-        "-",
-    ]);
+        &["--per-plane", planes.to_str().unwrap(), "--json", "-"],
+    );
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("1 plane(s) have fewer valid pixels")
@@ -209,20 +191,11 @@ fn a_negative_prediction_makes_that_images_log10_nan_and_the_mean_skips_it() {
     let g = golden();
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("images.csv");
-    let o = run(&[
-        "eval",
-        "--dataset",
-        "ibims",
-        "--gt",
+    let o = ibims_eval(
         g.join("gt").to_str().unwrap(),
-        "--pred",
         g.join("pred_holes").to_str().unwrap(),
-        "--per-image",
-        csv.to_str().unwrap(),
-        "--json",
-        "-",
-        "-q",
-    ]);
+        &["--per-image", csv.to_str().unwrap(), "--json", "-", "-q"],
+    );
     assert_eq!(o.status.code(), Some(0));
     let doc: Value = serde_json::from_slice(&o.stdout).unwrap();
     let text = std::fs::read_to_string(&csv).unwrap();
@@ -428,15 +401,7 @@ fn bad_predictions_are_listed_with_the_reason() {
     );
     // Nothing scorable at all: exit 2.
     std::fs::write(pred.join("synth_meeting_02_results.mat"), b"not a mat file").unwrap();
-    let o = run(&[
-        "eval",
-        "--dataset",
-        "ibims",
-        "--gt",
-        gt.to_str().unwrap(),
-        "--pred",
-        pred.to_str().unwrap(),
-    ]);
+    let o = ibims_eval(gt.to_str().unwrap(), pred.to_str().unwrap(), &[]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("synth_meeting_02_results.mat"),

@@ -12,6 +12,8 @@ Example (validation inside a training loop)::
     doc = ev.result(bootstrap=1000)   # the document of `p3d-tools eval --json`
     print(doc["metrics"]["abs_rel"], doc["metrics_ci"]["abs_rel"])
 """
+import functools
+
 from . import _native
 from ._tables import Comparison, PerImage, Report
 from ._native import (
@@ -19,7 +21,6 @@ from ._native import (
     P3Depth,
     __version__,
     crop,
-    compare_evaluators as _compare_evaluators,
     evaluate,
     fill_depth,
     read_depth,
@@ -43,36 +44,21 @@ class Evaluator(_native.Evaluator):
     per_image.__doc__ = _native.Evaluator.per_image.__doc__
 
 
-def evaluate_dirs(*args, **kwargs):
-    return Report(_native.evaluate_dirs(*args, **kwargs))
+def _returning(kind, native):
+    """`native` with its result wrapped in `kind` (a table in Jupyter, a
+    DataFrame on request); its name, docstring and signature kept."""
+
+    @functools.wraps(native)
+    def call(*args, **kwargs):
+        return kind(native(*args, **kwargs))
+
+    return call
 
 
-evaluate_dirs.__doc__ = _native.evaluate_dirs.__doc__
-evaluate_dirs.__wrapped__ = _native.evaluate_dirs
-
-
-def compare(*args, **kwargs):
-    return Comparison(_native.compare(*args, **kwargs))
-
-
-compare.__doc__ = _native.compare.__doc__
-compare.__wrapped__ = _native.compare
-
-
-def compare_evaluators(*args, **kwargs):
-    return Comparison(_compare_evaluators(*args, **kwargs))
-
-
-compare_evaluators.__doc__ = _native.compare_evaluators.__doc__
-compare_evaluators.__wrapped__ = _native.compare_evaluators
-
-
-def evaluate_ibims(*args, **kwargs):
-    return Report(_native.evaluate_ibims(*args, **kwargs))
-
-
-evaluate_ibims.__doc__ = _native.evaluate_ibims.__doc__
-evaluate_ibims.__wrapped__ = _native.evaluate_ibims
+evaluate_dirs = _returning(Report, _native.evaluate_dirs)
+evaluate_ibims = _returning(Report, _native.evaluate_ibims)
+compare = _returning(Comparison, _native.compare)
+compare_evaluators = _returning(Comparison, _native.compare_evaluators)
 
 __all__ = [
     "Comparison",

@@ -260,7 +260,7 @@ fn score_dict<'py>(py: Python<'py>, set: MetricSet, s: &ImageScore) -> PyResult<
 
 /// The result of `evaluate`: one dict, or with protocol="all" one per preset.
 fn scores_to_py<'py>(py: Python<'py>, flags: &Flags, scores: &[ImageScore]) -> PyResult<Bound<'py, PyAny>> {
-    if flags.protocol != "all" {
+    if !flags.resolved.all {
         return Ok(score_dict(py, flags.configs()[0].protocol.metric_set, &scores[0])?.into_any());
     }
     let d = PyDict::new(py);

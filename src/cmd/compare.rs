@@ -117,7 +117,7 @@ pub fn run(args: CompareArgs) -> Result<Outcome> {
         }
         return ibims::run(&args, &names);
     }
-    let mut configs = args.protocol.configs(false, args.quiet)?;
+    let mut configs = args.protocol.resolve(false, args.quiet)?.configs;
     report_configs(&args, &mut configs)?;
     let json_file = args
         .json

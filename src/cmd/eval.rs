@@ -9,9 +9,9 @@ use p3d_tools::eval::kitti_devkit;
 use p3d_tools::eval::metric_set::MetricSet;
 use p3d_tools::eval::pairs::{pair_inputs, Pairing};
 use p3d_tools::eval::paper_table::{self, Format};
-use p3d_tools::eval::protocol::{sources_text, Dataset, EvalConfig, Overrides, Split};
+use p3d_tools::eval::protocol::{sources_text, Dataset, Overrides, Split};
 use p3d_tools::eval::report;
-use p3d_tools::eval::request::ProtocolRequest;
+use p3d_tools::eval::request::{ProtocolRequest, Resolved};
 use p3d_tools::eval::scaling::Scaling;
 use p3d_tools::eval::score_sets;
 use p3d_tools::eval::{Failure, ProtocolResult};
@@ -156,13 +156,14 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     if args.json.as_deref() == Some("-") && args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio) {
         bail!("--json - and --per-image - would both write to stdout; send one of them to a file");
     }
-    let mut configs = args.protocol.configs(true, args.quiet)?;
+    let mut resolved = args.protocol.resolve(true, args.quiet)?;
     if args.report.is_some() {
         // The report plots abs_rel against each scene's mean ground-truth depth.
-        for c in &mut configs {
+        for c in &mut resolved.configs {
             c.scene_depth = true;
         }
     }
+    let configs = &resolved.configs;
     let (gt_scale, pred_scale) = args.protocol.scales()?;
     let outputs: Vec<(&str, &Path)> = [
         (
@@ -229,7 +230,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     }
     p3d_tools::batch::set_threads(args.jobs);
     let sets: Vec<(Option<&str>, &Pairing)> = names.iter().map(|n| n.as_deref()).zip(&pairings).collect();
-    let (mut results, failed) = score_sets(&sets, &configs, gt_scale, pred_scale, args.quiet);
+    let (mut results, failed) = score_sets(&sets, configs, gt_scale, pred_scale, args.quiet);
     if let Some(n) = args.bootstrap {
         for r in results.iter_mut() {
             r.bootstrap(n as usize, args.ci, args.seed);
@@ -237,7 +238,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     }
 
     print_notes(&results);
-    emit(&args, &results, &failed)?;
+    emit(&args, &resolved, &results, &failed)?;
     if let Some(path) = &args.report {
         let input = ReportInput {
             results: &results,
@@ -447,8 +448,9 @@ impl ProtocolFlags {
     }
 
     /// The preset(s) bound to the dataset with the overrides; `all` (where
-    /// allowed) is every preset with a configuration for the dataset.
-    pub fn configs(&self, allow_all: bool, quiet: bool) -> Result<Vec<EvalConfig>> {
+    /// allowed) is every preset with a configuration for the dataset, and
+    /// the note of what it skipped goes to stderr.
+    pub fn resolve(&self, allow_all: bool, quiet: bool) -> Result<Resolved> {
         let resolved = self.request().resolve(allow_all)?;
         if !resolved.skipped.is_empty() && !quiet {
             eprintln!(
@@ -458,7 +460,7 @@ impl ProtocolFlags {
                 self.dataset.name()
             );
         }
-        Ok(resolved.configs)
+        Ok(resolved)
     }
 
     /// The ground-truth and prediction scales (PNG values per metre).
@@ -531,7 +533,7 @@ pub fn pairing_of(pairs: Option<&Path>, gt: Option<&Path>, pred: Option<&Path>) 
     }
 }
 
-fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {
+fn emit(args: &EvalArgs, resolved: &Resolved, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {
     // When stdout carries data (JSON or CSV), the people's table goes to stderr.
     let csv_to_stdout = args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio);
     let data_on_stdout = args.json.as_deref() == Some("-") || csv_to_stdout;
@@ -556,8 +558,7 @@ fn emit(args: &EvalArgs, results: &[ProtocolResult], failed: &[Failure]) -> Resu
         eprint!("{people}");
     }
     if let Some(target) = &args.json {
-        // Resolved again (cheap) for what --protocol all skipped.
-        let doc = report::request_document(&args.protocol.request().resolve(true)?, results, failed);
+        let doc = report::request_document(resolved, results, failed);
         report::write_json(target, &doc).context("writing --json")?;
     }
     if let Some(path) = &args.per_image {

@@ -158,20 +158,8 @@ pub fn join(
     a: impl IntoIterator<Item = (String, ImageScore)>,
     b: impl IntoIterator<Item = (String, ImageScore)>,
 ) -> Result<TwoSets> {
-    let collect = |name: &str, items: &mut dyn Iterator<Item = (String, ImageScore)>| {
-        let mut map = BTreeMap::new();
-        for (id, s) in items {
-            if map.contains_key(&id) {
-                return Err(Error::Invalid(format!(
-                    "set {name}: image {id:?} was added twice; give each image its own id"
-                )));
-            }
-            map.insert(id, s);
-        }
-        Ok(map)
-    };
-    let mut a = collect(&names[0], &mut a.into_iter())?;
-    let mut b = collect(&names[1], &mut b.into_iter())?;
+    let mut a = by_id(&names[0], a)?;
+    let mut b = by_id(&names[1], b)?;
     let ids: BTreeSet<String> = a.keys().chain(b.keys()).cloned().collect();
     let missing: Vec<Value> = ids
         .iter()
@@ -185,6 +173,23 @@ pub fn join(
         missing,
         failed: Vec::new(),
     })
+}
+
+/// One set's scores by id; an id given twice is an error naming the set.
+fn by_id(
+    name: &str,
+    items: impl IntoIterator<Item = (String, ImageScore)>,
+) -> Result<BTreeMap<String, ImageScore>> {
+    let mut map = BTreeMap::new();
+    for (id, s) in items {
+        if map.contains_key(&id) {
+            return Err(Error::Invalid(format!(
+                "set {name}: image {id:?} was added twice; give each image its own id"
+            )));
+        }
+        map.insert(id, s);
+    }
+    Ok(map)
 }
 
 fn band_metrics(s: &ImageScore, k: usize) -> Option<&Metrics> {
