@@ -8,7 +8,7 @@ CARGO := cargo
 
 PREFIX ?= /usr/local
 
-.PHONY: deps build test demo bench bench-infer bench-python lint fmt clean install fuzz
+.PHONY: deps build test demo nyu-train bench bench-infer bench-python lint fmt clean install fuzz
 
 # System packages the build needs (Debian). Safe to rerun.
 # HDF5 (for `nyu extract`) is no system package: hdf5-metno's `static` feature
@@ -60,7 +60,8 @@ test: deps
 # every protocol, with JSON, per-image CSV and a per-scene Parquet summary; the
 # iBims-1 golden scenes under the official script's protocol, with one image's
 # boundaries and planes drawn; then the dense fill of a real NYU frame and its
-# Eigen crop.
+# Eigen crop; and BTS's sync frames of the golden raw scene (read from its zip)
+# with P3Depth's dense maps (nyu-train).
 demo: build
 	@mkdir -p demo-out
 	$(BIN) eval --dataset nyu --protocol all \
@@ -77,7 +78,19 @@ demo: build
 	$(BIN) inpaint --rgb fixtures/inpaint/nyu/rgb_00000.png \
 	  --depth fixtures/inpaint/nyu/raw_depth_00000.png --out demo-out/filled_00000.png
 	$(BIN) crop --quiet --overwrite --crop eigen-nyu demo-out/filled_00000.png demo-out/filled_00000_eigen.png
+	$(MAKE) --no-print-directory nyu-train
 	@echo "demo outputs in demo-out/"
+
+# P3Depth's NYU training input from the raw set, as one target to copy: the raw
+# archives (a folder of .zip files or of scene folders) -> BTS's sync tree and
+# train list -> the toolbox fill of every frame (train_completed) with its list.
+# The defaults run it on the golden raw scene the repository ships.
+NYU_RAW ?= fixtures/nyu_raw/raw
+NYU_SCENES ?=
+NYU_OUT ?= demo-out/nyu-train
+nyu-train: build
+	$(BIN) nyu sync --raw $(NYU_RAW) --out $(NYU_OUT)/sync \
+	  --completed $(NYU_OUT)/train_completed $(if $(NYU_SCENES),--scenes $(NYU_SCENES))
 
 bench: build
 	bench/bench_eval.sh

@@ -392,9 +392,11 @@ pub fn read_list(path: &Path) -> Result<Vec<ListItem>> {
         match cols.as_slice() {
             [] => continue,
             [rgb, depth, rest @ ..] => out.push(ListItem {
-                id: stem(rgb),
-                rgb: rgb.to_string(),
-                depth: (*depth != "None").then(|| depth.to_string()),
+                // BTS's train lists start each path with '/', which its loader
+                // appends to the data path as text: relative to --root here too.
+                id: stem(rgb.trim_start_matches('/')),
+                rgb: rgb.trim_start_matches('/').to_string(),
+                depth: (*depth != "None").then(|| depth.trim_start_matches('/').to_string()),
                 focal: rest.first().and_then(|f| f.parse().ok()),
             }),
             _ => {

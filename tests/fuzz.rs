@@ -75,4 +75,7 @@ targets!(
     diode,
     ibims_mat,
     nyu_mat,
+    pnm,
+    raw_listing,
+    raw_zip,
 );

@@ -54,7 +54,7 @@ enum Command {
     Compare(cmd::compare::CompareArgs),
     /// Fill the holes of raw depth maps (NYU toolbox colorization, exact).
     Inpaint(cmd::inpaint::InpaintArgs),
-    /// NYU Depth v2 labeled set: extract frames and the official split.
+    /// NYU Depth v2: extract the labeled set and its split; sync the raw dumps into BTS's training set.
     Nyu(cmd::nyu::NyuArgs),
     /// Resize RGB images and depth maps (depth never blends across holes).
     Resize(cmd::resize::ResizeArgs),

@@ -8,6 +8,7 @@ pub mod infer;
 pub mod inpaint;
 pub mod kitti_submission;
 pub mod nyu;
+pub mod nyu_sync;
 pub mod pointcloud;
 pub mod resize;
 pub mod viz;

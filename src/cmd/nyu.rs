@@ -1,4 +1,5 @@
-//! `p3d-tools nyu`: the official NYU Depth v2 labeled set.
+//! `p3d-tools nyu`: the official NYU Depth v2 labeled set (`nyu extract`); `nyu sync`
+//! is in `nyu_sync.rs`.
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
@@ -69,6 +70,9 @@ enum NyuCommand {
     /// Extract RGB, depth and the official split lists from nyu_depth_v2_labeled.mat
     /// (by default BTS's official_splits tree).
     Extract(ExtractArgs),
+    /// Make BTS's sync training set (rgb_NNNNN.jpg, sync_depth_NNNNN.png, the train list)
+    /// from the raw Kinect dumps, folders or zip archives; --completed adds the filled depth.
+    Sync(crate::cmd::nyu_sync::SyncArgs),
 }
 
 /// Which frames to extract.
@@ -135,6 +139,7 @@ pub fn run(args: NyuArgs) -> Result<Outcome> {
             run_extract(a)
         }
         NyuCommand::Extract(a) => supervise(&a.mat),
+        NyuCommand::Sync(a) => crate::cmd::nyu_sync::run(a),
     }
 }
 

@@ -266,7 +266,12 @@ fn pair_from_split(list: &Path, text: &str, gt_root: &Path, pred_root: &Path) ->
                 format!("line {}: expected `rgb depth [focal]`, got {line:?}", n + 1),
             ));
         }
-        let (rgb, depth) = (Path::new(cols[0]), cols[1]);
+        // BTS's train lists start each path with '/', which its loader appends
+        // to the data path as text: relative to the roots here too.
+        let (rgb, depth) = (
+            Path::new(cols[0].trim_start_matches('/')),
+            cols[1].trim_start_matches('/'),
+        );
         let id = stem_path(rgb);
         if depth == "None" {
             out.missing.push(Unpaired {

@@ -18,6 +18,12 @@ use turbojpeg::raw;
 /// OpenCV's default `IMWRITE_JPEG_QUALITY`.
 pub const OPENCV_QUALITY: i32 = 95;
 
+/// MATLAB's `imwrite` default `Quality` for `.jpg` (libjpeg, baseline, 4:2:0),
+/// which BTS's `sync` JPEGs were written at; Octave's GraphicsMagick writer uses
+/// the same quality and subsampling. The encoders' bytes differ (Huffman tables,
+/// JFIF density), the quantisation tables are libjpeg's at 75 in all three.
+pub const MATLAB_QUALITY: i32 = 75;
+
 /// A TurboJPEG compressor handle, destroyed on drop.
 struct Handle(raw::tjhandle);
 

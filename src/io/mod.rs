@@ -30,6 +30,7 @@ pub mod mat;
 mod npy;
 mod pfm;
 mod png;
+pub mod pnm;
 
 pub use atomic::{remove_in_flight, write_atomically, AtomicFile};
 pub(crate) use npy::{check_header as npy_check_header, check_shape as npy_check_shape};
@@ -142,6 +143,19 @@ pub fn write_depth(path: &Path, map: &DepthMap, scale: DepthScale) -> Result<()>
         DepthFormat::Npy => npy::write_depth(file, map, scale),
         DepthFormat::Pfm => pfm::write(file, map, scale),
     })
+}
+
+/// Writes stored 16-bit integers (`values`, row-major, `width * height` of them)
+/// as a grayscale PNG, atomically: for outputs whose integers a reference script
+/// computes itself (BTS's `uint16(depth * 1000)`), with no trip through metres.
+pub fn write_png16(path: &Path, width: usize, height: usize, values: &[u16]) -> Result<()> {
+    if values.len() != width * height {
+        return Err(Error::format(
+            path,
+            format!("{} values for a {width}x{height} image", values.len()),
+        ));
+    }
+    write_atomically(path, |file| png::write_u16_values(file, width, height, values))
 }
 
 /// Reads an 8-bit RGB image (PNG, JPEG; gray and RGBA are converted).

@@ -101,11 +101,21 @@ pub fn check_fast_path(bytes: &[u8]) -> std::result::Result<bool, String> {
 
 pub fn write_u16<W: Write>(out: W, map: &DepthMap, scale: f32) -> std::io::Result<()> {
     let raw: Vec<u16> = map.data().iter().map(|&m| to_u16(m, scale)).collect();
-    let mut bytes = Vec::with_capacity(raw.len() * 2);
-    for v in raw {
+    write_u16_values(out, map.width(), map.height(), &raw)
+}
+
+/// Stored integers as a 16-bit grayscale PNG.
+pub fn write_u16_values<W: Write>(
+    out: W,
+    width: usize,
+    height: usize,
+    values: &[u16],
+) -> std::io::Result<()> {
+    let mut bytes = Vec::with_capacity(values.len() * 2);
+    for v in values {
         bytes.extend_from_slice(&v.to_be_bytes());
     }
-    let mut enc = png::Encoder::new(out, map.width() as u32, map.height() as u32);
+    let mut enc = png::Encoder::new(out, width as u32, height as u32);
     enc.set_color(png::ColorType::Grayscale);
     enc.set_depth(png::BitDepth::Sixteen);
     let mut writer = enc.write_header().map_err(std::io::Error::other)?;

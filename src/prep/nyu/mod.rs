@@ -1,5 +1,6 @@
 //! The official NYU Depth v2 labeled set, `nyu_depth_v2_labeled.mat`, and its
-//! official train/test split.
+//! official train/test split; and, in [`raw`], the training set BTS made from
+//! the raw Kinect dumps (`nyu sync`).
 //!
 //! The file is MATLAB v7.3, i.e. HDF5 behind a 512-byte user block. MATLAB
 //! stores arrays column-major and HDF5 row-major, so HDF5 sees every MATLAB
@@ -39,6 +40,7 @@
 pub mod bts;
 pub mod extract;
 pub mod labeled;
+pub mod raw;
 pub mod split;
 
 pub use bts::{
