@@ -51,12 +51,12 @@ timed() { # name frames command...
     'BEGIN { printf "%-26s %5d frames  %8.2f s (best of runs)  %7.1f frames/s  %7.3f s/frame  peak RSS %6.1f MiB\n", n, f, w, f / w, w / f, r / 1024 }'
 }
 
-sync() { "$BIN" nyu sync --quiet --overwrite --step 1 "$@"; }
-timed folders-jpg "$FRAMES" sync --raw "$OUT/raw" --out "$OUT/sync"
-timed folders-png "$FRAMES" sync --raw "$OUT/raw" --out "$OUT/sync-png" --rgb-format png
-timed zip-stored-jpg "$FRAMES" sync --raw "$OUT/zips-stored" --out "$OUT/sync-zs"
-timed zip-deflated-jpg "$FRAMES" sync --raw "$OUT/zips-deflated" --out "$OUT/sync-zd"
-timed folders-jpg-j1 "$FRAMES" sync --raw "$OUT/raw" --out "$OUT/sync-j1" -j 1
+SYNC=("$BIN" nyu sync --quiet --overwrite --step 1)
+timed folders-jpg "$FRAMES" "${SYNC[@]}" --raw "$OUT/raw" --out "$OUT/sync"
+timed folders-png "$FRAMES" "${SYNC[@]}" --raw "$OUT/raw" --out "$OUT/sync-png" --rgb-format png
+timed zip-stored-jpg "$FRAMES" "${SYNC[@]}" --raw "$OUT/zips-stored" --out "$OUT/sync-zs"
+timed zip-deflated-jpg "$FRAMES" "${SYNC[@]}" --raw "$OUT/zips-deflated" --out "$OUT/sync-zd"
+timed folders-jpg-j1 "$FRAMES" "${SYNC[@]}" --raw "$OUT/raw" --out "$OUT/sync-j1" -j 1
 
 if command -v octave > /dev/null && [ -n "${NYU_TOOLBOX:-}" ]; then
   ls "$OUT/raw" | head -n "$OCTAVE_SCENES" > "$OUT/octave_scenes.txt"
@@ -87,7 +87,7 @@ EOF
   RUNS=1 RAW="$OUT/raw" DST="$OUT/octave" SCENE_LIST="$OUT/octave_scenes.txt" \
     timed octave-toolbox "$((OCTAVE_SCENES * 14))" octave --no-gui --quiet "$OUT/sync_octave.m"
   # The same frames through p3d-tools, one worker, for the like-for-like ratio.
-  timed p3d-same-frames-j1 "$((OCTAVE_SCENES * 14))" sync --raw "$OUT/raw" --out "$OUT/sync-oct" \
+  timed p3d-same-frames-j1 "$((OCTAVE_SCENES * 14))" "${SYNC[@]}" --raw "$OUT/raw" --out "$OUT/sync-oct" \
     --scenes "$OUT/octave_scenes.txt" -j 1
   for f in "$OUT"/octave/*/sync_depth_*.png; do
     rel=${f#"$OUT/octave/"}

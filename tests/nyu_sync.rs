@@ -301,6 +301,26 @@ fn completed_equals_inpaint_on_the_written_frames() {
         let (_, _, v) = p3d_tools::io::decode_png16(bytes, 1.0).unwrap();
         assert!(v.iter().all(|&x| x > 0.0));
     }
+    // eval --pairs reads the list as it is (its paths start with '/'): the
+    // dense maps scored against the sparse ones they were filled from.
+    let doc = run_json(
+        &[
+            "eval",
+            "--dataset",
+            "nyu",
+            "--gt",
+            p(&out),
+            "--pred",
+            p(&completed),
+            "--pairs",
+            p(&list),
+            "--json",
+            "-",
+        ],
+        0,
+    );
+    assert_eq!(doc["images"], 2, "{doc}");
+    assert!(doc["failed"].as_array().unwrap().is_empty(), "{doc}");
 }
 
 /// The golden scene under another name: a second scene for shard tests.

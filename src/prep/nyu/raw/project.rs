@@ -128,7 +128,7 @@ pub fn project_depth_map(disparity: &[u16], rgb: &[u8]) -> Projected {
     for c in 0..3 {
         rgb_map.undistort(|k| f64::from(rgb[k * 3 + c]), &mut channel);
         for (i, &v) in channel.iter().enumerate() {
-            rgb_out[i * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
+            rgb_out[i * 3 + c] = round_half_away(v).clamp(0.0, 255.0) as u8;
         }
     }
 
@@ -191,8 +191,8 @@ pub fn project_depth_map(disparity: &[u16], rgb: &[u8]) -> Projected {
             let p = [xx * depth / d_cam.fx, yy * depth / d_cam.fy, depth];
             let q: [f64; 3] =
                 std::array::from_fn(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + t[i]);
-            let x = (q[0] * c_cam.fx / q[2] + c_cam.cx).round();
-            let y = (q[1] * c_cam.fy / q[2] + c_cam.cy).round();
+            let x = round_half_away(q[0] * c_cam.fx / q[2] + c_cam.cx);
+            let y = round_half_away(q[1] * c_cam.fy / q[2] + c_cam.cy);
             if x > 0.0 && x < WIDTH as f64 && y > 0.0 && y < HEIGHT as f64 {
                 let target = (y as usize - 1) * WIDTH + (x as usize - 1);
                 if depth < out[target] {
@@ -215,6 +215,20 @@ pub fn project_depth_map(disparity: &[u16], rgb: &[u8]) -> Projected {
     }
 }
 
+/// MATLAB's `round` (half away from zero), as [`f64::round`], for |v| < 2^63,
+/// without the libm call `f64::round` is on x86-64's baseline (15% of a frame's
+/// instructions): truncation is one conversion there, and `|v| - trunc` is
+/// exact. Beyond 2^63, NaN and infinities it gives some value of at least
+/// 2^63 in magnitude, or 0 for NaN: the projection drops those points either
+/// way (a NaN coordinate fails `x > 0` as in MATLAB, 0 fails it too).
+#[inline]
+fn round_half_away(v: f64) -> f64 {
+    let a = v.abs();
+    let t = (a as i64) as f64;
+    let r = if a - t >= 0.5 { t + 1.0 } else { t };
+    r.copysign(v)
+}
+
 /// BTS's `uint16(depth * 1000)`: millimetres, MATLAB's uint16 rounding (half
 /// away from zero, saturating, NaN -> 0).
 pub fn sync_depth_mm(depth: &[f64]) -> Vec<u16> {
@@ -229,4 +243,34 @@ pub fn sync_depth_mm(depth: &[f64]) -> Vec<u16> {
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_half_away;
+
+    #[test]
+    fn round_half_away_is_matlab_s_round() {
+        let cases = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            639.5,
+            479.49999999999994,
+            4503599627370495.5,
+            4503599627370497.0,
+            1e18,
+            -123.456,
+        ];
+        for v in cases {
+            assert_eq!(round_half_away(v).to_bits(), v.round().to_bits(), "{v}");
+        }
+        assert!(round_half_away(f64::INFINITY) >= 9.2e18);
+        assert_eq!(round_half_away(f64::NAN), 0.0);
+    }
 }
