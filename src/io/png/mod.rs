@@ -118,6 +118,9 @@ pub fn write_u16_values<W: Write>(
     let mut enc = png::Encoder::new(out, width as u32, height as u32);
     enc.set_color(png::ColorType::Grayscale);
     enc.set_depth(png::BitDepth::Sixteen);
+    // fdeflate: a 640x480 NYU depth map in 1.3 ms instead of zlib level 6's
+    // 10.7 ms, for 3.5% more bytes (150 173 against 145 094).
+    enc.set_deflate_compression(png::DeflateCompression::FdeflateUltraFast);
     let mut writer = enc.write_header().map_err(std::io::Error::other)?;
     writer.write_image_data(&bytes).map_err(std::io::Error::other)?;
     writer.finish().map_err(std::io::Error::other)

@@ -170,6 +170,7 @@ fn encode_rgb(rgb: &[u8], format: SyncRgb) -> std::io::Result<Vec<u8>> {
             let mut enc = png::Encoder::new(&mut out, WIDTH as u32, HEIGHT as u32);
             enc.set_color(png::ColorType::Rgb);
             enc.set_depth(png::BitDepth::Eight);
+            enc.set_deflate_compression(png::DeflateCompression::FdeflateUltraFast);
             let mut writer = enc.write_header().map_err(std::io::Error::other)?;
             writer.write_image_data(rgb).map_err(std::io::Error::other)?;
             writer.finish().map_err(std::io::Error::other)?;

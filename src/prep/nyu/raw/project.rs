@@ -83,17 +83,16 @@ impl Undistortion {
         })
     }
 
-    /// `undistort.m` on one channel: `sample(k)` is source pixel k's value;
-    /// pixels whose neighbourhood leaves the frame are 255.
-    fn undistort(&self, sample: impl Fn(usize) -> f64, out: &mut [f64]) {
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = match self.sources(i) {
-                None => 255.0,
-                Some(s) => {
-                    let w = &self.weights[i];
-                    w[0] * sample(s[0]) + w[1] * sample(s[1]) + w[2] * sample(s[2]) + w[3] * sample(s[3])
-                }
-            };
+    /// `undistort.m` at output pixel `i` of one channel: `sample(k)` is source
+    /// pixel k's value; a pixel whose neighbourhood leaves the frame is 255.
+    #[inline]
+    fn undistort_at(&self, i: usize, sample: impl Fn(usize) -> f64) -> f64 {
+        match self.sources(i) {
+            None => 255.0,
+            Some(s) => {
+                let w = &self.weights[i];
+                w[0] * sample(s[0]) + w[1] * sample(s[1]) + w[2] * sample(s[2]) + w[3] * sample(s[3])
+            }
         }
     }
 }
@@ -121,78 +120,79 @@ pub fn project_depth_map(disparity: &[u16], rgb: &[u8]) -> Projected {
     let (rgb_map, depth_map) = maps();
     let n = WIDTH * HEIGHT;
 
-    // 1. RGB, channel by channel, to uint8 (MATLAB's uint8: round half away
-    //    from zero, saturate).
-    let mut channel = vec![0.0; n];
+    // 1. RGB, each channel as its own image (the same sums as the toolbox's
+    //    per-channel calls), to uint8 (MATLAB's uint8: round half away from
+    //    zero, saturate).
     let mut rgb_out = vec![0u8; n * 3];
-    for c in 0..3 {
-        rgb_map.undistort(|k| f64::from(rgb[k * 3 + c]), &mut channel);
-        for (i, &v) in channel.iter().enumerate() {
-            rgb_out[i * 3 + c] = round_half_away(v).clamp(0.0, 255.0) as u8;
+    for (i, px) in rgb_out.chunks_exact_mut(3).enumerate() {
+        for (c, o) in px.iter_mut().enumerate() {
+            let v = rgb_map.undistort_at(i, |k| f64::from(rgb[k * 3 + c]));
+            *o = round_half_away(v).clamp(0.0, 255.0) as u8;
         }
     }
 
     // 2. The noise mask: 255 where the raw value is the frame's maximum
     //    (not necessarily 2047), undistorted (off-frame 255), then > 0.
     let max = disparity.iter().copied().max().unwrap_or(0);
-    let mut mask_values = vec![0.0; n];
-    depth_map.undistort(
-        |k| if disparity[k] == max { 255.0 } else { 0.0 },
-        &mut mask_values,
-    );
-    let noise: Vec<bool> = mask_values.iter().map(|&v| v > 0.0).collect();
+    let noise: Vec<bool> = (0..n)
+        .map(|i| depth_map.undistort_at(i, |k| if disparity[k] == max { 255.0 } else { 0.0 }) > 0.0)
+        .collect();
 
-    // 3. undistort_depth.m: weights of noisy sources zeroed (the undistorted
-    //    mask, indexed at the source positions), renormalised; a pixel with no
-    //    weight left, or off the frame, is 0.
-    // 4. < 600 and noise -> 2047.  5. Metres, clamped.
-    let mut z = vec![0.0f64; n];
-    for (i, zi) in z.iter_mut().enumerate() {
-        let mut d = match depth_map.sources(i) {
-            None => 0.0,
-            Some(s) => {
-                let w = &depth_map.weights[i];
-                let a: [f64; 4] = std::array::from_fn(|k| if noise[s[k]] { 0.0 } else { w[k] });
-                let sum = a[0] + a[1] + a[2] + a[3];
-                if sum == 0.0 {
-                    0.0
-                } else {
-                    let a = a.map(|ak| ak / sum);
-                    a[0] * f64::from(disparity[s[0]])
-                        + a[1] * f64::from(disparity[s[1]])
-                        + a[2] * f64::from(disparity[s[2]])
-                        + a[3] * f64::from(disparity[s[3]])
-                }
-            }
-        };
-        if d < 600.0 || noise[i] {
-            d = 2047.0;
-        }
-        // depth_rel2depth_abs.m's two clamps (a NaN would pass both, as here;
-        // none can arise, and 2047 gives a negative, so 0).
-        *zi = (camera::DEPTH_PARAM1 / (camera::DEPTH_PARAM2 - d)).clamp(0.0, camera::MAX_DEPTH);
-    }
-
-    // 6-9. Back-project, move to the colour camera, project, z-buffer. The
-    // toolbox sorts the points by depth and writes the farthest first, so the
-    // nearest wins: a minimum per target pixel (points of equal depth write
-    // the same value, so their order does not matter).
+    // 3-9, pixel by pixel (each depth is projected as soon as it is known).
     let r = camera::rotation();
     let t = camera::TRANSLATION;
     let (d_cam, c_cam) = (camera::DEPTH, camera::RGB);
     let mut out = vec![f64::INFINITY; n];
     for row in 0..HEIGHT {
-        // 1-based pixel coordinates here (meshgrid(1:W, 1:H)), unlike the
-        // 0-based undistortion: the toolbox's own inconsistency, kept.
+        // 1-based pixel coordinates in the back-projection (meshgrid(1:W,
+        // 1:H)), unlike the 0-based undistortion: the toolbox's own
+        // inconsistency, kept.
         let yy = (row + 1) as f64 - d_cam.cy;
         for col in 0..WIDTH {
-            let depth = z[row * WIDTH + col];
+            let i = row * WIDTH + col;
+            // 3. undistort_depth.m: weights of noisy sources zeroed (the
+            //    undistorted mask, indexed at the source positions),
+            //    renormalised; no weight left, or off the frame: 0.
+            let mut d = match depth_map.sources(i) {
+                None => 0.0,
+                Some(s) => {
+                    let w = &depth_map.weights[i];
+                    let a: [f64; 4] = std::array::from_fn(|k| if noise[s[k]] { 0.0 } else { w[k] });
+                    let sum = a[0] + a[1] + a[2] + a[3];
+                    if sum == 0.0 {
+                        0.0
+                    } else {
+                        let a = a.map(|ak| ak / sum);
+                        a[0] * f64::from(disparity[s[0]])
+                            + a[1] * f64::from(disparity[s[1]])
+                            + a[2] * f64::from(disparity[s[2]])
+                            + a[3] * f64::from(disparity[s[3]])
+                    }
+                }
+            };
+            // 4. < 600 and noise -> 2047.
+            if d < 600.0 || noise[i] {
+                d = 2047.0;
+            }
+            // 5. Metres with depth_rel2depth_abs.m's two clamps (a NaN would
+            //    pass both, as here; none can arise; 2047 gives a negative, so 0).
+            let depth = (camera::DEPTH_PARAM1 / (camera::DEPTH_PARAM2 - d)).clamp(0.0, camera::MAX_DEPTH);
+            if depth == 0.0 {
+                // Projected, a depth of 0 is the translation alone, which lands
+                // outside the image (`zero_depth_lands_outside_the_image`).
+                continue;
+            }
+            // 6. Back-project. 7. Into the colour camera.
             let xx = (col + 1) as f64 - d_cam.cx;
             let p = [xx * depth / d_cam.fx, yy * depth / d_cam.fy, depth];
             let q: [f64; 3] =
-                std::array::from_fn(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + t[i]);
+                std::array::from_fn(|k| r[k][0] * p[0] + r[k][1] * p[1] + r[k][2] * p[2] + t[k]);
+            // 8. Project and round; keep 0 < x < 640, 0 < y < 480 (1-based).
             let x = round_half_away(q[0] * c_cam.fx / q[2] + c_cam.cx);
             let y = round_half_away(q[1] * c_cam.fy / q[2] + c_cam.cy);
+            // 9. The z-buffer. The toolbox sorts the points by depth and writes
+            //    the farthest first, so the nearest wins: a minimum per target
+            //    pixel (points of equal depth write the same value).
             if x > 0.0 && x < WIDTH as f64 && y > 0.0 && y < HEIGHT as f64 {
                 let target = (y as usize - 1) * WIDTH + (x as usize - 1);
                 if depth < out[target] {
@@ -247,7 +247,24 @@ pub fn sync_depth_mm(depth: &[f64]) -> Vec<u16> {
 
 #[cfg(test)]
 mod tests {
-    use super::round_half_away;
+    use super::{camera, round_half_away};
+
+    /// Where a point of depth 0 lands: `R * 0 + T`, projected.
+    fn zero_depth_target() -> (f64, f64) {
+        let (t, c) = (camera::TRANSLATION, camera::RGB);
+        (
+            round_half_away(t[0] * c.fx / t[2] + c.cx),
+            round_half_away(t[1] * c.fy / t[2] + c.cy),
+        )
+    }
+
+    #[test]
+    fn zero_depth_lands_outside_the_image() {
+        // The skip of depth-0 points in the projection rests on this.
+        let (x, y) = zero_depth_target();
+        let inside = x > 0.0 && x < super::WIDTH as f64 && y > 0.0 && y < super::HEIGHT as f64;
+        assert!(!inside, "({x}, {y})");
+    }
 
     #[test]
     fn round_half_away_is_matlab_s_round() {
