@@ -45,10 +45,11 @@ timed() { # name frames command...
     wall=$(grep 'Elapsed (wall clock)' "$OUT/time_$name.txt" | awk '{print $NF}' | awk -F: '{ if (NF == 3) print $1*3600 + $2*60 + $3; else print $1*60 + $2 }')
     best=$(awk -v a="$best" -v b="$wall" 'BEGIN { print (a == "" || b < a) ? b : a }')
   done
-  local rss
+  local rss cpu
   rss=$(grep 'Maximum resident set size' "$OUT/time_$name.txt" | awk '{print $NF}')
-  awk -v n="$name" -v f="$frames" -v w="$best" -v r="$rss" \
-    'BEGIN { printf "%-26s %5d frames  %8.2f s (best of runs)  %7.1f frames/s  %7.3f s/frame  peak RSS %6.1f MiB\n", n, f, w, f / w, w / f, r / 1024 }'
+  cpu=$(awk -F': ' '/User time|System time/ { s += $2 } END { print s }' "$OUT/time_$name.txt")
+  awk -v n="$name" -v f="$frames" -v w="$best" -v r="$rss" -v c="$cpu" \
+    'BEGIN { printf "%-20s %4d frames  wall %7.2f s (best)  %6.1f frames/s  %7.4f s/frame  CPU %7.4f s/frame (last run)  peak RSS %6.1f MiB\n", n, f, w, f / w, w / f, c / f, r / 1024 }'
 }
 
 SYNC=("$BIN" nyu sync --quiet --overwrite --step 1)

@@ -11,8 +11,8 @@
 # rerun skips what exists; one last run after the array (all frames skipped)
 # leaves the final lists, e.g.
 #   sbatch --dependency=afterany:<array job id> --wrap "p3d-tools nyu sync --raw ... --out ..."
-# Without COMPLETED a task needs about 1 s a frame-core for its ~85 frames a
-# scene; the fill adds ~0.3 s a frame-core and ~0.5 GB a worker.
+# Without COMPLETED a frame takes about 25 ms of one core (BENCHMARKS.md), so a
+# scene's ~85 frames take seconds; the fill adds ~0.3 s a frame-core.
 #SBATCH --job-name=nyu-sync
 #SBATCH --array=0-15
 #SBATCH --cpus-per-task=4
