@@ -34,6 +34,11 @@ mod png;
 pub use atomic::{remove_in_flight, write_atomically, AtomicFile};
 pub(crate) use npy::{check_header as npy_check_header, check_shape as npy_check_shape};
 pub use npy::{read_npy_f64, read_npy_float, write_npy_f32};
+// NumPy archives (.npz, monodepth2's gt_depths.npz) and the restricted pickle
+// reader for the object arrays inside them.
+mod npz;
+pub mod pickle;
+pub use npz::{read_npz_array, read_npz_maps, write_npz_maps};
 #[doc(hidden)]
 pub use png::check_fast_path as check_png16_fast_path;
 #[doc(hidden)]
