@@ -70,6 +70,8 @@ enum Command {
     Pointcloud(cmd::pointcloud::PointcloudArgs),
     /// Colour-mapped depth, error maps, RGB | GT | prediction | error strips, iBims-1 boundaries and planes.
     Viz(cmd::viz::VizArgs),
+    /// KITTI raw: Velodyne depth ground truth exactly as monodepth2 makes it (and its gt_depths.npz).
+    Kitti(cmd::kitti::KittiArgs),
     /// Check KITTI depth-benchmark test predictions as the server does, and zip them for upload.
     KittiSubmission(cmd::kitti_submission::KittiSubmissionArgs),
     /// Print a shell completion script, e.g. `p3d-tools completions bash > /etc/bash_completion.d/p3d-tools`.
@@ -129,6 +131,7 @@ fn main() -> ExitCode {
         Command::Pointcloud(args) => cmd::pointcloud::run(args),
         Command::Viz(args) => cmd::viz::run(args),
         Command::KittiSubmission(args) => cmd::kitti_submission::run(args),
+        Command::Kitti(args) => cmd::kitti::run(args),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut Cli::command(), "p3d-tools", &mut std::io::stdout());
             Ok(cmd::Outcome::Success)

@@ -20,6 +20,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 mod ibims;
+mod npz;
 
 const EXAMPLES: &str = "\
 Examples:
@@ -47,6 +48,11 @@ Examples:
   p3d-tools eval --dataset ibims --gt ibims1_core_mat --pred out/ibims --per-plane planes.csv
   # Near or far? Every metric also per ground-truth depth band [0, 5) and [5, 10) m:
   p3d-tools eval --dataset nyu --gt nyu/test --pred out/nyu --depth-bands 0,5,10
+  # monodepth2's own ground truth file and a stacked .npy of disparities, exactly as
+  # evaluate_depth.py --eval_split eigen --ext_disp_to_eval disps.npy --eval_mono
+  # (prints its median-scaling ratios too; --pairs names the frames by the split's lines):
+  p3d-tools eval --dataset kitti --protocol monodepth2 --gt splits/eigen/gt_depths.npz \
+      --pred disps.npy --pairs splits/eigen/test_files.txt
   # A BTS split file, JSON for scripts, one CSV row per image:
   p3d-tools eval --dataset nyu --pairs splits/nyudepthv2_test_files_with_gt.txt \\
       --gt nyu/test --pred out/nyu --json - --per-image scores.csv
@@ -138,6 +144,11 @@ pub struct EvalArgs {
     /// RGB images for the report's worst-image strips (found by id), e.g. --rgb nyu/test.
     #[arg(long, value_name = "DIR", requires = "report")]
     rgb: Option<PathBuf>,
+    /// With an .npz --gt (monodepth2's gt_depths.npz): multiply every prediction by F
+    /// before scaling, as evaluate_depth.py's --pred_depth_scale_factor, e.g.
+    /// --scale none --pred-depth-scale-factor 5.4 (stereo models).
+    #[arg(long, value_name = "F")]
+    pred_depth_scale_factor: Option<f32>,
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
@@ -149,6 +160,12 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> Result<Outcome> {
     if args.protocol.is_ibims()? {
         return ibims::run(&args);
+    }
+    if args.gt.as_deref().is_some_and(npz::is_npz) {
+        return npz::run(&args);
+    }
+    if args.pred_depth_scale_factor.is_some() {
+        bail!("--pred-depth-scale-factor applies to an .npz ground truth (monodepth2's gt_depths.npz); use --pred-scale for files");
     }
     if args.per_plane.is_some() {
         bail!("--per-plane lists the iBims-1 planes: it needs --dataset ibims");

@@ -6,6 +6,7 @@ pub mod crop;
 pub mod eval;
 pub mod infer;
 pub mod inpaint;
+pub mod kitti;
 pub mod kitti_submission;
 pub mod nyu;
 pub mod pointcloud;

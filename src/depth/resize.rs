@@ -259,6 +259,47 @@ pub fn resize_bilinear_cv2<'a>(map: impl Into<DepthView<'a>>, width: usize, heig
     bilinear_depth(map.into(), width, height, false)
 }
 
+/// `cv2.resize(x, (width, height))` (INTER_LINEAR, float32) as pip's `opencv-python`
+/// wheels compute it: through Intel IPP, which OpenCV uses by default wherever it is
+/// built in (`cv2.ipp.useIPP()` is True). What monodepth2's evaluate_depth.py gets.
+///
+/// Measured against OpenCV 5.1 with IPP on (bit for bit on random maps at 192x640 ->
+/// 375x1242 / 370x1224, 352x1216 -> 375x1242, 375x1242 -> 192x640, 10x12 -> 7x9;
+/// an exact halving, 480x640 -> 240x320, differs at 5 % of the pixels by an ulp):
+/// the source coordinate `(d + 0.5) * in/out - 0.5` in float64, its fraction rounded
+/// once to float32 (OpenCV's own path rounds the coordinate first, hence ~1e-5 apart),
+/// edges clamped, and each lerp a fused multiply-add in float32, rows first:
+/// `top = fma(b - a, fx, a)`, `bottom = fma(d - c, fx, c)`, `fma(bottom - top, fy, top)`.
+pub fn resize_bilinear_cv2_ipp<'a>(map: impl Into<DepthView<'a>>, width: usize, height: usize) -> DepthMap {
+    let map = map.into();
+    let taps = |src: usize, dst: usize| -> Vec<(usize, usize, f32)> {
+        (0..dst)
+            .map(|d| {
+                let x = (d as f64 + 0.5) * (src as f64 / dst as f64) - 0.5;
+                let i = x.floor();
+                if i < 0.0 {
+                    (0, 0, 0.0)
+                } else if i as usize >= src - 1 {
+                    (src - 1, src - 1, 0.0)
+                } else {
+                    (i as usize, i as usize + 1, (x - i) as f32)
+                }
+            })
+            .collect()
+    };
+    let (xs, ys) = (taps(map.width(), width), taps(map.height(), height));
+    let mut data = Vec::with_capacity(width * height);
+    for &(y0, y1, fy) in &ys {
+        let (r0, r1) = (map.row(y0), map.row(y1));
+        data.extend(xs.iter().map(|&(x0, x1, fx)| {
+            let top = (r0[x1] - r0[x0]).mul_add(fx, r0[x0]);
+            let bottom = (r1[x1] - r1[x0]).mul_add(fx, r1[x0]);
+            (bottom - top).mul_add(fy, top)
+        }));
+    }
+    DepthMap::new(width, height, data).expect("sizes agree")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -284,6 +325,28 @@ mod tests {
         for f in [RgbFilter::Area, RgbFilter::Bilinear] {
             assert_eq!(resize_rgb(&img, 2, 2, f), img);
         }
+    }
+
+    /// OpenCV 5.1 (pip opencv-python-headless, IPP on): `cv2.resize(s, (7, 5))` of the
+    /// 3x4 map below, as float32 bits; 11 of its 35 values differ from OpenCV's own path.
+    #[test]
+    fn ipp_resize_matches_pips_opencv() {
+        let mut src: Vec<f32> = (0..12).map(|i| i as f32 * 0.37 + 0.1).collect();
+        src[6] = 7.25;
+        let m = DepthMap::new(4, 3, src).unwrap();
+        let want: [u32; 35] = [
+            0x3dcccccd, 0x3e6db6dc, 0x3ee31bcb, 0x3f27ae15, 0x3f5dce44, 0x3f89f739, 0x3f9ae148, 0x3f3126ea,
+            0x3f52fb07, 0x3f848d9b, 0x400ee97a, 0x40528858, 0x4017f1f5, 0x3fe6a7f0, 0x3fca3d71, 0x3fdb2780,
+            0x3ff63797, 0x40933334, 0x40dd93c0, 0x408a31bd, 0x402c28f6, 0x401df3b6, 0x402668be, 0x4033f0c9,
+            0x408049ba, 0x40a21929, 0x4084cdf8, 0x4064fdf4, 0x4043d70a, 0x404c4c11, 0x4059d41d, 0x40675c28,
+            0x4074e435, 0x40813620, 0x408570a4,
+        ];
+        let got: Vec<u32> = resize_bilinear_cv2_ipp(&m, 7, 5)
+            .data()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect();
+        assert_eq!(got, want);
     }
 
     #[test]

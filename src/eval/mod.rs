@@ -52,6 +52,7 @@ pub mod request;
 pub mod result;
 pub mod scaling;
 pub mod score;
+pub mod stacked;
 pub mod stats;
 
 pub use result::{BandMean, BandScore, Bootstrap, Failure, ImageScore, ProtocolResult, ScoreError};

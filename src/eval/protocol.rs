@@ -55,7 +55,9 @@ pub enum ResizeRule {
     /// gt.shape, mode="bilinear", align_corners=True)`.
     BilinearAlignCorners,
     /// monodepth2: `cv2.resize` (INTER_LINEAR) of the disparity 1/pred to the
-    /// ground-truth size, then depth = 1/disparity.
+    /// ground-truth size, then depth = 1/disparity; as pip's OpenCV computes it,
+    /// through Intel IPP ([`crate::depth::resize::resize_bilinear_cv2_ipp`]), which
+    /// monodepth2's own outputs (shared/golden/kitti_velodyne) show.
     Disparity,
 }
 

@@ -34,6 +34,10 @@ pub struct ImageScore {
     /// `None` where the image has no valid pixel in the band.
     #[serde(skip)]
     pub bands: Vec<Option<BandScore>>,
+    /// The per-image scale of the protocol's scaling step (median scaling:
+    /// median(gt) / median(pred), monodepth2's `ratio`); `None` without one.
+    #[serde(skip)]
+    pub scale: Option<f64>,
 }
 
 /// One image's metrics on the valid pixels whose ground truth lies in one

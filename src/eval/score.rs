@@ -11,7 +11,7 @@
 //! 5. clip again (protocols that clip after scaling);
 //! 6. metrics on the valid pixels.
 use crate::depth::crop::{KB_HEIGHT, KB_WIDTH};
-use crate::depth::resize::{resize_bilinear_align_corners, resize_bilinear_cv2};
+use crate::depth::resize::{resize_bilinear_align_corners, resize_bilinear_cv2_ipp};
 use crate::depth::{DepthMap, DepthView, Rect};
 use crate::eval::kitti_devkit;
 use crate::eval::metric_set::MetricSet;
@@ -113,7 +113,7 @@ fn match_frames<'a>(
             let inverse = |m: DepthView<'_>| {
                 DepthMap::new(m.width(), m.height(), m.data().iter().map(|d| 1.0 / d).collect())
             };
-            let disparity = resize_bilinear_cv2(&inverse(pred).map_err(err)?, w, h);
+            let disparity = resize_bilinear_cv2_ipp(&inverse(pred).map_err(err)?, w, h);
             Ok(on_gt(
                 Plane::Owned(inverse(disparity.view()).map_err(err)?),
                 full_window,
@@ -163,6 +163,7 @@ pub fn score_views(
             nan_reason: s.nan_reason,
             mean_gt_depth: None,
             bands: Vec::new(),
+            scale: None,
         });
     }
     let (crop, crop_off_size) = cfg.crop.eval_rect(h, w).map_err(|e| e.to_string())?;
@@ -210,6 +211,7 @@ pub fn score_views(
                 nan_reason: None,
                 mean_gt_depth: None,
                 bands: Vec::new(),
+                scale: None,
             });
         }
     }
@@ -351,6 +353,7 @@ pub fn score_views(
         nan_reason: None,
         mean_gt_depth: Some(mean_gt_depth),
         bands,
+        scale: (p.scaling != Scaling::None).then_some(scale),
     })
 }
 

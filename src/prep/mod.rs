@@ -5,6 +5,8 @@
 //!   and its split, extracted to BTS's `official_splits/` tree or a flat folder;
 //! - [`inpaint`]: the NYU toolbox's colorization fill (dense ground truth),
 //!   exact and fast;
+//! - [`kitti`]: KITTI raw, the Velodyne ground truth exactly as monodepth2's
+//!   `generate_depth_map` makes it, and its `gt_depths.npz`;
 //! - [`adapt`]: the zero-shot test sets (ScanNet, SUN-RGBD, DIODE, ETH3D, NYU,
 //!   KITTI) to one normalized layout with a manifest.
 //!
@@ -25,4 +27,5 @@
 //! ```
 pub mod adapt;
 pub mod inpaint;
+pub mod kitti;
 pub mod nyu;
