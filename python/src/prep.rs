@@ -122,7 +122,11 @@ pub fn fill_depth<'py>(
             raw.width()
         )));
     }
-    let opts = FillOptions { alpha, paste_known };
+    let opts = FillOptions {
+        alpha,
+        paste_known,
+        ..Default::default()
+    };
     // One frame: the solver's parallel path, as `inpaint --rgb ... --depth ...` runs it.
     let filled = py
         .detach(|| FillSolver::new(w, h).and_then(|s| s.fill(&rgb, raw.data(), &opts)))

@@ -5,10 +5,12 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use p3d_tools::batch::{self, BatchFlags, Done, ListItem};
 use p3d_tools::io::{read_depth, read_rgb, write_depth, DepthFormat, DepthScale};
-use p3d_tools::prep::inpaint::{FillOptions, FillSolver};
+use p3d_tools::prep::inpaint::{ten_metre_pixels, FillOptions, FillSolver};
+use p3d_tools::prep::kitti::completed_path;
 use p3d_tools::DepthMap;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 const AFTER_HELP: &str = "\
@@ -19,11 +21,19 @@ Examples:
   p3d-tools inpaint --list nyudepthv2_train_files_with_gt.txt --root sync --out-dir filled --format png
   # Split the same list over 4 machines (Slurm array task 0..3):
   p3d-tools inpaint --list train.txt --root sync --out-dir filled --shard $SLURM_ARRAY_TASK_ID/4
+  # KITTI annotated depth (1/256 m) -> P3Depth's completed maps, with BTS's Eigen train list:
+  # RGB under the raw tree, depth under data_depth_annotated, each map written beside its
+  # groundtruth folder as .../proj_depth/completed/image_02/<frame>.png:
+  p3d-tools inpaint --list eigen_train_files_with_gt.txt --root kitti_raw \
+      --depth-root data_depth_annotated --out-dir data_depth_annotated --out-layout completed \
+      --depth-scale 256
 
-Algorithm: the toolbox's (MATLAB rgb2gray weights; missing = 0 or 10 m, and NaN;
+Algorithm: the toolbox's (MATLAB rgb2gray weights; missing = 0 or exactly 10 m, and NaN;
 normalised by the max known depth; 3x3 variance-adaptive affinities; known pixels
 softly constrained with weight --alpha; solved exactly). Known pixels keep the
-solver's value, as the toolbox does, unless --paste-known.
+solver's value, as the toolbox does, unless --paste-known. The toolbox's 10 m rule was
+made for NYU (its clamp value); on KITTI 2560/256 = 10 m is a real measurement: the
+count of such pixels it dropped is said on stderr, and --keep-10m keeps them.
 Batch mode skips outputs that exist (rerun to resume), writes every file
 atomically, continues past bad frames and exits 1 if any failed.";
 
@@ -47,9 +57,19 @@ pub struct InpaintArgs {
     /// Batch: the folder the list's paths are relative to, e.g. --root nyu/sync.
     #[arg(long, value_name = "DIR")]
     root: Option<PathBuf>,
+    /// Batch: the folder the list's depth paths are relative to, when not --root (KITTI:
+    /// RGB under the raw tree, depth under data_depth_annotated), e.g. --depth-root
+    /// data_depth_annotated.
+    #[arg(long, value_name = "DIR", requires = "list")]
+    depth_root: Option<PathBuf>,
     /// Batch: where the filled maps go, mirroring the depth paths, e.g. --out-dir filled.
     #[arg(long, value_name = "DIR")]
     out_dir: Option<PathBuf>,
+    /// Batch: mirror (each depth path under --out-dir, extension from --format) or completed
+    /// (the same path with its `groundtruth` folder replaced by `completed`, where P3Depth's
+    /// KITTI loader reads the dense maps), e.g. --out-layout completed.
+    #[arg(long, value_enum, default_value = "mirror", requires = "list")]
+    out_layout: OutLayout,
     /// Batch output format.
     #[arg(long, value_enum, default_value = "png")]
     format: DepthFormat,
@@ -62,8 +82,21 @@ pub struct InpaintArgs {
     /// Copy measured depths back into known pixels (a deviation from the toolbox).
     #[arg(long)]
     paste_known: bool,
+    /// Keep depths of exactly 10 m as measurements (a deviation from the toolbox, which
+    /// treats them as missing; they are real on KITTI).
+    #[arg(long = "keep-10m")]
+    keep_ten_metres: bool,
     #[command(flatten)]
     batch: BatchFlags,
+}
+
+/// Where a batch writes each filled map.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum OutLayout {
+    /// The depth path under --out-dir, with --format's extension.
+    Mirror,
+    /// The depth path with `groundtruth` replaced by `completed` (P3Depth's KITTI layout).
+    Completed,
 }
 
 /// One solver (ordering and symbolic analysis) per image size, shared by all
@@ -87,7 +120,10 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
     let opts = FillOptions {
         alpha: args.alpha,
         paste_known: args.paste_known,
+        keep_ten_metres: args.keep_ten_metres,
     };
+    // Pixels at exactly 10 m that the toolbox's rule dropped, and the frames they were in.
+    let dropped = (AtomicUsize::new(0), AtomicUsize::new(0));
     let scale = DepthScale::png(args.depth_scale);
     let solvers = Solvers::default();
     if let (Some(rgb), Some(depth), Some(out)) = (&args.rgb, &args.depth, &args.out) {
@@ -96,7 +132,8 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
             (Some(rgb.as_path()), out.as_path()),
             (Some(depth.as_path()), out.as_path()),
         ])?;
-        fill_one(&solvers, rgb, depth, out, scale, &opts, true).map_err(anyhow::Error::msg)?;
+        fill_one(&solvers, rgb, depth, out, scale, &opts, true, &dropped).map_err(anyhow::Error::msg)?;
+        report_dropped(&dropped, &opts);
         return Ok(Outcome::Success);
     }
     let (Some(list), Some(root), Some(out_dir)) = (&args.list, &args.root, &args.out_dir) else {
@@ -107,14 +144,18 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
     // Frames in parallel, each fill on one thread: no synchronisation inside a
     // fill, and one set of work buffers per worker.
     let parallel_fill = items.len() == 1;
+    let depth_root = args.depth_root.as_ref().unwrap_or(root);
     let out_path = |item: &ListItem| {
-        item.depth
-            .as_ref()
-            .map(|d| out_dir.join(d).with_extension(args.format.extension()))
+        let d = item.depth.as_ref()?;
+        let rel = match args.out_layout {
+            OutLayout::Mirror => d.clone(),
+            OutLayout::Completed => completed_path(d)?,
+        };
+        Some(out_dir.join(rel).with_extension(args.format.extension()))
     };
     let outs: Vec<_> = items
         .iter()
-        .filter_map(|i| Some((root.join(i.depth.as_ref()?), out_path(i)?)))
+        .filter_map(|i| Some((depth_root.join(i.depth.as_ref()?), out_path(i)?)))
         .collect();
     batch::check_outputs(outs.iter().map(|(i, o)| (Some(i.as_path()), o.as_path())))?;
     let report = batch::run(
@@ -123,8 +164,13 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
         "inpaint",
         args.batch.quiet,
         |item| {
-            let (Some(depth), Some(out)) = (&item.depth, out_path(item)) else {
+            let Some(depth) = &item.depth else {
                 return Err("the list gives no depth for this frame".into());
+            };
+            let Some(out) = out_path(item) else {
+                return Err(format!(
+                    "--out-layout completed: the depth path {depth} has no `groundtruth` folder to replace"
+                ));
             };
             if out.exists() && !args.batch.overwrite {
                 return Ok(Done::Skipped);
@@ -132,16 +178,18 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
             fill_one(
                 &solvers,
                 &root.join(&item.rgb),
-                &root.join(depth),
+                &depth_root.join(depth),
                 &out,
                 scale,
                 &opts,
                 parallel_fill,
+                &dropped,
             )?;
             Ok(Done::Written)
         },
     );
     report.print("inpaint");
+    report_dropped(&dropped, &opts);
     Ok(if report.failed.is_empty() {
         Outcome::Success
     } else {
@@ -149,7 +197,27 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
     })
 }
 
+/// The toolbox's 10 m rule on stderr: how many measurements it dropped.
+fn report_dropped(dropped: &(AtomicUsize, AtomicUsize), opts: &FillOptions) {
+    let (pixels, frames) = (
+        dropped.0.load(Ordering::Relaxed),
+        dropped.1.load(Ordering::Relaxed),
+    );
+    if pixels == 0 {
+        return;
+    }
+    if opts.keep_ten_metres {
+        eprintln!("inpaint: kept {pixels} pixel(s) at exactly 10 m in {frames} frame(s) as measurements (--keep-10m)");
+    } else {
+        eprintln!(
+            "inpaint: the toolbox's rule treated {pixels} pixel(s) at exactly 10 m in {frames} frame(s) as \
+             missing (NYU's clamp value; a real depth on KITTI, 2560/256); --keep-10m keeps them"
+        );
+    }
+}
+
 /// Decode both inputs once, fill, write atomically. Errors name the file.
+#[allow(clippy::too_many_arguments)]
 fn fill_one(
     solvers: &Solvers,
     rgb_path: &Path,
@@ -158,9 +226,15 @@ fn fill_one(
     scale: DepthScale,
     opts: &FillOptions,
     parallel: bool,
+    dropped: &(AtomicUsize, AtomicUsize),
 ) -> Result<(), String> {
     let rgb = read_rgb(rgb_path).map_err(|e| e.to_string())?;
     let raw = read_depth(depth_path, scale).map_err(|e| e.to_string())?;
+    let tens = ten_metre_pixels(raw.data());
+    if tens > 0 {
+        dropped.0.fetch_add(tens, Ordering::Relaxed);
+        dropped.1.fetch_add(1, Ordering::Relaxed);
+    }
     let (w, h) = (raw.width(), raw.height());
     if (rgb.width() as usize, rgb.height() as usize) != (w, h) {
         return Err(format!(

@@ -53,6 +53,11 @@ pub struct FillOptions {
     /// the toolbox does (its output at known pixels is the smoothed solution); off by
     /// default so that results match the toolbox and the published NYU fills.
     pub paste_known: bool,
+    /// Keep depths of exactly 10 m as measurements. **Not** what the toolbox does: it
+    /// treats 10 m as missing (NYU's clamp value), which on KITTI drops real 10 m
+    /// measurements (2560 / 256; 17 pixels of a typical frame). Off by default, as
+    /// P3Depth's completed KITTI maps were made with the toolbox's rule.
+    pub keep_ten_metres: bool,
 }
 
 impl Default for FillOptions {
@@ -60,8 +65,15 @@ impl Default for FillOptions {
         Self {
             alpha: 1.0,
             paste_known: false,
+            keep_ten_metres: false,
         }
     }
+}
+
+/// Pixels at exactly 10 m: what the toolbox's rule drops (unless
+/// [`FillOptions::keep_ten_metres`]); `inpaint` reports the count.
+pub fn ten_metre_pixels<D: DepthSample>(depth_m: &[D]) -> usize {
+    depth_m.iter().filter(|d| d.to_f64() == 10.0).count()
 }
 
 /// Why a fill could not be computed.

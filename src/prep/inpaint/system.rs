@@ -50,9 +50,13 @@ pub struct ColorizationSystem {
 /// Whether the toolbox treats this depth as "no measurement". The toolbox's rule is
 /// `depth == 0 | depth == 10`; non-finite values (which the toolbox would let poison the
 /// whole solve) are treated as missing too.
+///
+/// Quirk kept (NYU toolbox `fill_depth_colorization.m`, `imgIsNoise`): exactly 10 m is
+/// missing, NYU's clamp value; on KITTI (1/256 m) 2560 is a real 10 m measurement, and
+/// only `keep_ten_metres` ([`super::FillOptions::keep_ten_metres`]) keeps it.
 #[inline]
-pub(crate) fn is_missing(d: f64) -> bool {
-    d == 0.0 || d == 10.0 || !d.is_finite()
+pub(crate) fn is_missing(d: f64, keep_ten_metres: bool) -> bool {
+    d == 0.0 || (d == 10.0 && !keep_ten_metres) || !d.is_finite()
 }
 
 /// MATLAB `rgb2gray` of an interleaved 8-bit RGB pixel, on `rgb / 255` in f64.
@@ -146,7 +150,10 @@ impl ColorizationSystem {
         let alpha = opts.alpha;
 
         let depth: Vec<f64> = depth_m.iter().map(|d| d.to_f64()).collect();
-        let known: Vec<bool> = depth.iter().map(|&d| !is_missing(d)).collect();
+        let known: Vec<bool> = depth
+            .iter()
+            .map(|&d| !is_missing(d, opts.keep_ten_metres))
+            .collect();
         let scale = depth
             .iter()
             .zip(&known)
