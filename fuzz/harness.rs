@@ -161,6 +161,21 @@ pub fn targets() -> Vec<Target> {
             exec: exec_nyu_mat,
             quick: 600,
         },
+        // KITTI raw (issue 37): monodepth2's gt_depths.npz and the pickle inside it.
+        Target {
+            name: "npz",
+            seeds: seeds_npz,
+            setup: no_setup,
+            exec: exec_npz,
+            quick: 10000,
+        },
+        Target {
+            name: "numpy_pickle",
+            seeds: seeds_numpy_pickle,
+            setup: no_setup,
+            exec: exec_numpy_pickle,
+            quick: 20000,
+        },
     ]
 }
 
@@ -816,4 +831,78 @@ pub fn corpus(name: &str) -> Vec<PathBuf> {
         .unwrap_or_default();
     out.sort();
     out
+}
+
+// ---------------------------------------------------------------------------
+// KITTI raw (issue 37): `.npz` archives (zip + .npy) and numpy's object-array
+// pickle, as `eval --gt gt_depths.npz` reads them.
+
+/// numpy's own archives (fixtures/npz: stored and deflated members, its
+/// protocol-4 object pickle, a plain and a big-endian Fortran stack) and ours.
+fn seeds_npz(_: &Path) -> Vec<Vec<u8>> {
+    let mut ours = Vec::new();
+    let shapes = [[2usize, 3usize], [3, 2]];
+    p3d_tools::io::write_npz_maps(&mut ours, "data", &shapes, |k| {
+        (0..6).map(|i| (i + k) as f32 * 0.5).collect()
+    })
+    .expect("write a seed npz");
+    vec![
+        fixture("npz/object_stored.npz"),
+        fixture("npz/object_deflated.npz"),
+        fixture("npz/uniform_stored.npz"),
+        fixture("npz/fortran_f8_stored.npz"),
+        ours,
+    ]
+}
+
+fn exec_npz(dir: &Path, data: &[u8]) -> bool {
+    let p = exec_file(dir, "input.npz", data);
+    p3d_tools::io::read_npz_maps(&p, None).is_ok()
+}
+
+/// The pickles themselves (past the zip's CRC, which stops most mutations of a
+/// whole archive): numpy's protocol 4 (the .npy body of a stored member) and
+/// the protocol 3 our writer makes.
+fn seeds_numpy_pickle(_: &Path) -> Vec<Vec<u8>> {
+    let npy_body = |npz: &[u8]| -> Vec<u8> {
+        // A stored member: the .npy starts at its magic (numpy writes zip64 local
+        // headers, whose sizes are in an extra field) and ends where the data
+        // descriptor or the central directory begins.
+        let find = |pat: &[u8], from: usize| {
+            npz[from..]
+                .windows(pat.len())
+                .position(|w| w == pat)
+                .map(|p| p + from)
+        };
+        let start = find(b"\x93NUMPY", 0).expect("a .npy member");
+        let hlen = u16::from_le_bytes([npz[start + 8], npz[start + 9]]) as usize;
+        let body = start + 10 + hlen;
+        let end = [find(b"PK\x07\x08", body), find(b"PK\x01\x02", body)]
+            .into_iter()
+            .flatten()
+            .min()
+            .expect("the member's end");
+        npz[body..end].to_vec()
+    };
+    let mut ours = Vec::new();
+    p3d_tools::io::pickle::write_object_array_f32(&mut ours, &[[2, 2], [1, 3]], |k| {
+        vec![k as f32 + 0.25; 4 - k]
+    })
+    .expect("write a seed pickle");
+    vec![npy_body(&fixture("npz/object_stored.npz")), ours]
+}
+
+fn exec_numpy_pickle(_: &Path, data: &[u8]) -> bool {
+    match p3d_tools::io::pickle::read_numpy_pickle(data) {
+        Ok(p3d_tools::io::pickle::PickledArray::Objects(items)) => {
+            // Convert as the reader's callers do (every size was checked).
+            items.iter().for_each(|a| drop(a.to_f32_c_order()));
+            true
+        }
+        Ok(p3d_tools::io::pickle::PickledArray::Numeric(a)) => {
+            drop(a.to_f32_c_order());
+            true
+        }
+        Err(_) => false,
+    }
 }

@@ -75,4 +75,7 @@ targets!(
     diode,
     ibims_mat,
     nyu_mat,
+    // KITTI raw (issue 37)
+    npz,
+    numpy_pickle,
 );
