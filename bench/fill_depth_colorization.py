@@ -122,13 +122,13 @@ def fill_depth_colorization(img_rgb, img_depth, alpha=1.0, timings=None):
     return new_vals * max_img_abs_depth
 
 
-def load_inputs(rgb_path, depth_path):
+def load_inputs(rgb_path, depth_path, depth_scale=1000.0):
     rgb = np.asarray(Image.open(rgb_path).convert("RGB"), dtype=np.float64) / 255.0
     dimg = Image.open(depth_path)
     depth_mm = np.asarray(dimg).astype(np.float64)
     if depth_mm.ndim != 2:
         raise SystemExit(f"{depth_path}: expected a single-channel 16-bit PNG")
-    return rgb, depth_mm / 1000.0
+    return rgb, depth_mm / depth_scale
 
 
 def main(argv=None):
@@ -139,8 +139,10 @@ def main(argv=None):
     ap.add_argument("--out", help="write the filled depth here (.npy float64 metres)")
     ap.add_argument("--alpha", type=float, default=1.0)
     ap.add_argument("--repeat", type=int, default=1, help="time the fill N times")
+    ap.add_argument("--depth-scale", type=float, default=1000.0,
+                    help="PNG values per metre (NYU 1000, KITTI 256)")
     args = ap.parse_args(argv)
-    rgb, depth = load_inputs(args.rgb, args.depth_mm)
+    rgb, depth = load_inputs(args.rgb, args.depth_mm, args.depth_scale)
     best = None
     for _ in range(max(1, args.repeat)):
         t = {}
