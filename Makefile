@@ -137,3 +137,28 @@ python: build
 
 python-test: python
 	cd python && P3D_TOOLS_BIN=$(BIN) $(PY_VENV)/bin/python -m pytest -q tests
+
+# KITTI recipes (README, "KITTI: raw Velodyne ground truth and P3Depth's completed maps").
+# The defaults run on the shipped mini raw tree (make kitti-eigen-gt kitti-eval-md2);
+# point them at your data: make kitti-eigen-gt KITTI_RAW=/data/kitti_raw
+# KITTI_SPLIT=/data/monodepth2/splits/eigen/test_files.txt KITTI_OUT=/data/kitti_eigen.
+KITTI_RAW ?= fixtures/kitti_velodyne/raw
+KITTI_SPLIT ?= fixtures/kitti_velodyne/splits/eigen/test_files.txt
+KITTI_OUT ?= demo-out/kitti_eigen
+KITTI_PRED ?= fixtures/kitti_velodyne/pred/disp_good.npy
+KITTI_TRAIN_LIST ?= eigen_train_files_with_gt.txt
+KITTI_ANNOTATED ?= data_depth_annotated
+.PHONY: kitti-eigen-gt kitti-eval-md2 kitti-completed
+# raw Velodyne -> the eigen ground truth as export_gt_depth.py makes it (per-frame PNGs + gt_depths.npz)
+kitti-eigen-gt: build
+	$(BIN) kitti velodyne --raw $(KITTI_RAW) --split $(KITTI_SPLIT) --out $(KITTI_OUT)/gt \
+	  --cam 2 --vel-depth --npz $(KITTI_OUT)/gt_depths.npz
+# ...scored as evaluate_depth.py --eval_split eigen --ext_disp_to_eval $(KITTI_PRED) --eval_mono
+kitti-eval-md2: build
+	$(BIN) eval --dataset kitti --protocol monodepth2 --gt $(KITTI_OUT)/gt_depths.npz \
+	  --pred $(KITTI_PRED) --pairs $(KITTI_SPLIT)
+# annotated depth -> P3Depth's completed maps beside it (.../proj_depth/completed/...); on a
+# cluster: examples/slurm/kitti_completed.sbatch
+kitti-completed: build
+	$(BIN) inpaint --list $(KITTI_TRAIN_LIST) --root $(KITTI_RAW) --depth-root $(KITTI_ANNOTATED) \
+	  --out-dir $(KITTI_ANNOTATED) --out-layout completed --depth-scale 256

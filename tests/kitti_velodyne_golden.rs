@@ -153,8 +153,8 @@ fn other_cameras_and_projective_depth_equal_monodepth2s() {
     assert_eq!(checked, 6);
 }
 
-/// The planted points of GOLDEN_README.md's list, each where monodepth2 put it (they are
-/// inside the maps compared above; this names them when one goes wrong).
+/// The golden split's third line is an `r` line on purpose: read as side r (camera 3 for
+/// `--cam side`), while the export above used camera 2 for it, as export_gt_depth.py does.
 #[test]
 fn the_split_reads_both_sides_and_the_export_ignores_the_side() {
     let frames = read_split(&split()).unwrap();
@@ -374,4 +374,109 @@ fn walk(dir: &Path) -> Vec<(PathBuf, PathBuf)> {
         }
     }
     out
+}
+
+/// The exit-status convention (README): bad arguments and unreadable required inputs exit 2,
+/// naming the input.
+#[test]
+fn bad_arguments_and_missing_inputs_exit_2() {
+    assert_eq!(
+        run(&["kitti", "velodyne", "--no-such-flag"]).status.code(),
+        Some(2)
+    );
+    let split = split();
+    let split = split.to_str().unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let out = out.to_str().unwrap();
+    for args in [
+        vec![
+            "kitti",
+            "velodyne",
+            "--raw",
+            "/nonexistent/raw",
+            "--split",
+            split,
+            "--out",
+            out,
+        ],
+        vec![
+            "kitti",
+            "velodyne",
+            "--raw",
+            "fixtures",
+            "--split",
+            "/nonexistent/split.txt",
+            "--out",
+            out,
+        ],
+        vec![
+            "eval",
+            "--dataset",
+            "kitti",
+            "--protocol",
+            "monodepth2",
+            "--gt",
+            "/nonexistent/gt.npz",
+            "--pred",
+            split,
+        ],
+    ] {
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains("/nonexistent/"),
+            "{args:?} names the input: {}",
+            stderr(&o)
+        );
+    }
+    // --npz needs the whole split.
+    let raw = root().join("raw");
+    let o = run(&[
+        "kitti",
+        "velodyne",
+        "--raw",
+        raw.to_str().unwrap(),
+        "--split",
+        split,
+        "--out",
+        out,
+        "--npz",
+        "/tmp/p3d-never.npz",
+        "--shard",
+        "0/2",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+/// A rerun skips the maps that exist, and two shards write what one run writes.
+#[test]
+fn reruns_resume_and_shards_partition() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    velodyne(&a, &["--vel-depth"]);
+    let raw = root().join("raw");
+    let o = run(&[
+        "kitti",
+        "velodyne",
+        "--quiet",
+        "--raw",
+        raw.to_str().unwrap(),
+        "--split",
+        split().to_str().unwrap(),
+        "--out",
+        a.to_str().unwrap(),
+        "--vel-depth",
+    ]);
+    assert!(stderr(&o).contains("0 written, 5 skipped"), "{}", stderr(&o));
+    velodyne(&b, &["--vel-depth", "--shard", "0/2"]);
+    velodyne(&b, &["--vel-depth", "--shard", "1/2"]);
+    for f in read_split(&split()).unwrap() {
+        let rel = format!("{}.png", f.id());
+        assert_eq!(
+            std::fs::read(a.join(&rel)).unwrap(),
+            std::fs::read(b.join(&rel)).unwrap(),
+            "{rel}"
+        );
+    }
 }
