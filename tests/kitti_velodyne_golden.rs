@@ -480,3 +480,47 @@ fn reruns_resume_and_shards_partition() {
         );
     }
 }
+
+/// `--pred` as per-frame depth files (named by the split's ids with --pairs) scores as the
+/// stacked disparities do, up to float32's 1/(1/d) (the file holds depth = 1/d and the
+/// preset resizes the disparity 1/depth).
+#[test]
+fn per_frame_prediction_files_score_as_the_stack() {
+    let tmp = tempfile::tempdir().unwrap();
+    let disps =
+        p3d_tools::eval::stacked::read_stacked_disparities(&root().join("pred/disp_good.npy")).unwrap();
+    let frames = read_split(&split()).unwrap();
+    for (f, d) in frames.iter().zip(&disps) {
+        let depth =
+            p3d_tools::DepthMap::new(d.width(), d.height(), d.data().iter().map(|v| 1.0 / v).collect())
+                .unwrap();
+        let p = tmp.path().join(format!("{}.npy", f.id()));
+        p3d_tools::io::write_depth(&p, &depth, DepthScale::png(256.0)).unwrap();
+    }
+    let (stacked, _) = eval_npz(&[]);
+    let (gt, s) = (root().join("expected/gt_depths.npz"), split());
+    let o = run(&[
+        "eval",
+        "--dataset",
+        "kitti",
+        "--protocol",
+        "monodepth2",
+        "--json",
+        "-",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        tmp.path().to_str().unwrap(),
+        "--pairs",
+        s.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let files: Value = serde_json::from_slice(&o.stdout).unwrap();
+    for m in ["abs_rel", "sq_rel", "rmse", "rmse_log", "d1", "d2", "d3"] {
+        close(
+            &format!("files vs stack {m}"),
+            files["metrics"][m].as_f64().unwrap(),
+            stacked["metrics"][m].as_f64().unwrap(),
+        );
+    }
+}
