@@ -524,3 +524,31 @@ fn per_frame_prediction_files_score_as_the_stack() {
         );
     }
 }
+
+/// pip's OpenCV (IPP) resizes by lerps, so a hole (depth 0, disparity inf) next to a hole
+/// gives inf - inf = NaN where OpenCV's own path gives inf: on fixtures/eval's kb-size
+/// prediction, cv2.resize with IPP on (OpenCV 5.1) leaves 539 NaN depths at valid pixels of
+/// the Eigen crop, and evaluate_depth.py's metrics would be NaN. The image fails, saying so.
+#[test]
+fn monodepth2_resizes_holes_as_pips_opencv_does() {
+    let eval = fixtures().join("eval/kitti");
+    let o = run(&[
+        "eval",
+        "--dataset",
+        "kitti",
+        "--protocol",
+        "monodepth2",
+        "--split",
+        "eigen",
+        "--gt",
+        eval.join("gt").to_str().unwrap(),
+        "--pred",
+        eval.join("pred_kb").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("prediction is NaN at 539 valid pixels"),
+        "{}",
+        stderr(&o)
+    );
+}

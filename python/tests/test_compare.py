@@ -66,9 +66,12 @@ def test_directories_equal_the_cli(two_sets, flags, cli):
 
 
 def test_kitti_files_with_a_split_equal_the_cli():
+    # zoedepth, not monodepth2: monodepth2 resizes pred_kb's disparity as pip's OpenCV (IPP)
+    # does, whose lerps turn its 861 holes (1/0 = inf) into NaN at 539 valid pixels, as
+    # evaluate_depth.py would, so that image is not scored there.
     doc = p3d_tools.compare(KITTI / "gt", KITTI / "pred_kb", KITTI / "pred_full", dataset="kitti",
-                            protocol="monodepth2", split="eigen")
-    want, _ = cli_compare("--dataset", "kitti", "--protocol", "monodepth2", "--split", "eigen",
+                            protocol="zoedepth", split="eigen")
+    want, _ = cli_compare("--dataset", "kitti", "--protocol", "zoedepth", "--split", "eigen",
                           "--gt", KITTI / "gt", "--pred", KITTI / "pred_kb", "--pred", KITTI / "pred_full")
     assert doc == want and doc["metrics"]["abs_rel"]["permutation"] == "exact"
 
