@@ -255,7 +255,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     }
 
     print_notes(&results);
-    emit(&args, &resolved, &results, &failed)?;
+    emit(&args, &resolved, &results, &failed, None)?;
     if let Some(path) = &args.report {
         let input = ReportInput {
             results: &results,
@@ -550,7 +550,14 @@ pub fn pairing_of(pairs: Option<&Path>, gt: Option<&Path>, pred: Option<&Path>) 
     }
 }
 
-fn emit(args: &EvalArgs, resolved: &Resolved, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {
+/// `extra`: a key and value added to the --json document (the npz path's ratio statistics).
+fn emit(
+    args: &EvalArgs,
+    resolved: &Resolved,
+    results: &[ProtocolResult],
+    failed: &[Failure],
+    extra: Option<(&str, serde_json::Value)>,
+) -> Result<()> {
     // When stdout carries data (JSON or CSV), the people's table goes to stderr.
     let csv_to_stdout = args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio);
     let data_on_stdout = args.json.as_deref() == Some("-") || csv_to_stdout;
@@ -575,7 +582,10 @@ fn emit(args: &EvalArgs, resolved: &Resolved, results: &[ProtocolResult], failed
         eprint!("{people}");
     }
     if let Some(target) = &args.json {
-        let doc = report::request_document(resolved, results, failed);
+        let mut doc = report::request_document(resolved, results, failed);
+        if let (Some((key, value)), serde_json::Value::Object(map)) = (extra, &mut doc) {
+            map.insert(key.to_string(), value);
+        }
         report::write_json(target, &doc).context("writing --json")?;
     }
     if let Some(path) = &args.per_image {

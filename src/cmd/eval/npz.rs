@@ -107,8 +107,14 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
     // evaluate_depth.py prints the median-scaling ratios before its table.
     let data_on_stdout =
         args.json.as_deref() == Some("-") || args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio);
+    let mut ratios = Vec::new();
     for r in &results {
         if let Some((med, std)) = ratio_stats(r) {
+            ratios.push(serde_json::json!({
+                "protocol": r.config.protocol.name,
+                "median": med,
+                "std_over_median": std,
+            }));
             let line = format!(
                 "scaling ratios [{}]: med: {med:.3} | std: {std:.3}  (median {med:.9}, std(ratios / median) {std:.9})",
                 r.config.protocol.name
@@ -122,7 +128,9 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
             }
         }
     }
-    emit(args, &resolved, &results, &failed)?;
+    // In --json too: {"scaling_ratios": [{"protocol", "median", "std_over_median"}]}.
+    let extra = (!ratios.is_empty()).then(|| ("scaling_ratios", serde_json::Value::Array(ratios)));
+    emit(args, &resolved, &results, &failed, extra)?;
     print_failures(&failed, |f| f.protocol.as_deref());
     if failed.is_empty() {
         Ok(Outcome::Success)
