@@ -65,17 +65,18 @@ impl StackedPred {
 /// Reads a stacked `.npy` of disparities: (N, h, w), or (h, w) for one frame.
 pub fn read_stacked_disparities(path: &Path) -> crate::Result<Vec<DepthMap>> {
     let (shape, values) = crate::io::read_npy_f64(path)?;
-    let (n, h, w) =
-        match shape.as_slice() {
-            [n, h, w] => (*n, *h, *w),
-            [h, w] => (1, *h, *w),
-            s => return Err(crate::Error::format(
+    let (n, h, w) = match shape.as_slice() {
+        [n, h, w] => (*n, *h, *w),
+        [h, w] => (1, *h, *w),
+        s => {
+            return Err(crate::Error::format(
                 path,
                 format!(
                     "shape {s:?}: expected (N, H, W) disparities, as evaluate_depth.py's --ext_disp_to_eval"
                 ),
-            )),
-        };
+            ))
+        }
+    };
     (0..n)
         .map(|k| {
             let v = values[k * h * w..(k + 1) * h * w]
