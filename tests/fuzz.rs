@@ -78,4 +78,7 @@ targets!(
     pnm,
     raw_listing,
     raw_zip,
+    // KITTI raw (issue 37)
+    npz,
+    numpy_pickle,
 );

@@ -20,6 +20,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 mod ibims;
+mod npz;
 
 const EXAMPLES: &str = "\
 Examples:
@@ -47,6 +48,11 @@ Examples:
   p3d-tools eval --dataset ibims --gt ibims1_core_mat --pred out/ibims --per-plane planes.csv
   # Near or far? Every metric also per ground-truth depth band [0, 5) and [5, 10) m:
   p3d-tools eval --dataset nyu --gt nyu/test --pred out/nyu --depth-bands 0,5,10
+  # monodepth2's own ground truth file and a stacked .npy of disparities, exactly as
+  # evaluate_depth.py --eval_split eigen --ext_disp_to_eval disps.npy --eval_mono
+  # (prints its median-scaling ratios too; --pairs names the frames by the split's lines):
+  p3d-tools eval --dataset kitti --protocol monodepth2 --gt splits/eigen/gt_depths.npz \
+      --pred disps.npy --pairs splits/eigen/test_files.txt
   # A BTS split file, JSON for scripts, one CSV row per image:
   p3d-tools eval --dataset nyu --pairs splits/nyudepthv2_test_files_with_gt.txt \\
       --gt nyu/test --pred out/nyu --json - --per-image scores.csv
@@ -138,6 +144,11 @@ pub struct EvalArgs {
     /// RGB images for the report's worst-image strips (found by id), e.g. --rgb nyu/test.
     #[arg(long, value_name = "DIR", requires = "report")]
     rgb: Option<PathBuf>,
+    /// With an .npz --gt (monodepth2's gt_depths.npz): multiply every prediction by F
+    /// before scaling, as evaluate_depth.py's --pred_depth_scale_factor, e.g.
+    /// --scale none --pred-depth-scale-factor 5.4 (stereo models).
+    #[arg(long, value_name = "F")]
+    pred_depth_scale_factor: Option<f32>,
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
@@ -149,6 +160,12 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> Result<Outcome> {
     if args.protocol.is_ibims()? {
         return ibims::run(&args);
+    }
+    if args.gt.as_deref().is_some_and(npz::is_npz) {
+        return npz::run(&args);
+    }
+    if args.pred_depth_scale_factor.is_some() {
+        bail!("--pred-depth-scale-factor applies to an .npz ground truth (monodepth2's gt_depths.npz); use --pred-scale for files");
     }
     if args.per_plane.is_some() {
         bail!("--per-plane lists the iBims-1 planes: it needs --dataset ibims");
@@ -238,7 +255,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     }
 
     print_notes(&results);
-    emit(&args, &resolved, &results, &failed)?;
+    emit(&args, &resolved, &results, &failed, None)?;
     if let Some(path) = &args.report {
         let input = ReportInput {
             results: &results,
@@ -533,7 +550,14 @@ pub fn pairing_of(pairs: Option<&Path>, gt: Option<&Path>, pred: Option<&Path>) 
     }
 }
 
-fn emit(args: &EvalArgs, resolved: &Resolved, results: &[ProtocolResult], failed: &[Failure]) -> Result<()> {
+/// `extra`: a key and value added to the --json document (the npz path's ratio statistics).
+fn emit(
+    args: &EvalArgs,
+    resolved: &Resolved,
+    results: &[ProtocolResult],
+    failed: &[Failure],
+    extra: Option<(&str, serde_json::Value)>,
+) -> Result<()> {
     // When stdout carries data (JSON or CSV), the people's table goes to stderr.
     let csv_to_stdout = args.per_image.as_deref().is_some_and(p3d_tools::io::is_stdio);
     let data_on_stdout = args.json.as_deref() == Some("-") || csv_to_stdout;
@@ -558,7 +582,10 @@ fn emit(args: &EvalArgs, resolved: &Resolved, results: &[ProtocolResult], failed
         eprint!("{people}");
     }
     if let Some(target) = &args.json {
-        let doc = report::request_document(resolved, results, failed);
+        let mut doc = report::request_document(resolved, results, failed);
+        if let (Some((key, value)), serde_json::Value::Object(map)) = (extra, &mut doc) {
+            map.insert(key.to_string(), value);
+        }
         report::write_json(target, &doc).context("writing --json")?;
     }
     if let Some(path) = &args.per_image {
