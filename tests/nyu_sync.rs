@@ -278,7 +278,19 @@ fn completed_equals_inpaint_on_the_written_frames() {
         p(&completed),
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let sync_err = stderr(&o);
     let list = out.join("nyudepthv2_train_files_with_gt.txt");
+    // The projection's 10 m clamp (frame 0's far block) is what the toolbox's
+    // fill treats as missing: both commands say how many pixels that was.
+    let tens: usize = (0..2)
+        .map(|i| {
+            let (_, _, v) = png16(&out.join(SCENE).join(format!("sync_depth_{i:05}.png")));
+            v.iter().filter(|&&mm| mm == 10000).count()
+        })
+        .sum();
+    assert!(tens > 0);
+    let note = format!("treated {tens} pixel(s) at exactly 10 m in 1 frame(s) as missing");
+    assert!(sync_err.contains(&note), "{sync_err}");
     let by_inpaint = dir.path().join("by-inpaint");
     let o = run(&[
         "inpaint",
@@ -291,6 +303,7 @@ fn completed_equals_inpaint_on_the_written_frames() {
         p(&by_inpaint),
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&note), "{}", stderr(&o));
     let mut ours = tree(&completed);
     let listed = ours.remove("nyudepthv2_train_files_with_gt.txt").unwrap();
     assert_eq!(listed, std::fs::read(&list).unwrap(), "the completed tree's list");
@@ -321,6 +334,24 @@ fn completed_equals_inpaint_on_the_written_frames() {
     );
     assert_eq!(doc["images"], 2, "{doc}");
     assert!(doc["failed"].as_array().unwrap().is_empty(), "{doc}");
+    // --keep-10m: the far block counts as measured, so frame 0 fills otherwise.
+    let kept = dir.path().join("kept");
+    let o = sync(&[
+        "--raw",
+        p(&golden_zip()),
+        "--out",
+        p(&out),
+        "--completed",
+        p(&kept),
+        "--keep-10m",
+    ]);
+    assert!(
+        stderr(&o).contains(&format!("kept {tens} pixel(s) at exactly 10 m")),
+        "{}",
+        stderr(&o)
+    );
+    let name = format!("{SCENE}/sync_depth_00000.png");
+    assert_ne!(tree(&kept)[&name], ours[&name]);
 }
 
 /// The golden scene under another name: a second scene for shard tests.

@@ -4,14 +4,10 @@ use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use p3d_tools::batch::{self, BatchFlags, Done, ListItem};
-use p3d_tools::io::{read_depth, read_rgb, write_depth, DepthFormat, DepthScale};
-use p3d_tools::prep::inpaint::{ten_metre_pixels, FillOptions, FillSolver};
+use p3d_tools::io::{DepthFormat, DepthScale};
+use p3d_tools::prep::inpaint::{FileFiller, FillOptions};
 use p3d_tools::prep::kitti::completed_path;
-use p3d_tools::DepthMap;
-use std::collections::HashMap;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::path::PathBuf;
 
 const AFTER_HELP: &str = "\
 Examples:
@@ -99,41 +95,23 @@ enum OutLayout {
     Completed,
 }
 
-/// One solver (ordering and symbolic analysis) per image size, shared by all
-/// workers: the sparsity pattern depends only on the size.
-#[derive(Default)]
-struct Solvers(Mutex<HashMap<(usize, usize), Arc<FillSolver>>>);
-
-impl Solvers {
-    fn get(&self, width: usize, height: usize) -> Result<Arc<FillSolver>, String> {
-        let mut map = self.0.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(s) = map.get(&(width, height)) {
-            return Ok(s.clone());
-        }
-        let s = Arc::new(FillSolver::new(width, height).map_err(|e| e.to_string())?);
-        map.insert((width, height), s.clone());
-        Ok(s)
-    }
-}
-
 pub fn run(args: InpaintArgs) -> Result<Outcome> {
-    let opts = FillOptions {
+    let filler = FileFiller::new(FillOptions {
         alpha: args.alpha,
         paste_known: args.paste_known,
         keep_ten_metres: args.keep_ten_metres,
-    };
-    // Pixels at exactly 10 m that the toolbox's rule dropped, and the frames they were in.
-    let dropped = (AtomicUsize::new(0), AtomicUsize::new(0));
+    });
     let scale = DepthScale::png(args.depth_scale);
-    let solvers = Solvers::default();
     if let (Some(rgb), Some(depth), Some(out)) = (&args.rgb, &args.depth, &args.out) {
         DepthFormat::from_path(out)?;
         batch::check_outputs([
             (Some(rgb.as_path()), out.as_path()),
             (Some(depth.as_path()), out.as_path()),
         ])?;
-        fill_one(&solvers, rgb, depth, out, scale, &opts, true, &dropped).map_err(anyhow::Error::msg)?;
-        report_dropped(&dropped, &opts);
+        filler
+            .fill(rgb, depth, out, scale, true)
+            .map_err(anyhow::Error::msg)?;
+        note_ten_metres(&filler);
         return Ok(Outcome::Success);
     }
     let (Some(list), Some(root), Some(out_dir)) = (&args.list, &args.root, &args.out_dir) else {
@@ -175,21 +153,18 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
             if out.exists() && !args.batch.overwrite {
                 return Ok(Done::Skipped);
             }
-            fill_one(
-                &solvers,
+            filler.fill(
                 &root.join(&item.rgb),
                 &depth_root.join(depth),
                 &out,
                 scale,
-                &opts,
                 parallel_fill,
-                &dropped,
             )?;
             Ok(Done::Written)
         },
     );
     report.print("inpaint");
-    report_dropped(&dropped, &opts);
+    note_ten_metres(&filler);
     Ok(if report.failed.is_empty() {
         Outcome::Success
     } else {
@@ -198,61 +173,8 @@ pub fn run(args: InpaintArgs) -> Result<Outcome> {
 }
 
 /// The toolbox's 10 m rule on stderr: how many measurements it dropped.
-fn report_dropped(dropped: &(AtomicUsize, AtomicUsize), opts: &FillOptions) {
-    let (pixels, frames) = (
-        dropped.0.load(Ordering::Relaxed),
-        dropped.1.load(Ordering::Relaxed),
-    );
-    if pixels == 0 {
-        return;
+fn note_ten_metres(filler: &FileFiller) {
+    if let Some(note) = filler.ten_metre_note("inpaint") {
+        eprintln!("{note}");
     }
-    if opts.keep_ten_metres {
-        eprintln!("inpaint: kept {pixels} pixel(s) at exactly 10 m in {frames} frame(s) as measurements (--keep-10m)");
-    } else {
-        eprintln!(
-            "inpaint: the toolbox's rule treated {pixels} pixel(s) at exactly 10 m in {frames} frame(s) as \
-             missing (NYU's clamp value; a real depth on KITTI, 2560/256); --keep-10m keeps them"
-        );
-    }
-}
-
-/// Decode both inputs once, fill, write atomically. Errors name the file.
-#[allow(clippy::too_many_arguments)]
-fn fill_one(
-    solvers: &Solvers,
-    rgb_path: &Path,
-    depth_path: &Path,
-    out: &Path,
-    scale: DepthScale,
-    opts: &FillOptions,
-    parallel: bool,
-    dropped: &(AtomicUsize, AtomicUsize),
-) -> Result<(), String> {
-    let rgb = read_rgb(rgb_path).map_err(|e| e.to_string())?;
-    let raw = read_depth(depth_path, scale).map_err(|e| e.to_string())?;
-    let tens = ten_metre_pixels(raw.data());
-    if tens > 0 {
-        dropped.0.fetch_add(tens, Ordering::Relaxed);
-        dropped.1.fetch_add(1, Ordering::Relaxed);
-    }
-    let (w, h) = (raw.width(), raw.height());
-    if (rgb.width() as usize, rgb.height() as usize) != (w, h) {
-        return Err(format!(
-            "{}: RGB is {}x{} but the depth {} is {h}x{w}",
-            rgb_path.display(),
-            rgb.height(),
-            rgb.width(),
-            depth_path.display()
-        ));
-    }
-    let solver = solvers.get(w, h)?;
-    let filled = if parallel {
-        solver.fill(rgb.as_raw(), raw.data(), opts)
-    } else {
-        solver.fill_sequential(rgb.as_raw(), raw.data(), opts)
-    };
-    let filled = filled.map_err(|e| format!("{}: {e}", depth_path.display()))?;
-    let map =
-        DepthMap::new(w, h, filled.into_iter().map(|v| v as f32).collect()).map_err(|e| e.to_string())?;
-    write_depth(out, &map, scale).map_err(|e| e.to_string())
 }

@@ -4,7 +4,7 @@ use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use p3d_tools::batch::{self, BatchFlags};
-use p3d_tools::prep::inpaint::FillOptions;
+use p3d_tools::prep::inpaint::{FileFiller, FillOptions};
 use p3d_tools::prep::nyu::raw::{
     parse_scene_list, plan, sync_frame, write_lists, RawSet, SyncOptions, SyncRgb, SyncStamp,
     BTS_SAMPLE_STEP, LIST_NAME,
@@ -83,6 +83,10 @@ pub struct SyncArgs {
     /// `inpaint`) under DIR, with its own list, e.g. --completed nyu/train_completed.
     #[arg(long, value_name = "DIR")]
     completed: Option<PathBuf>,
+    /// With --completed: keep depths of exactly 10 m (the projection's clamp) as
+    /// measurements in the fill; the toolbox treats them as missing, as P3Depth's maps did.
+    #[arg(long = "keep-10m", requires = "completed")]
+    keep_ten_metres: bool,
     /// Where the list file goes (default OUT/nyudepthv2_train_files_with_gt.txt),
     /// e.g. --list train_files.txt.
     #[arg(long, value_name = "FILE")]
@@ -124,7 +128,10 @@ pub fn run(args: SyncArgs) -> Result<Outcome> {
         step: args.step as usize,
         rgb: args.rgb_format,
         completed: args.completed.clone(),
-        fill: FillOptions::default(),
+        filler: FileFiller::new(FillOptions {
+            keep_ten_metres: args.keep_ten_metres,
+            ..FillOptions::default()
+        }),
         overwrite: args.batch.overwrite,
     };
     SyncStamp {
@@ -152,6 +159,9 @@ pub fn run(args: SyncArgs) -> Result<Outcome> {
     let (lines, completed_lines) = write_lists(&all_jobs, &args.out, &list, &opts)
         .with_context(|| format!("writing {}", list.display()))?;
     report.print("nyu sync");
+    if let Some(note) = opts.filler.ten_metre_note("nyu sync") {
+        eprintln!("{note}");
+    }
     eprintln!(
         "nyu sync: {} scene(s) in this run, {} frame(s); {} listed in {}{}",
         mine.len(),

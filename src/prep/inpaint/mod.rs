@@ -37,10 +37,12 @@
 //! ```
 
 mod dense;
+mod files;
 mod multifrontal;
 mod nd;
 mod system;
 
+pub use files::FileFiller;
 pub use system::{ColorizationSystem, RGB2GRAY};
 
 /// Options of the fill.

@@ -39,13 +39,12 @@ pub use scene::{RawSet, Scene};
 use crate::batch::Done;
 use crate::error::{Error, Result};
 use crate::io::pnm::{decode_pgm16, decode_ppm8, ByteOrder};
-use crate::io::{read_depth, read_rgb, write_atomically, write_depth, write_png16, DepthScale};
-use crate::prep::inpaint::{FillOptions, FillSolver};
+use crate::io::{write_atomically, write_png16, DepthScale};
+use crate::prep::inpaint::FileFiller;
 use crate::prep::nyu::split::{DEPTH_PNG_SCALE, FOCAL};
 use camera::{HEIGHT, WIDTH};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 /// How the undistorted RGB is stored.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
@@ -67,14 +66,14 @@ impl SyncRgb {
 }
 
 /// The options of a run; [`SyncStamp`] records those that change the files.
-#[derive(Clone, Debug)]
 pub struct SyncOptions {
     /// BTS's `sample_step` (7).
     pub step: usize,
     pub rgb: SyncRgb,
     /// Where the filled depth goes, if anywhere.
     pub completed: Option<PathBuf>,
-    pub fill: FillOptions,
+    /// The fill of `completed`, as `inpaint` fills (its options, its count of 10 m pixels).
+    pub filler: FileFiller,
     /// Rewrite outputs that exist.
     pub overwrite: bool,
 }
@@ -179,15 +178,6 @@ fn encode_rgb(rgb: &[u8], format: SyncRgb) -> std::io::Result<Vec<u8>> {
     }
 }
 
-/// The fill's solver for 640x480, analysed once per process and shared.
-fn solver() -> std::result::Result<&'static FillSolver, String> {
-    static SOLVER: OnceLock<std::result::Result<FillSolver, String>> = OnceLock::new();
-    SOLVER
-        .get_or_init(|| FillSolver::new(WIDTH, HEIGHT).map_err(|e| e.to_string()))
-        .as_ref()
-        .map_err(Clone::clone)
-}
-
 /// Writes one frame's outputs under `out` (and the completed map under
 /// `opts.completed`), each atomically; outputs that exist are kept unless
 /// `opts.overwrite`. Errors name the file and the reason.
@@ -223,32 +213,20 @@ pub fn sync_frame(
             .map_err(|e| e.to_string())?;
     }
     if let (true, Some(completed)) = (do_completed, &completed_path) {
-        fill_like_inpaint(&rgb_path, &depth_path, completed, &opts.fill)?;
+        // The written files read back exactly as `inpaint --rgb RGB --depth
+        // DEPTH --out OUT` reads them (the JPEG decoded, the millimetres
+        // divided in float32) and filled by the same code, so the equality
+        // with `inpaint` holds by construction; reading them back costs a few
+        // ms against the fill's ~0.3 s.
+        opts.filler.fill(
+            &rgb_path,
+            &depth_path,
+            completed,
+            DepthScale::png(DEPTH_PNG_SCALE),
+            false,
+        )?;
     }
     Ok(Done::Written)
-}
-
-/// The completed map of a written frame: its two files read back exactly as
-/// `p3d-tools inpaint --rgb RGB --depth DEPTH --out OUT` reads them (the JPEG
-/// decoded, the millimetres divided in float32), filled on this thread, and
-/// written as `inpaint` writes a `.png` (millimetres, rounded). Reading the
-/// files back (a few ms against the fill's ~0.3 s) makes the equality with
-/// `inpaint` hold by construction.
-fn fill_like_inpaint(
-    rgb_path: &Path,
-    depth_path: &Path,
-    out: &Path,
-    opts: &FillOptions,
-) -> std::result::Result<(), String> {
-    let scale = DepthScale::png(DEPTH_PNG_SCALE);
-    let rgb = read_rgb(rgb_path).map_err(|e| e.to_string())?;
-    let raw = read_depth(depth_path, scale).map_err(|e| e.to_string())?;
-    let filled = solver()?
-        .fill_sequential(rgb.as_raw(), raw.data(), opts)
-        .map_err(|e| format!("{}: {e}", depth_path.display()))?;
-    let map = crate::DepthMap::new(WIDTH, HEIGHT, filled.into_iter().map(|v| v as f32).collect())
-        .map_err(|e| e.to_string())?;
-    write_depth(out, &map, scale).map_err(|e| e.to_string())
 }
 
 /// The list file name BTS's loaders are pointed at.
