@@ -60,15 +60,19 @@ test: deps
 # every protocol, with JSON, per-image CSV and a per-scene Parquet summary; the
 # iBims-1 golden scenes under the official script's protocol, with one image's
 # boundaries and planes drawn; then the dense fill of a real NYU frame and its
-# Eigen crop; and BTS's sync frames of the golden raw scene (read from its zip)
-# with P3Depth's dense maps (nyu-train).
+# Eigen crop; BTS's sync frames of the golden raw scene (read from its zip)
+# with P3Depth's dense maps (nyu-train); the Eigen ground truth of the mini KITTI
+# raw tree as monodepth2 exports it, and a prediction scored on it as
+# evaluate_depth.py scores it (kitti-eigen-gt, kitti-eval-md2).
 demo: build
 	@mkdir -p demo-out
 	$(BIN) eval --dataset nyu --protocol all \
 	  --gt fixtures/eval/nyu/gt --pred fixtures/eval/nyu/pred \
 	  --json demo-out/nyu.json --per-image demo-out/nyu.csv --summary demo-out/nyu.parquet
+	@# The full-size prediction: pred_kb's holes, resized as OpenCV (IPP) resizes them, are
+	@# NaN under the monodepth2 presets, as in evaluate_depth.py (README, Protocols).
 	$(BIN) eval --dataset kitti --split garg --protocol all \
-	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_kb --json demo-out/kitti-garg.json
+	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_full --json demo-out/kitti-garg.json
 	$(BIN) eval --dataset kitti --split eigen --protocol bts \
 	  --gt fixtures/eval/kitti/gt --pred fixtures/eval/kitti/pred_kb
 	$(BIN) eval --dataset ibims --gt fixtures/ibims/gt --pred fixtures/ibims/pred_noisy \
@@ -79,6 +83,7 @@ demo: build
 	  --depth fixtures/inpaint/nyu/raw_depth_00000.png --out demo-out/filled_00000.png
 	$(BIN) crop --quiet --overwrite --crop eigen-nyu demo-out/filled_00000.png demo-out/filled_00000_eigen.png
 	$(MAKE) --no-print-directory nyu-train
+	$(MAKE) --no-print-directory kitti-eigen-gt kitti-eval-md2
 	@echo "demo outputs in demo-out/"
 
 # P3Depth's NYU training input from the raw set, as one target to copy: the raw
