@@ -82,7 +82,7 @@ pub fn read_scan(path: &Path) -> Result<Vec<[f32; 4]>> {
 /// 3. col = round(u) - 1, row = round(v) - 1, numpy's `np.round` (ties to
 ///    even); keep 0 <= col < W, 0 <= row < H;
 /// 4. every kept point writes its depth in file order (the last write wins);
-/// 5. duplicates: see [`resolve_duplicates`] (monodepth2's linear-index quirk);
+/// 5. duplicates: see `resolve_duplicates` (monodepth2's linear-index quirk);
 /// 6. negative depths become 0.
 pub fn generate_depth_map(points: &[[f32; 4]], proj: &Projection, vel_depth: bool) -> VelodyneDepth {
     let (w, h) = (proj.width, proj.height);
