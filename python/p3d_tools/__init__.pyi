@@ -1,6 +1,6 @@
 # Type stubs of the native module, re-exported by p3d_tools/__init__.py.
 from os import PathLike
-from typing import Any, Dict, List, Optional, Sequence, TypedDict, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, TypedDict, Union
 
 from typing_extensions import Unpack
 
@@ -28,6 +28,15 @@ class EvalFlags(TypedDict, total=False):
     pred_scale: Optional[float]
     depth_bands: Optional[Bands]
     alignment_max_res: Optional[int]
+
+class EvaluatorState(TypedDict):
+    """Evaluator.state_dict(): its settings and its scores as compact bytes (every float as its bits)."""
+
+    version: int
+    dataset: str
+    protocol: Optional[str]
+    flags: Dict[str, Any]
+    scores: bytes
 
 class Report(Dict[str, Any]):
     """The `eval --json` document; a table in Jupyter, a DataFrame with to_pandas()/to_polars()."""
@@ -152,6 +161,17 @@ class Evaluator:
         """One dict per image: id, [protocol,] the metrics and valid_pixels."""
         ...
     def __len__(self) -> int: ...
+    def merge(self, other: "Evaluator") -> None:
+        """Add another evaluator's images (same settings); an id in both counts once if its scores are the same bits."""
+        ...
+    def state_dict(self) -> EvaluatorState:
+        """The evaluator as plain data (the scores as compact bytes) for transport; from_state() rebuilds it."""
+        ...
+    @classmethod
+    def from_state(cls, state: EvaluatorState) -> "Evaluator":
+        """The evaluator a state_dict() describes."""
+        ...
+    def __reduce__(self) -> Tuple[Any, Tuple[EvaluatorState]]: ...
 
 def read_depth(path: StrPath, scale: Optional[float] = None) -> npt.NDArray[np.float32]:
     """A depth map in metres from .png (values / scale, default 1000), .npy, .exr or .pfm."""

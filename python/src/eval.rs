@@ -5,6 +5,7 @@
 use crate::convert::{depth_input, json_to_py, to_py_err, type_name, DepthInput};
 use clap::ValueEnum;
 use p3d_tools::depth::crop::Crop;
+use p3d_tools::eval::merge::ScoreSet;
 use p3d_tools::eval::metric_set::MetricSet;
 use p3d_tools::eval::protocol::{parse_bands, protocol, Dataset, EvalConfig, Overrides, Split};
 use p3d_tools::eval::request::{ProtocolRequest, Resolved};
@@ -14,7 +15,7 @@ use p3d_tools::io::DepthScale;
 use p3d_tools::DepthView;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList, PyString};
+use pyo3::types::{PyBytes, PyDict, PyList, PyString, PyType};
 use rayon::prelude::*;
 
 /// A clap value name (case-insensitive, as the command line takes it), or a
@@ -317,8 +318,15 @@ pub fn evaluate<'py>(
 /// `p3d-tools eval --json` reports them.
 ///
 /// Evaluator(dataset="nyu", protocol="p3depth", **flags) takes the same
-/// arguments as evaluate(). The means are summed in the order the images were
-/// added (the CLI adds them in its pairing order, sorted by id).
+/// arguments as evaluate(). The images are kept as a set keyed by id and the
+/// means are summed in id order (the CLI's pairing order), so result() is the
+/// same bits whatever order the images were added in and however they were
+/// split between evaluators: merge() joins them, pickle and copy round-trip,
+/// state_dict() / from_state() carry one between processes (torch.distributed
+/// ranks, Slurm tasks). An id added twice with the same scores (a
+/// DistributedSampler's padding) is counted once; with different scores it
+/// raises ValueError. Give ids when evaluators are merged: the default ids are
+/// indices, which two evaluators share.
 ///
 /// Example:
 ///     >>> import numpy as np, p3d_tools
@@ -331,10 +339,17 @@ pub fn evaluate<'py>(
 #[pyclass(module = "p3d_tools._native", subclass)]
 pub struct Evaluator {
     pub(crate) flags: Flags,
-    /// (id, one score per config), in the order the images were added: the
-    /// order the means are summed in.
-    pub(crate) images: Vec<(String, Vec<ImageScore>)>,
+    /// The construction arguments (dataset, protocol, the flag keywords), kept
+    /// for state_dict(): the state names its settings, not only its numbers.
+    dataset: String,
+    protocol: Option<String>,
+    kwargs: Py<PyDict>,
+    /// One score per config for every id, in id order: the summation order.
+    pub(crate) images: ScoreSet,
 }
+
+/// The version of state_dict()'s layout.
+const STATE_VERSION: u32 = 1;
 
 impl Evaluator {
     fn next_id(&self, offset: usize) -> String {
@@ -342,19 +357,36 @@ impl Evaluator {
     }
 
     fn results(&self) -> Vec<ProtocolResult> {
-        self.flags
-            .configs()
-            .iter()
-            .enumerate()
-            .map(|(k, c)| ProtocolResult {
-                images: self
-                    .images
-                    .iter()
-                    .map(|(id, s)| (id.clone(), s[k].clone()))
-                    .collect(),
-                ..ProtocolResult::new(c.clone())
-            })
-            .collect()
+        self.images.results(self.flags.configs())
+    }
+
+    fn build(
+        py: Python<'_>,
+        dataset: &str,
+        protocol: Option<&str>,
+        flags: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let args = FlagArgs::from_kwargs("Evaluator", flags)?;
+        let flags_parsed = Flags::new(dataset, protocol, &args)?;
+        let kwargs = match flags {
+            Some(d) => d.copy()?,
+            None => PyDict::new(py),
+        };
+        Ok(Evaluator {
+            images: ScoreSet::new(flags_parsed.configs().len()),
+            flags: flags_parsed,
+            dataset: dataset.to_string(),
+            protocol: protocol.map(str::to_string),
+            kwargs: kwargs.unbind(),
+        })
+    }
+
+    /// Whether `other` scores as this one does (the same resolved configs and
+    /// scales), so that their scores may be merged.
+    fn same_settings(&self, other: &Evaluator) -> bool {
+        self.flags.configs() == other.flags.configs()
+            && self.flags.gt_scale == other.flags.gt_scale
+            && self.flags.pred_scale == other.flags.pred_scale
     }
 }
 
@@ -389,17 +421,20 @@ fn batch_items<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Vec<Bound<'
 impl Evaluator {
     #[new]
     #[pyo3(signature = (dataset="nyu", protocol=None, **flags))]
-    fn new(dataset: &str, protocol: Option<&str>, flags: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let args = FlagArgs::from_kwargs("Evaluator", flags)?;
-        Ok(Evaluator {
-            flags: Flags::new(dataset, protocol, &args)?,
-            images: Vec::new(),
-        })
+    fn new(
+        py: Python<'_>,
+        dataset: &str,
+        protocol: Option<&str>,
+        flags: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        Evaluator::build(py, dataset, protocol, flags)
     }
 
     /// Score one pair and keep it; id (default: its index) names it in per_image().
     ///
-    /// Raises ValueError (and keeps nothing) where the image cannot be scored.
+    /// Raises ValueError (and keeps nothing) where the image cannot be scored,
+    /// or where id is already here with different scores (the same scores:
+    /// counted once).
     ///
     /// Example:
     ///     >>> ev = p3d_tools.Evaluator("nyu")
@@ -419,7 +454,7 @@ impl Evaluator {
         let scores = py
             .detach(|| flags.score_all(g, p))
             .map_err(|why| PyValueError::new_err(format!("image {id}: {why}")))?;
-        self.images.push((id, scores));
+        self.images.insert(id, scores).map_err(to_py_err)?;
         Ok(())
     }
 
@@ -428,7 +463,7 @@ impl Evaluator {
     /// gts, preds: B x H x W (or B x H x W x 1) arrays, or sequences of H x W
     /// arrays; ids: one name per image (default: their indices). All or
     /// nothing: if one image cannot be scored, ValueError names it and none of
-    /// the batch is kept.
+    /// the batch is kept (nor where an id repeats with different scores).
     ///
     /// Example:
     ///     >>> ev = p3d_tools.Evaluator("kitti", "bts", split="eigen")
@@ -478,11 +513,12 @@ impl Evaluator {
         let scored: Vec<Result<Vec<ImageScore>, String>> =
             py.detach(|| views.par_iter().map(|&(g, p)| flags.score_all(g, p)).collect());
         // All or nothing: a failed image leaves the evaluator as it was.
-        let mut scores = Vec::with_capacity(scored.len());
-        for (id, s) in ids.iter().zip(scored) {
-            scores.push(s.map_err(|why| PyValueError::new_err(format!("image {id}: {why}")))?);
+        let mut batch = ScoreSet::new(self.images.configs());
+        for (id, s) in ids.into_iter().zip(scored) {
+            let s = s.map_err(|why| PyValueError::new_err(format!("image {id}: {why}")))?;
+            batch.insert(id, s).map_err(to_py_err)?;
         }
-        self.images.extend(ids.into_iter().zip(scores));
+        self.images.merge(&batch).map_err(to_py_err)?;
         Ok(())
     }
 
@@ -519,7 +555,7 @@ impl Evaluator {
     }
 
     /// One dict per image (per image and preset with protocol="all"): id,
-    /// [protocol,] the nine metrics and valid_pixels, in the order added.
+    /// [protocol,] the nine metrics and valid_pixels, in id order.
     ///
     /// Example:
     ///     >>> rows = ev.per_image()
@@ -527,7 +563,7 @@ impl Evaluator {
     fn per_image<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let list = PyList::empty(py);
         let several = self.flags.configs().len() > 1;
-        for (id, scores) in &self.images {
+        for (id, scores) in self.images.iter() {
             for (c, s) in self.flags.configs().iter().zip(scores) {
                 let d = PyDict::new(py);
                 d.set_item("id", id)?;
@@ -543,6 +579,113 @@ impl Evaluator {
 
     fn __len__(&self) -> usize {
         self.images.len()
+    }
+
+    /// Add another evaluator's images (the same dataset, protocol and flags):
+    /// afterwards result() is what one evaluator given all the images in any
+    /// order returns. An id in both with the same scores is counted once; with
+    /// different scores ValueError names it and nothing is merged.
+    ///
+    /// Example:
+    ///     >>> a, b = p3d_tools.Evaluator("nyu"), p3d_tools.Evaluator("nyu")
+    ///     >>> a.add(gt0, pred0, id="0"); b.add(gt1, pred1, id="1")
+    ///     >>> a.merge(b)
+    ///     >>> len(a)
+    ///     2
+    fn merge(&mut self, other: PyRef<'_, Evaluator>) -> PyResult<()> {
+        if !self.same_settings(&other) {
+            return Err(PyValueError::new_err(format!(
+                "cannot merge {} into {}: the evaluators score under different settings (dataset,                  protocol or flags); merge needs the same on both",
+                other.__repr__(),
+                self.__repr__()
+            )));
+        }
+        self.images.merge(&other.images).map_err(to_py_err)
+    }
+
+    /// The evaluator as plain data for transport (torch.distributed's
+    /// all_gather_object, a file, a queue): {"version", "dataset", "protocol",
+    /// "flags", "scores"}, the scores as compact bytes (every float as its
+    /// bits). from_state() rebuilds it; pickle and copy use the same.
+    ///
+    /// Example:
+    ///     >>> state = ev.state_dict()
+    ///     >>> p3d_tools.Evaluator.from_state(state).result() == ev.result()
+    ///     True
+    fn state_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("version", STATE_VERSION)?;
+        d.set_item("dataset", &self.dataset)?;
+        d.set_item("protocol", &self.protocol)?;
+        d.set_item("flags", self.kwargs.bind(py).copy()?)?;
+        d.set_item("scores", PyBytes::new(py, &self.images.to_bytes()))?;
+        Ok(d)
+    }
+
+    /// The evaluator state_dict() described. Raises ValueError for a state
+    /// this version cannot read (it names what is wrong).
+    ///
+    /// Example:
+    ///     >>> ev2 = p3d_tools.Evaluator.from_state(ev.state_dict())
+    #[classmethod]
+    fn from_state<'py>(cls: &Bound<'py, PyType>, state: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let state = state.cast::<PyDict>().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "state must be the dict Evaluator.state_dict() returns, got {}",
+                type_name(state)
+            ))
+        })?;
+        let get = |key: &str| -> PyResult<Bound<'py, PyAny>> {
+            state.get_item(key)?.ok_or_else(|| {
+                PyValueError::new_err(format!("state: no {key:?} entry (not an Evaluator state)"))
+            })
+        };
+        let version: u32 = get("version")?
+            .extract()
+            .map_err(|_| PyValueError::new_err("state: \"version\" must be a whole number"))?;
+        if version != STATE_VERSION {
+            return Err(PyValueError::new_err(format!(
+                "state: version {version}, but this p3d_tools reads version {STATE_VERSION}"
+            )));
+        }
+        let dataset: String = get("dataset")?
+            .extract()
+            .map_err(|_| PyValueError::new_err("state: \"dataset\" must be a string"))?;
+        let protocol: Option<String> = get("protocol")?
+            .extract()
+            .map_err(|_| PyValueError::new_err("state: \"protocol\" must be a string or None"))?;
+        let flags = get("flags")?;
+        let flags = flags
+            .cast::<PyDict>()
+            .map_err(|_| PyValueError::new_err("state: \"flags\" must be a dict"))?;
+        let scores = get("scores")?;
+        let scores = scores
+            .cast::<PyBytes>()
+            .map_err(|_| PyValueError::new_err("state: \"scores\" must be bytes"))?;
+        let set = ScoreSet::from_bytes(scores.as_bytes(), "state[\"scores\"]").map_err(to_py_err)?;
+        // Through the class itself, so that a subclass (p3d_tools.Evaluator,
+        // whose result() is a Report) comes back as itself; its settings are
+        // checked as the constructor checks them.
+        let ev = cls.call((dataset, protocol), Some(flags))?;
+        {
+            let mut inner = ev.cast::<Evaluator>()?.borrow_mut();
+            if set.configs() != inner.images.configs() {
+                return Err(PyValueError::new_err(format!(
+                    "state: the scores hold {} protocol(s) per image but its settings resolve to {}",
+                    set.configs(),
+                    inner.images.configs()
+                )));
+            }
+            inner.images = set;
+        }
+        Ok(ev)
+    }
+
+    /// pickle and copy: rebuilt by from_state() from state_dict().
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyDict>,))> {
+        let py = slf.py();
+        let from_state = slf.get_type().getattr("from_state")?;
+        Ok((from_state, (slf.borrow().state_dict(py)?,)))
     }
 
     fn __repr__(&self) -> String {

@@ -124,11 +124,12 @@ def test_bad_arguments(two_sets):
     ev_all = p3d_tools.Evaluator("nyu", "all")
     with pytest.raises(ValueError, match="several presets"):
         p3d_tools.compare_evaluators(ev_all, ev_nyu)
+    # An id given twice with other scores is refused when it is added (the
+    # Evaluator is a set of ids), so compare never meets it.
     twice = p3d_tools.Evaluator("nyu")
     twice.add(arrays["gt"][i], arrays["a"][i], id=i)
-    twice.add(arrays["gt"][i], arrays["b"][i], id=i)
-    with pytest.raises(ValueError, match="added twice"):
-        p3d_tools.compare_evaluators(ev_nyu, twice)
+    with pytest.raises(ValueError, match="given twice with different scores"):
+        twice.add(arrays["gt"][i], arrays["b"][i], id=i)
     empty = p3d_tools.Evaluator("nyu")
     with pytest.raises(ValueError, match="no scored image in common"):
         p3d_tools.compare_evaluators(ev_nyu, empty)

@@ -19,6 +19,7 @@ use p3d_tools::io::{write_atomically, DepthScale};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+mod from_scores;
 mod ibims;
 mod npz;
 
@@ -53,6 +54,11 @@ Examples:
   # (prints its median-scaling ratios too; --pairs names the frames by the split's lines):
   p3d-tools eval --dataset kitti --protocol monodepth2 --gt splits/eigen/gt_depths.npz \
       --pred disps.npy --pairs splits/eigen/test_files.txt
+  # Shards scored apart (one Slurm array task each, --per-image), merged into the document
+  # one run over all the images gives, bootstrap included; with --gt and --pred every image
+  # of their pairing must be in one shard (a lost task is an error naming its images):
+  p3d-tools eval --dataset nyu --protocol bts --from-scores s0.csv s1.csv s2.csv \\
+      --gt nyu/test --pred out/nyu --bootstrap 1000 --json merged.json
   # A BTS split file, JSON for scripts, one CSV row per image:
   p3d-tools eval --dataset nyu --pairs splits/nyudepthv2_test_files_with_gt.txt \\
       --gt nyu/test --pred out/nyu --json - --per-image scores.csv
@@ -149,6 +155,14 @@ pub struct EvalArgs {
     /// --scale none --pred-depth-scale-factor 5.4 (stereo models).
     #[arg(long, value_name = "F")]
     pred_depth_scale_factor: Option<f32>,
+    /// Merge these `--per-image` CSVs (one per shard, scored with the same
+    /// --dataset, --protocol and --depth-bands) instead of scoring files: the
+    /// same --json, table and --bootstrap as one run over all the images. An
+    /// image in two files is an error naming both; with --gt and --pred (or
+    /// --pairs) an image of that pairing in none is an error naming it, e.g.
+    /// --from-scores shard0.csv shard1.csv.
+    #[arg(long, value_name = "FILE.csv", num_args = 1..)]
+    from_scores: Vec<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
@@ -159,7 +173,13 @@ pub struct EvalArgs {
 
 pub fn run(args: EvalArgs) -> Result<Outcome> {
     if args.protocol.is_ibims()? {
+        if !args.from_scores.is_empty() {
+            bail!("--from-scores merges the papers' per-image metrics; the ibims protocol's figures are pooled over planes");
+        }
         return ibims::run(&args);
+    }
+    if !args.from_scores.is_empty() {
+        return from_scores::run(&args);
     }
     if args.gt.as_deref().is_some_and(npz::is_npz) {
         return npz::run(&args);

@@ -42,6 +42,7 @@ pub mod html;
 pub mod ibims;
 pub mod kitti_devkit;
 pub mod logs;
+pub mod merge;
 pub mod metric_set;
 pub mod metrics;
 pub mod pairs;
