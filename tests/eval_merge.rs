@@ -90,7 +90,10 @@ fn shard_csvs(dir: &Path) -> Vec<std::path::PathBuf> {
     (0..SHARDS)
         .map(|k| {
             let csv = dir.join(format!("scores{k}.csv"));
-            eval(&dir.join(format!("shard{k}")), &["--per-image", s(&csv)], 0);
+            let shard = format!("{k}/{SHARDS}");
+            let doc = eval(&dir.join("all"), &["--shard", &shard, "--per-image", s(&csv)], 0);
+            // Image i is in shard i mod SHARDS (the ids sort as the indices).
+            assert_eq!(doc["images"], (k..N).step_by(SHARDS).count());
             csv
         })
         .collect()

@@ -163,6 +163,11 @@ pub struct EvalArgs {
     /// --from-scores shard0.csv shard1.csv.
     #[arg(long, value_name = "FILE.csv", num_args = 1..)]
     from_scores: Vec<PathBuf>,
+    /// Score only every N-th image (by id order) starting at I, 0-based, e.g.
+    /// --shard $SLURM_ARRAY_TASK_ID/4 --per-image shard$SLURM_ARRAY_TASK_ID.csv;
+    /// the shards' CSVs merge with --from-scores into the run over all images.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<p3d_tools::batch::Shard>,
     /// Worker threads (default: all cores).
     #[arg(short = 'j', long, value_name = "N")]
     jobs: Option<usize>,
@@ -173,13 +178,16 @@ pub struct EvalArgs {
 
 pub fn run(args: EvalArgs) -> Result<Outcome> {
     if args.protocol.is_ibims()? {
-        if !args.from_scores.is_empty() {
-            bail!("--from-scores merges the papers' per-image metrics; the ibims protocol's figures are pooled over planes");
+        if !args.from_scores.is_empty() || args.shard.is_some() {
+            bail!("--from-scores and --shard merge the papers' per-image metrics; the ibims protocol's figures are pooled over planes");
         }
         return ibims::run(&args);
     }
     if !args.from_scores.is_empty() {
         return from_scores::run(&args);
+    }
+    if args.shard.is_some() && (args.gt.as_deref().is_some_and(npz::is_npz) || args.report.is_some()) {
+        bail!("--shard scores a part of the files for --per-image (merged with --from-scores); not with an .npz --gt or --report");
     }
     if args.gt.as_deref().is_some_and(npz::is_npz) {
         return npz::run(&args);
@@ -244,10 +252,13 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
             args.gt.as_deref(),
             args.pred.get(k).map(|p| p.as_path()),
         );
-        let pairing = match (name, args.pred.len()) {
+        let mut pairing = match (name, args.pred.len()) {
             (Some(name), 2..) => pairing.with_context(|| format!("prediction set {name}"))?,
             _ => pairing?,
         };
+        if let Some(shard) = args.shard {
+            pairing = pairing.shard(shard);
+        }
         for extra in &pairing.extra {
             eprintln!("warning: {}: {}", extra.path.display(), extra.reason);
         }

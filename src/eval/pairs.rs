@@ -40,6 +40,33 @@ pub struct Pairing {
     pub extra: Vec<Unpaired>,
 }
 
+impl Pairing {
+    /// `--shard I/N`'s part of the pairing: the images (paired or missing a
+    /// prediction) whose rank in id order is I mod N, so that the N shards
+    /// partition the images whatever the pairing's own order, and their
+    /// per-image scores merge back (`eval --from-scores`).
+    pub fn shard(self, shard: crate::batch::Shard) -> Pairing {
+        let mut ids: Vec<&str> = self
+            .pairs
+            .iter()
+            .map(|p| p.id.as_str())
+            .chain(self.missing.iter().map(|m| m.id.as_str()))
+            .collect();
+        ids.sort_unstable();
+        let mine: std::collections::HashSet<String> =
+            shard.select(ids).into_iter().map(str::to_string).collect();
+        Pairing {
+            pairs: self.pairs.into_iter().filter(|p| mine.contains(&p.id)).collect(),
+            missing: self
+                .missing
+                .into_iter()
+                .filter(|m| mine.contains(&m.id))
+                .collect(),
+            extra: self.extra,
+        }
+    }
+}
+
 pub const DEPTH_EXTENSIONS: [&str; 4] = ["png", "exr", "npy", "pfm"];
 
 /// All depth files under `root`, as paths relative to it, sorted.

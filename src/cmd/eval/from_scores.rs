@@ -16,6 +16,9 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
     if args.report.is_some() || args.summary.is_some() || args.rgb.is_some() {
         bail!("--from-scores merges per-image scores; --report and --summary need the files (score them, then merge with --per-image)");
     }
+    if args.shard.is_some() {
+        bail!("--from-scores merges the shards; --shard picks one to score");
+    }
     if args.pred.len() > 1 || !args.name.is_empty() {
         bail!("--from-scores merges the shards of one prediction set; give at most one --pred and no --name");
     }
