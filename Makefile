@@ -8,7 +8,7 @@ CARGO := cargo
 
 PREFIX ?= /usr/local
 
-.PHONY: deps build test demo nyu-train bench bench-infer bench-python lint fmt clean install fuzz
+.PHONY: deps build test test-slurm demo nyu-train bench bench-infer bench-python lint fmt clean install fuzz
 
 # System packages the build needs (Debian). Safe to rerun.
 # HDF5 (for `nyu extract`) is no system package: hdf5-metno's `static` feature
@@ -55,6 +55,14 @@ build: deps
 test: deps
 	$(CARGO) test --release --workspace
 	$(MAKE) python-test
+
+# Slurm for real: a one-node cluster on this machine (examples/slurm/slurm.conf.in; the
+# script installs slurm-wlm and munge with apt-get when missing, needs root, and stops the
+# daemons it started), the array jobs of examples/slurm/ on the fixtures, each output
+# compared with one process's, the eval shards merged with `eval --from-scores`.
+# About 40 s once Slurm is installed.
+test-slurm: build
+	examples/slurm/test-slurm.sh $(BIN)
 
 # A real job on data the repo ships: the golden NYU and KITTI frames under
 # every protocol, with JSON, per-image CSV and a per-scene Parquet summary; the
