@@ -154,13 +154,13 @@ clean:
 # `build`. pandas and polars are installed so that the DataFrame tests run, and
 # torch so that the torch.distributed test runs a real 2-process gloo group (PyPI's
 # wheel is the CUDA build, ~5 GB with its nvidia wheels, and runs on the CPU; it is
-# installed once into $(PY_VENV) and reused).
+# installed once into $(PY_VENV) and reused), with torchmetrics for the Metric wrapper.
 PY_VENV ?= /var/tmp/p3d-pyvenv
-PY_PACKAGES := "maturin>=1.5,<2" numpy pytest pandas polars torch
+PY_PACKAGES := "maturin>=1.5,<2" numpy pytest pandas polars torch torchmetrics
 .PHONY: python python-test
 python: build
 	test -x $(PY_VENV)/bin/python || python3 -m venv $(PY_VENV)
-	$(PY_VENV)/bin/python -c "import maturin, numpy, pytest, pandas, polars, torch" 2> /dev/null \
+	$(PY_VENV)/bin/python -c "import maturin, numpy, pytest, pandas, polars, torch, torchmetrics" 2> /dev/null \
 	  || $(PY_VENV)/bin/pip install -q $(PY_PACKAGES)
 	cd python && VIRTUAL_ENV=$(PY_VENV) PATH=$(PY_VENV)/bin:$$PATH $(PY_VENV)/bin/maturin develop --release -q
 

@@ -23,7 +23,7 @@ def pairs():
     for k in range(N):
         g = (1.0 + rng.random((120, 160)) * (2 + k)).astype(np.float32)
         p = (g * (1 + 0.04 * k) + rng.normal(0, 0.05, g.shape)).astype(np.float32)
-        out.append((f"{k:03d}", g, np.clip(p, 0.01, None)))
+        out.append((str(k), g, np.clip(p, 0.01, None)))
     return out
 
 
@@ -52,10 +52,20 @@ def _worker(rank, store, out_dir):
             clash = None
         except ValueError as e:
             clash = str(e)
+        # The torchmetrics wrapper, syncing itself; then still this rank's own.
+        from p3d_tools.metric import DepthMetric
+
+        metric = DepthMetric("generic", "bts", bootstrap=100, crop="none", min_depth=1e-3, max_depth=10)
+        metric.update(torch.from_numpy(np.stack([data[i][1] for i in mine])[:, None]),
+                      torch.from_numpy(np.stack([data[i][2] for i in mine])[:, None]),
+                      ids=torch.tensor(mine))
+        from_metric = metric.compute()
+        local = len(metric._ev)
         with open(f"{out_dir}/rank{rank}.pkl", "wb") as f:
             pickle.dump(
                 dict(mine=mine, every=dict(every), on_zero=on_zero and dict(on_zero),
-                     merged=len(merged), type=type(merged).__name__, clash=clash), f)
+                     merged=len(merged), type=type(merged).__name__, clash=clash,
+                     metric=from_metric, metric_local=local), f)
     finally:
         dist.destroy_process_group()
 
@@ -75,6 +85,25 @@ def test_two_gloo_ranks_with_padding_equal_one_process(tmp_path):
         assert r["merged"] == N and r["type"] == "Evaluator"
         assert r["clash"] is not None and "image clash is given twice with different scores" in r["clash"]
     assert got[0]["on_zero"] == want and got[1]["on_zero"] is None
+    for r in got:
+        assert r["metric"] == want
+        # After compute the metric holds this rank's images again (torchmetrics' unsync).
+        assert r["metric_local"] == len(set(r["mine"]))
+
+
+def test_the_metric_in_one_process_and_its_reset():
+    from p3d_tools.metric import DepthMetric
+
+    data = pairs()
+    metric = DepthMetric("generic", "bts", crop="none", min_depth=1e-3, max_depth=10)
+    one = p3d_tools.Evaluator("generic", "bts", crop="none", min_depth=1e-3, max_depth=10)
+    for id, g, p in data:
+        one.add(g, p, id=id)
+    metric.update(torch.from_numpy(np.stack([g for _, g, _ in data])),
+                  torch.from_numpy(np.stack([p for _, _, p in data])), ids=[id for id, _, _ in data])
+    assert metric.compute() == dict(one.result())
+    metric.reset()
+    assert len(metric._ev) == 0
 
 
 def test_without_an_initialised_group_it_says_so():
