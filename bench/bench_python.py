@@ -18,7 +18,11 @@ The means of numpy and of the package are checked to agree first.
 With --protocol p3depth the reference is the P3Depth paper's protocol (median
 scaling in float64, then the caps) written the same way.
 
-Usage: bench_python.py [--n 654] [--repeats 5] [--protocol bts|p3depth]
+The reference is by default the plain numpy form (np.clip, boolean masks,
+float32 as loaded, the crop mask built once); --reference script runs BTS's
+eval_with_pngs.py steps (in-place clip, the crop mask rebuilt per image).
+
+Usage: bench_python.py [--n 654] [--repeats 5] [--protocol bts|p3depth] [--reference plain|script]
 Prints a Markdown table for BENCHMARKS.md.
 """
 import argparse
@@ -37,6 +41,35 @@ sys.path.insert(0, str(ROOT / "bench"))
 from eval_bts_numpy import MAX_DEPTH, MIN_DEPTH, compute_errors  # noqa: E402  (as the file benchmark runs them)
 
 NAMES = ["silog", "log10", "abs_rel", "sq_rel", "rmse", "rmse_log", "d1", "d2", "d3"]
+
+
+# The Eigen crop as a boolean mask, built once (a plain evaluation does not
+# rebuild it per image).
+CROP = np.zeros((480, 640), bool)
+CROP[45:471, 41:601] = True
+
+
+def plain_eval(gts, preds):
+    """The plain numpy form of BTS's rule, as a user writes it on arrays as
+    loaded: np.clip, boolean masks, float32 throughout, the crop mask once."""
+    measures = np.zeros((len(gts), 9), np.float32)
+    for i, (gt, pred) in enumerate(zip(gts, preds)):
+        pred = np.clip(pred, MIN_DEPTH, MAX_DEPTH)
+        valid = (gt > MIN_DEPTH) & (gt < MAX_DEPTH) & CROP
+        measures[i] = compute_errors(gt[valid], pred[valid])
+    return dict(zip(NAMES, measures.mean(0).tolist()))
+
+
+def plain_p3depth(gts, preds):
+    """The p3depth preset's plain numpy form: the crop mask once, boolean
+    masks, the median scale in float64 as the preset computes it, np.clip."""
+    measures = np.zeros((len(gts), 9))
+    for i, (gt, pred) in enumerate(zip(gts, preds)):
+        valid = (gt > MIN_DEPTH) & (gt < MAX_DEPTH) & CROP
+        g, p = gt[valid].astype(np.float64), pred[valid].astype(np.float64)
+        p = np.clip(p * (np.median(g) / np.median(p)), MIN_DEPTH, MAX_DEPTH)
+        measures[i] = compute_errors(g, p)
+    return dict(zip(NAMES, measures.mean(0).tolist()))
 
 
 def eigen_valid(gt):
@@ -85,6 +118,9 @@ def main():
     ap.add_argument("--n", type=int, default=654)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--protocol", default="bts", choices=["bts", "p3depth"])
+    ap.add_argument("--reference", default="plain", choices=["plain", "script"],
+                    help="plain: np.clip, boolean masks, the crop mask once (the goals' reference); "
+                         "script: BTS's eval_with_pngs.py steps, the crop mask per image")
     args = ap.parse_args()
 
     gt0 = p3d_tools.read_depth(ROOT / "fixtures/eval/nyu/gt/sync_depth_00000.png")
@@ -104,7 +140,12 @@ def main():
         ev.add_batch(batch_gt, batch_pred)
         return ev.result()["metrics"]
 
-    reference = {"bts": numpy_eval, "p3depth": numpy_p3depth}[args.protocol]
+    reference = {
+        ("bts", "plain"): plain_eval,
+        ("p3depth", "plain"): plain_p3depth,
+        ("bts", "script"): numpy_eval,
+        ("p3depth", "script"): numpy_p3depth,
+    }[args.protocol, args.reference]
     t_np, m_np = best_of(args.repeats, lambda: reference(gts, preds))
     t_add, m_add = best_of(args.repeats, run_add)
     t_batch, m_batch = best_of(args.repeats, run_batch)
@@ -119,16 +160,17 @@ def main():
         p3d_tools.evaluate(small_gt, small_pred, "nyu", "bts", crop="none") for _ in range(calls)])
 
     threads = os.environ.get("RAYON_NUM_THREADS") or str(os.cpu_count())
-    print(f"{args.n} NYU pairs in memory (float32), protocol {args.protocol}, best of {args.repeats}; "
+    print(f"{args.n} NYU pairs in memory (float32), protocol {args.protocol}, reference {args.reference}, "
+          f"best of {args.repeats}; load average {os.getloadavg()[0]:.2f}; "
           f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, numpy {np.__version__}")
     print()
     print("| run | time | per pair | vs numpy |")
     print("|---|---:|---:|---:|")
-    print(f"| numpy compute_errors (1 thread) | {t_np:.3f} s | {t_np / args.n * 1e3:.2f} ms | 1.0x |")
+    print(f"| numpy compute_errors ({args.reference}, 1 thread) | {t_np:.3f} s | {t_np / args.n * 1e3:.2f} ms | 1.0x |")
     print(f"| `Evaluator.add` (1 thread) | {t_add:.3f} s | {t_add / args.n * 1e3:.2f} ms | "
           f"**{t_np / t_add:.1f}x** |")
     print(f"| `Evaluator.add_batch` ({threads} threads) | {t_batch:.3f} s | "
-          f"{t_batch / args.n * 1e3:.2f} ms | **{t_np / t_batch:.1f}x** |")
+          f"{t_batch / args.n * 1e3:.2f} ms | **{t_np / t_batch:.1f}x** ({t_add / t_batch:.2f}x `add`) |")
     print()
     print(f"`evaluate` on a 10x10 image: **{t_small / calls * 1e6:.1f} us** per call "
           f"(best of {args.repeats} x {calls} calls)")
