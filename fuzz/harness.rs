@@ -197,7 +197,94 @@ pub fn targets() -> Vec<Target> {
             exec: exec_numpy_pickle,
             quick: 20000,
         },
+        // Past one machine (issue 35): the Evaluator's byte state (pickle,
+        // state_dict, torch.distributed) and the shards' per-image CSVs.
+        Target {
+            name: "score_state",
+            seeds: seeds_score_state,
+            setup: no_setup,
+            exec: exec_score_state,
+            quick: 20000,
+        },
+        Target {
+            name: "per_image_csv",
+            seeds: seeds_per_image_csv,
+            setup: no_setup,
+            exec: exec_per_image_csv,
+            quick: 10000,
+        },
     ]
+}
+
+/// Two images' scores under nyu/bts with two depth bands (one image without
+/// pixels in the second), as the library's writers store them.
+fn scored_results() -> Vec<p3d_tools::eval::ProtocolResult> {
+    use p3d_tools::eval::metrics::Metrics;
+    use p3d_tools::eval::protocol::{protocol, Dataset, EvalConfig, Overrides};
+    use p3d_tools::eval::{BandScore, ImageScore, ProtocolResult};
+    let mut config =
+        EvalConfig::resolve(protocol("bts").unwrap(), Dataset::Nyu, Overrides::default()).unwrap();
+    config.bands = vec![(0.0, 2.0), (2.0, 10.0)];
+    let score = |v: f64, second: bool| ImageScore {
+        valid_pixels: 100,
+        metrics: Metrics::from_values([v, v * 2.0, 0.3, 0.04, 0.05, 6.0, 0.9, 0.95, f64::NAN]),
+        resized_from: Some((4, 5)),
+        crop_off_size: true,
+        gt_size: (480, 640),
+        nan_reason: Some("why".into()),
+        mean_gt_depth: Some(2.5),
+        bands: vec![
+            Some(BandScore {
+                valid_pixels: 60,
+                metrics: Metrics::from_values([v; 9]),
+            }),
+            second.then(|| BandScore {
+                valid_pixels: 40,
+                metrics: Metrics::from_values([-0.0; 9]),
+            }),
+        ],
+        scale: Some(1.25),
+    };
+    vec![ProtocolResult {
+        images: vec![
+            ("a/00000".into(), score(0.1, true)),
+            ("b/00001".into(), score(0.2, false)),
+        ],
+        ..ProtocolResult::new(config)
+    }]
+}
+
+fn seeds_score_state(_: &Path) -> Vec<Vec<u8>> {
+    use p3d_tools::eval::merge::ScoreSet;
+    let results = scored_results();
+    let mut set = ScoreSet::new(1);
+    for (id, s) in &results[0].images {
+        set.insert(id.clone(), vec![s.clone()]).unwrap();
+    }
+    vec![set.to_bytes(), ScoreSet::new(2).to_bytes()]
+}
+
+fn exec_score_state(_: &Path, data: &[u8]) -> bool {
+    match p3d_tools::eval::merge::ScoreSet::from_bytes(data, "fuzz") {
+        // What reads must write back to the same bytes.
+        Ok(set) => {
+            assert_eq!(set.to_bytes(), data, "a state that reads writes back the same");
+            true
+        }
+        Err(_) => false,
+    }
+}
+
+fn seeds_per_image_csv(dir: &Path) -> Vec<Vec<u8>> {
+    let p = dir.join("seed.csv");
+    p3d_tools::eval::report::write_per_image_csv(&p, &scored_results()).unwrap();
+    vec![std::fs::read(&p).unwrap()]
+}
+
+fn exec_per_image_csv(dir: &Path, data: &[u8]) -> bool {
+    let p = exec_file(dir, "scores.csv", data);
+    let configs: Vec<_> = scored_results().into_iter().map(|r| r.config).collect();
+    p3d_tools::eval::merge::read_per_image_csv(&[p.as_path()], &configs).is_ok()
 }
 
 pub fn target(name: &str) -> Option<Target> {

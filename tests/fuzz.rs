@@ -81,4 +81,7 @@ targets!(
     // KITTI raw (issue 37)
     npz,
     numpy_pickle,
+    // Past one machine (issue 35)
+    score_state,
+    per_image_csv,
 );

@@ -292,9 +292,12 @@ impl ScoreSet {
                         .ok_or_else(|| bad(&format!("truncated score of image {id}")))?,
                 );
             }
-            if set.images.insert(id.clone(), scores).is_some() {
-                return Err(bad(&format!("image {id} twice")));
+            // The writer's id order, strictly: one byte form per set (a
+            // repeated id is refused here too).
+            if set.images.keys().next_back().is_some_and(|last| *last >= id) {
+                return Err(bad(&format!("image {id} out of order or twice")));
             }
+            set.images.insert(id, scores);
         }
         if r.at != bytes.len() {
             return Err(bad("bytes after the end"));
@@ -375,8 +378,10 @@ impl<'a> Reader<'a> {
     fn score(&mut self) -> Option<ImageScore> {
         let valid_pixels = self.u64()? as usize;
         let metrics = self.metrics()?;
+        // At least a byte a band was checked; grown as read, not reserved
+        // (a band takes 80 bytes in memory).
         let nb = self.count(1)?;
-        let mut bands = Vec::with_capacity(nb);
+        let mut bands = Vec::new();
         for _ in 0..nb {
             bands.push(if self.flag()? {
                 Some(BandScore {
