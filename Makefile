@@ -8,7 +8,7 @@ CARGO := cargo
 
 PREFIX ?= /usr/local
 
-.PHONY: deps build test demo nyu-train bench bench-infer bench-python lint fmt clean install fuzz
+.PHONY: deps build test test-slurm demo nyu-train bench bench-infer bench-python lint fmt clean install fuzz
 
 # System packages the build needs (Debian). Safe to rerun.
 # HDF5 (for `nyu extract`) is no system package: hdf5-metno's `static` feature
@@ -55,6 +55,14 @@ build: deps
 test: deps
 	$(CARGO) test --release --workspace
 	$(MAKE) python-test
+
+# Slurm for real: a one-node cluster on this machine (examples/slurm/slurm.conf.in; the
+# script installs slurm-wlm and munge with apt-get when missing, needs root, and stops the
+# daemons it started), the array jobs of examples/slurm/ on the fixtures, each output
+# compared with one process's, the eval shards merged with `eval --from-scores`.
+# About 40 s once Slurm is installed.
+test-slurm: build
+	examples/slurm/test-slurm.sh $(BIN)
 
 # A real job on data the repo ships: the golden NYU and KITTI frames under
 # every protocol, with JSON, per-image CSV and a per-scene Parquet summary; the
@@ -143,13 +151,16 @@ clean:
 # a virtual environment of its own from the same target directory as the CLI
 # (python/ is a workspace member: the extension reuses every compiled
 # dependency), then its pytest suite, which compares it with the CLI built by
-# `build`. pandas and polars are installed so that the DataFrame tests run.
+# `build`. pandas and polars are installed so that the DataFrame tests run, and
+# torch so that the torch.distributed test runs a real 2-process gloo group (PyPI's
+# wheel is the CUDA build, ~5 GB with its nvidia wheels, and runs on the CPU; it is
+# installed once into $(PY_VENV) and reused), with torchmetrics for the Metric wrapper.
 PY_VENV ?= /var/tmp/p3d-pyvenv
-PY_PACKAGES := "maturin>=1.5,<2" numpy pytest pandas polars
+PY_PACKAGES := "maturin>=1.5,<2" numpy pytest pandas polars torch torchmetrics
 .PHONY: python python-test
 python: build
 	test -x $(PY_VENV)/bin/python || python3 -m venv $(PY_VENV)
-	$(PY_VENV)/bin/python -c "import maturin, numpy, pytest, pandas, polars" 2> /dev/null \
+	$(PY_VENV)/bin/python -c "import maturin, numpy, pytest, pandas, polars, torch, torchmetrics" 2> /dev/null \
 	  || $(PY_VENV)/bin/pip install -q $(PY_PACKAGES)
 	cd python && VIRTUAL_ENV=$(PY_VENV) PATH=$(PY_VENV)/bin:$$PATH $(PY_VENV)/bin/maturin develop --release -q
 
