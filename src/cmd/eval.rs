@@ -210,21 +210,7 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
     }
     let configs = &resolved.configs;
     let (gt_scale, pred_scale) = args.protocol.scales()?;
-    let outputs: Vec<(&str, &Path)> = [
-        (
-            "--json",
-            args.json.as_deref().filter(|j| *j != "-").map(Path::new),
-        ),
-        (
-            "--per-image",
-            args.per_image.as_deref().filter(|p| !p3d_tools::io::is_stdio(p)),
-        ),
-        ("--summary", args.summary.as_deref()),
-        ("--report", args.report.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(flag, path)| path.map(|p| (flag, p)))
-    .collect();
+    let outputs = output_files(&args);
     let inputs: Vec<&Path> = args
         .pairs
         .iter()
@@ -328,6 +314,26 @@ fn print_failures<'a>(failed: &'a [Failure], label: impl Fn(&'a Failure) -> Opti
 
 /// Before any work: every output file can be written (not a directory, not an
 /// input, its folder writable), and no two flags name the same file.
+/// The output files the flags name, with the flag (standard output left out),
+/// for [`check_outputs`]; one list for every way `eval` runs.
+pub fn output_files(args: &EvalArgs) -> Vec<(&'static str, &Path)> {
+    [
+        (
+            "--json",
+            args.json.as_deref().filter(|j| *j != "-").map(Path::new),
+        ),
+        (
+            "--per-image",
+            args.per_image.as_deref().filter(|p| !p3d_tools::io::is_stdio(p)),
+        ),
+        ("--summary", args.summary.as_deref()),
+        ("--report", args.report.as_deref()),
+    ]
+    .into_iter()
+    .filter_map(|(flag, path)| path.map(|p| (flag, p)))
+    .collect()
+}
+
 pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[&Path]) -> Result<()> {
     for (i, (flag, path)) in outputs.iter().enumerate() {
         if let Some((other, _)) = outputs[..i].iter().find(|(_, p)| p == path) {

@@ -3,7 +3,7 @@
 //! document one run over all the images gives, bootstrap included, with the
 //! library's order-free merge (`eval::merge`), which Python's
 //! `Evaluator.merge` uses too.
-use super::{check_outputs, emit, pairing_of, EvalArgs};
+use super::{check_outputs, emit, output_files, pairing_of, EvalArgs};
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use p3d_tools::eval::merge::read_per_image_csv;
@@ -23,19 +23,7 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
         bail!("--from-scores merges the shards of one prediction set; give at most one --pred and no --name");
     }
     let resolved = args.protocol.resolve(true, args.quiet)?;
-    let outputs: Vec<(&str, &Path)> = [
-        (
-            "--json",
-            args.json.as_deref().filter(|j| *j != "-").map(Path::new),
-        ),
-        (
-            "--per-image",
-            args.per_image.as_deref().filter(|p| !p3d_tools::io::is_stdio(p)),
-        ),
-    ]
-    .into_iter()
-    .filter_map(|(flag, path)| path.map(|p| (flag, p)))
-    .collect();
+    let outputs = output_files(args);
     let inputs: Vec<&Path> = args.from_scores.iter().map(|p| p.as_path()).collect();
     check_outputs(&outputs, &inputs)?;
     let set = read_per_image_csv(&inputs, &resolved.configs).context("--from-scores")?;

@@ -1,6 +1,6 @@
 //! `eval --gt gt_depths.npz`: monodepth2's stacked ground truth, with a
 //! stacked `.npy` of disparities or per-frame files as the prediction.
-use super::{check_outputs, emit, print_failures, print_notes, EvalArgs};
+use super::{check_outputs, emit, output_files, print_failures, print_notes, EvalArgs};
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use p3d_tools::eval::pairs::{list_depth_files, DEPTH_EXTENSIONS};
@@ -25,19 +25,7 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
     let pred_path = &args.pred[0];
     let resolved = args.protocol.resolve(true, args.quiet)?;
     let (_, pred_scale) = args.protocol.scales()?;
-    let outputs: Vec<(&str, &Path)> = [
-        (
-            "--json",
-            args.json.as_deref().filter(|j| *j != "-").map(Path::new),
-        ),
-        (
-            "--per-image",
-            args.per_image.as_deref().filter(|p| !p3d_tools::io::is_stdio(p)),
-        ),
-    ]
-    .into_iter()
-    .filter_map(|(flag, path)| path.map(|p| (flag, p)))
-    .collect();
+    let outputs = output_files(args);
     check_outputs(&outputs, &[gt_path, pred_path.as_path()])?;
 
     let gts = read_npz_maps(gt_path, None).with_context(|| format!("reading --gt {}", gt_path.display()))?;
