@@ -287,15 +287,16 @@ pub fn run(args: EvalArgs) -> Result<Outcome> {
             .with_context(|| format!("writing --report {}", path.display()))?;
     }
     print_failures(&failed, |f| f.protocol.as_deref());
-    if failed.is_empty() {
-        Ok(Outcome::Success)
-    } else {
-        eprintln!(
-            "{} item(s) failed; they are excluded from the means above",
-            failed.len()
-        );
-        Ok(Outcome::SomeFailed)
+    Ok(outcome(failed.len()))
+}
+
+/// The exit status after the failures were listed: 1 when any image failed.
+fn outcome(failed: usize) -> Outcome {
+    if failed == 0 {
+        return Outcome::Success;
     }
+    eprintln!("{failed} item(s) failed; they are excluded from the means above");
+    Outcome::SomeFailed
 }
 
 /// The failure list on stderr, one line each: `failed [label]: id (file): reason`.

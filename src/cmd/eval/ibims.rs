@@ -187,15 +187,7 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
     if scores.sets.iter().all(|s| s.result.images.is_empty()) {
         bail!("nothing was scored: every image failed (listed above)");
     }
-    if scores.failed.is_empty() {
-        Ok(Outcome::Success)
-    } else {
-        eprintln!(
-            "{} item(s) failed; they are excluded from the means above",
-            scores.failed.len()
-        );
-        Ok(Outcome::SomeFailed)
-    }
+    Ok(super::outcome(scores.failed.len()))
 }
 
 /// The presets' flags, refused by name: the script has no crop, no caps, no

@@ -1,6 +1,6 @@
 //! `eval --gt gt_depths.npz`: monodepth2's stacked ground truth, with a
 //! stacked `.npy` of disparities or per-frame files as the prediction.
-use super::{check_outputs, emit, output_files, print_failures, print_notes, EvalArgs};
+use super::{check_outputs, emit, outcome, output_files, print_failures, print_notes, EvalArgs};
 use crate::cmd::Outcome;
 use anyhow::{bail, Context, Result};
 use p3d_tools::eval::pairs::{list_depth_files, DEPTH_EXTENSIONS};
@@ -120,13 +120,5 @@ pub fn run(args: &EvalArgs) -> Result<Outcome> {
     let extra = (!ratios.is_empty()).then(|| ("scaling_ratios", serde_json::Value::Array(ratios)));
     emit(args, &resolved, &results, &failed, extra)?;
     print_failures(&failed, |f| f.protocol.as_deref());
-    if failed.is_empty() {
-        Ok(Outcome::Success)
-    } else {
-        eprintln!(
-            "{} item(s) failed; they are excluded from the means above",
-            failed.len()
-        );
-        Ok(Outcome::SomeFailed)
-    }
+    Ok(outcome(failed.len()))
 }
