@@ -141,9 +141,18 @@ pub fn run(args: SyncArgs) -> Result<Outcome> {
     .check_or_write(&args.out, opts.overwrite)?;
 
     // Whole scenes per shard; the list covers every selected scene.
-    let (all_jobs, _) = plan(&set, &scenes, opts.step);
-    let mine = args.batch.prepare(scenes.clone());
-    let (jobs, scene_failures) = plan(&set, &mine, opts.step);
+    // Every scene is matched once; this run's shard takes its scenes' share.
+    let (all_jobs, all_failures) = plan(&set, &scenes, opts.step);
+    let mine: std::collections::HashSet<String> = args.batch.prepare(scenes.clone()).into_iter().collect();
+    let jobs: Vec<_> = all_jobs
+        .iter()
+        .filter(|j| mine.contains(&j.scene))
+        .cloned()
+        .collect();
+    let scene_failures: Vec<_> = all_failures
+        .into_iter()
+        .filter(|(s, _)| mine.contains(s))
+        .collect();
     let mut report = batch::run(
         &jobs,
         |j| format!("{}/{}", j.scene, j.frame.frame.depth),
