@@ -493,3 +493,60 @@ fn the_readme_matrix_is_the_code() {
         "README's preset x dataset matrix differs from the code:\n{matrix}"
     );
 }
+
+/// The Parquet summary holds the CSV summary's table, column for column and bit for bit:
+/// read back with the `parquet` crate's own reader, under every protocol, on three scenes
+/// (so several rows per protocol) that score differently.
+#[test]
+fn parquet_summary_holds_the_csv_summary() {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    use parquet::record::Field;
+    let root = tempfile::tempdir().unwrap();
+    for (i, (scene, factor)) in [("kitchen_0001", 1.1), ("office_0002", 0.8), ("bath_0003", 1.02)]
+        .iter()
+        .enumerate()
+    {
+        write(&root.path().join(format!("gt/{scene}/sync_depth_{i:05}.png")), &ramp());
+        let pred = scaled(&ramp(), *factor);
+        write(&root.path().join(format!("pred/{scene}/rgb_{i:05}.png")), &pred);
+    }
+    let root = root.path();
+    let out = tempfile::tempdir().unwrap();
+    let summary = |name: &str| {
+        let path = out.path().join(name);
+        let o = run(&[
+            "eval", "--quiet", "--dataset", "nyu", "--protocol", "all",
+            "--gt", p(&root.join("gt")), "--pred", p(&root.join("pred")),
+            "--summary", p(&path),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        path
+    };
+    let csv_text = std::fs::read_to_string(summary("s.csv")).unwrap();
+    let mut lines = csv_text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let csv_rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert!(csv_rows.len() > 6, "more than one scene per protocol");
+
+    let file = std::fs::File::open(summary("s.parquet")).unwrap();
+    let reader = SerializedFileReader::new(file).unwrap();
+    let schema = reader.metadata().file_metadata().schema_descr();
+    let columns: Vec<&str> = schema.columns().iter().map(|c| c.name()).collect();
+    assert_eq!(columns, header);
+    let mut n = 0;
+    for (row, expected) in reader.get_row_iter(None).unwrap().zip(&csv_rows) {
+        let row = row.unwrap();
+        for ((name, field), want) in row.get_column_iter().zip(expected) {
+            match field {
+                Field::Str(s) => assert_eq!(s, want, "{name}"),
+                Field::ULong(v) => assert_eq!(v.to_string(), *want, "{name}"),
+                Field::Double(v) => {
+                    assert_eq!(v.to_bits(), want.parse::<f64>().unwrap().to_bits(), "{name}")
+                }
+                other => panic!("{name}: unexpected Parquet value {other:?}"),
+            }
+        }
+        n += 1;
+    }
+    assert_eq!(n, csv_rows.len());
+}

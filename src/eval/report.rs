@@ -1,6 +1,6 @@
 //! Evaluation results and their renderings: an aligned table for people,
 //! JSON and per-image CSV for machines, and a per-scene summary (CSV or
-//! Parquet through polars).
+//! Parquet through the `parquet` crate).
 use crate::error::{Error, Result};
 use crate::eval::kitti_devkit::SERVER_COLUMNS;
 use crate::eval::metric_set::MetricSet;
@@ -425,39 +425,78 @@ pub fn write_summary(path: &Path, results: &[ProtocolResult]) -> Result<()> {
     }
 }
 
+/// The summary as Parquet, through the `parquet` crate's column writers (no Arrow):
+/// strings as UTF-8 byte arrays, counts as unsigned 64-bit integers, metrics as
+/// doubles, one row group, gzip pages (the flate2 the project already builds).
 fn write_parquet(path: &Path, rows: &[SceneRow], names: [&str; 9]) -> Result<()> {
-    use polars::prelude::*;
-    let mut columns: Vec<Column> = vec![
-        Column::new(
-            "protocol".into(),
-            rows.iter().map(|r| r.protocol.as_str()).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "scene".into(),
-            rows.iter().map(|r| r.scene.as_str()).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "images".into(),
-            rows.iter().map(|r| r.images as u64).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "valid_pixels".into(),
-            rows.iter().map(|r| r.valid_pixels as u64).collect::<Vec<_>>(),
-        ),
-    ];
+    use parquet::basic::{Compression, GzipLevel};
+    use parquet::data_type::{ByteArray, ByteArrayType, DoubleType, Int64Type};
+    use parquet::file::properties::WriterProperties;
+    use parquet::file::writer::SerializedFileWriter;
+    use parquet::schema::parser::parse_message_type;
+
+    enum Values {
+        Text(Vec<ByteArray>),
+        Count(Vec<i64>),
+        Metric(Vec<f64>),
+    }
+    let text = |f: &dyn Fn(&SceneRow) -> &str| {
+        Values::Text(rows.iter().map(|r| ByteArray::from(f(r))).collect())
+    };
+    let mut columns: Vec<(String, Values)> = Vec::new();
     if rows.iter().any(|r| r.set.is_some()) {
-        let sets: Vec<&str> = rows.iter().map(|r| r.set.as_deref().unwrap_or("")).collect();
-        columns.insert(0, Column::new("set".into(), sets));
+        columns.push(("set".into(), text(&|r| r.set.as_deref().unwrap_or(""))));
     }
+    columns.push(("protocol".into(), text(&|r| r.protocol.as_str())));
+    columns.push(("scene".into(), text(&|r| r.scene.as_str())));
+    columns.push((
+        "images".into(),
+        Values::Count(rows.iter().map(|r| r.images as i64).collect()),
+    ));
+    columns.push((
+        "valid_pixels".into(),
+        Values::Count(rows.iter().map(|r| r.valid_pixels as i64).collect()),
+    ));
     for (i, name) in names.iter().enumerate() {
-        let v: Vec<f64> = rows.iter().map(|r| r.metrics.values()[i]).collect();
-        columns.push(Column::new((*name).into(), v));
+        columns.push((
+            (*name).to_string(),
+            Values::Metric(rows.iter().map(|r| r.metrics.values()[i]).collect()),
+        ));
     }
-    let mut df =
-        DataFrame::new(rows.len(), columns).map_err(|e| Error::Invalid(format!("summary table: {e}")))?;
+    let fields: Vec<String> = columns
+        .iter()
+        .map(|(name, v)| match v {
+            Values::Text(_) => format!("REQUIRED BYTE_ARRAY {name} (STRING);"),
+            Values::Count(_) => format!("REQUIRED INT64 {name} (INTEGER(64,false));"),
+            Values::Metric(_) => format!("REQUIRED DOUBLE {name};"),
+        })
+        .collect();
+    let schema = parse_message_type(&format!("message summary {{ {} }}", fields.join(" ")))
+        .map_err(|e| Error::Invalid(format!("summary schema: {e}")))?;
+    let props = WriterProperties::builder()
+        .set_compression(Compression::GZIP(GzipLevel::default()))
+        .set_created_by(format!("p3d-tools {}", env!("CARGO_PKG_VERSION")))
+        .build();
+
     let mut err = None;
     write_atomically(path, |out| {
-        ParquetWriter::new(out).finish(&mut df).map(|_| ()).map_err(|e| {
+        let written = (|| -> parquet::errors::Result<()> {
+            let mut file = SerializedFileWriter::new(out, schema.into(), props.into())?;
+            let mut group = file.next_row_group()?;
+            for (_, values) in &columns {
+                let mut col = group.next_column()?.expect("one writer per schema column");
+                match values {
+                    Values::Text(v) => col.typed::<ByteArrayType>().write_batch(v, None, None)?,
+                    Values::Count(v) => col.typed::<Int64Type>().write_batch(v, None, None)?,
+                    Values::Metric(v) => col.typed::<DoubleType>().write_batch(v, None, None)?,
+                };
+                col.close()?;
+            }
+            group.close()?;
+            file.close()?;
+            Ok(())
+        })();
+        written.map_err(|e| {
             err = Some(e.to_string());
             std::io::Error::other("parquet")
         })
