@@ -8,7 +8,7 @@ CARGO := cargo
 
 PREFIX ?= /usr/local
 
-.PHONY: deps build test test-slurm demo nyu-train bench bench-infer bench-python lint fmt clean install fuzz
+.PHONY: deps test-deps build test test-slurm demo nyu-train bench bench-infer bench-python lint fmt clean install fuzz
 
 # System packages the build needs (Debian). Safe to rerun.
 # HDF5 (for `nyu extract`) is no system package: hdf5-metno's `static` feature
@@ -42,17 +42,20 @@ deps:
 	    apt-get update -qq && apt-get install -y -qq cmake; \
 	  fi; \
 	fi
-	@# The Python package's tests build it in a virtual environment (python3-venv).
-	@python3 -c "import ensurepip, venv" 2> /dev/null || { apt-get update -qq && apt-get install -y -qq python3 python3-venv; }
-	@# Headless Chromium renders `eval --report` pages in the report test.
-	@command -v chromium > /dev/null || { apt-get update -qq && apt-get install -y -qq chromium; }
 	@command -v cargo > /dev/null || { echo "cargo not found: install Rust (rustup) first" >&2; exit 1; }
+
+# What the tests need beyond the build, kept out of `deps` so that `make demo` on a fresh
+# machine does not wait for Chromium: the Python package's tests build it in a virtual
+# environment (python3-venv); headless Chromium renders `eval --report` pages in the report test.
+test-deps: deps
+	@python3 -c "import ensurepip, venv" 2> /dev/null || { apt-get update -qq && apt-get install -y -qq python3 python3-venv; }
+	@command -v chromium > /dev/null || { apt-get update -qq && apt-get install -y -qq chromium; }
 
 build: deps
 	$(CARGO) build --release
 
 # The Rust tests, then the Python package's (built into $(PY_VENV)).
-test: deps
+test: test-deps
 	$(CARGO) test --release --workspace
 	$(MAKE) python-test
 
@@ -158,7 +161,7 @@ clean:
 PY_VENV ?= /var/tmp/p3d-pyvenv
 PY_PACKAGES := "maturin>=1.5,<2" numpy pytest pandas polars torch torchmetrics
 .PHONY: python python-test
-python: build
+python: test-deps build
 	test -x $(PY_VENV)/bin/python || python3 -m venv $(PY_VENV)
 	$(PY_VENV)/bin/python -c "import maturin, numpy, pytest, pandas, polars, torch, torchmetrics" 2> /dev/null \
 	  || $(PY_VENV)/bin/pip install -q $(PY_PACKAGES)
