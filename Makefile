@@ -63,9 +63,15 @@ test: test-deps
 # script installs slurm-wlm and munge with apt-get when missing, needs root, and stops the
 # daemons it started), the array jobs of examples/slurm/ on the fixtures, each output
 # compared with one process's, the eval shards merged with `eval --from-scores`.
-# About 40 s once Slurm is installed.
+# Inference runs on the test weights p3d-testweights-v1 (a full ResNet-101, 338 MB, written
+# from the golden fixture by p3d-core's bench_infer example, which `make test` has built).
+# About 70 s once Slurm is installed.
+TESTWEIGHTS := $(CARGO_TARGET_DIR)/p3d-testweights-v1.safetensors
 test-slurm: build
-	examples/slurm/test-slurm.sh $(BIN)
+	$(CARGO) build --release --workspace --example bench_infer
+	test -s $(TESTWEIGHTS) || { $(CARGO_TARGET_DIR)/release/examples/bench_infer --write-weights $(TESTWEIGHTS).tmp \
+	  && mv $(TESTWEIGHTS).tmp $(TESTWEIGHTS); }
+	examples/slurm/test-slurm.sh $(BIN) $(TESTWEIGHTS)
 
 # A real job on data the repo ships: the golden NYU and KITTI frames under
 # every protocol, with JSON, per-image CSV and a per-scene Parquet summary; the

@@ -2,18 +2,20 @@
 # `make test-slurm`: the array jobs of examples/slurm/ under a real Slurm, on a one-node
 # cluster on this machine, each output checked against a single-process run.
 #
-#   examples/slurm/test-slurm.sh /var/tmp/p3d-target/release/p3d-tools
+#   examples/slurm/test-slurm.sh /var/tmp/p3d-target/release/p3d-tools [testweights.safetensors]
 #
 # Installs slurm-wlm and munge from Debian (apt-get) when missing, starts munged,
 # slurmctld and slurmd in a scratch folder (their own key, socket, state and logs,
 # listening on 127.0.0.1; nothing outside the machine and nothing under /etc), submits
-# nyu_sync.sbatch, kitti_completed.sbatch (inpaint over a list) and eval_shards.sbatch on
-# the fixtures, waits for them, compares every output with one process's, merges the
+# nyu_sync.sbatch, kitti_completed.sbatch (inpaint over a list), eval_shards.sbatch and,
+# given weights, infer_shards.sbatch followed by eval_shards.sbatch (afterok) on the
+# fixtures, waits for them, compares every output with one process's, merges the
 # eval shards with `eval --from-scores` (against one run's JSON, bootstrap included; a
 # lost shard and a shard given twice must be errors naming them) and stops the daemons
 # it started, also when a step fails. Needs root (apt-get, the daemons' users).
 set -euo pipefail
-BIN=$(realpath "${1:?usage: test-slurm.sh path/to/p3d-tools}")
+BIN=$(realpath "${1:?usage: test-slurm.sh path/to/p3d-tools [weights.safetensors]}")
+WEIGHTS=${2:+$(realpath "$2")}
 HERE=$(cd "$(dirname "$0")" && pwd)
 REPO=$(cd "$HERE/../.." && pwd)
 [ "$(id -u)" = 0 ] || { echo "test-slurm: run as root (apt-get, munged, slurmd)" >&2; exit 2; }
@@ -150,6 +152,31 @@ export DATASET=kitti PROTOCOL=bts PAIRS GT= PRED=
 eval_check kitti 3 --pairs "$PAIRS"
 export DATASET=nyu PROTOCOL=bts PAIRS= GT=$W/slurm/nyu/sync PRED=$W/slurm/nyu/completed
 eval_check nyu 2 --gt "$GT" --pred "$PRED"
+# 4. infer per shard, then eval per shard once the infer array has ended (afterok), merged:
+#    P3Depth (the test weights p3d-testweights-v1, a full ResNet-101) on the NYU sync frames
+#    of every 4th raw frame, 2 tasks of 1 CPU each, against one process on all the CPUs.
+if [ -n "$WEIGHTS" ]; then
+  "$BIN" nyu sync --raw "$REPO/fixtures/nyu_raw/raw" --out "$W/infer-set" --step 4 --quiet 2> /dev/null
+  LIST=$W/infer-set/nyudepthv2_train_files_with_gt.txt
+  frames=$(wc -l < "$LIST")
+  "$BIN" infer --checkpoint "$WEIGHTS" --input "$LIST" --root "$W/infer-set" --out "$SINGLE/pred" \
+    --dataset nyu --prepared-cache off --quiet 2> /dev/null || fail "infer over all frames"
+  job=$(CHECKPOINT=$WEIGHTS INPUT=$LIST ROOT=$W/infer-set OUT=$W/slurm/pred PREPARED=off \
+    sbatch --parsable --chdir="$W/jobs" --cpus-per-task=1 --mem=2G --array=0-1 "$HERE/infer_shards.sbatch") \
+    || fail "sbatch infer_shards.sbatch"
+  export DATASET=nyu PROTOCOL=p3depth PAIRS=$LIST GT=$W/infer-set PRED=$W/slurm/pred
+  "$BIN" eval --dataset nyu --protocol p3depth --pairs "$LIST" --gt "$GT" --pred "$SINGLE/pred" \
+    --bootstrap 200 --quiet --json "$W/infer-single.json" > /dev/null 2>&1 || fail "eval of one process's predictions"
+  OUT=$W/scores-infer submit --dependency="afterok:${job%%;*}" --kill-on-invalid-dep=yes --array=0-1 --mem=1G "$HERE/eval_shards.sbatch"
+  diff -r "$SINGLE/pred" "$W/slurm/pred" > /dev/null || fail "infer_shards.sbatch's predictions differ from one process's"
+  "$BIN" eval --dataset nyu --protocol p3depth --pairs "$LIST" --gt "$GT" --pred "$PRED" \
+    --from-scores "$W/scores-infer"/shard_*.csv --bootstrap 200 --quiet --json "$W/infer-merged.json" \
+    > /dev/null 2>&1 || fail "eval --from-scores (infer)"
+  cmp -s "$W/infer-single.json" "$W/infer-merged.json" || fail "infer: the merged shards' JSON differs from one run's"
+  echo "test-slurm: infer_shards.sbatch ($frames frames, 2 tasks) = one process; eval_shards.sbatch after it (afterok), merged = one run"
+else
+  echo "test-slurm: infer_shards.sbatch NOT run: no weights given (make test-slurm writes the test weights)" >&2
+fi
 # A lost task and a task's scores given twice.
 KITTI=(--dataset kitti --protocol bts --pairs "$W/pairs.csv")
 if err=$("$BIN" eval "${KITTI[@]}" --from-scores "$W/scores-kitti/shard_0.csv" \
