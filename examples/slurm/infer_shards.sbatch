@@ -11,9 +11,9 @@
 #   p3d-tools eval --dataset nyu --protocol p3depth --pairs splits/nyudepthv2_test_files_with_gt.txt \
 #       --gt nyu/test --pred pred/nyu --from-scores scores/shard_*.csv --json nyu.json
 #
-# A rerun skips the predictions that exist (a requeued task redoes only its rest). A
-# ResNet-101 forward at NYU size takes about 1 s on 2 cores of this project's machine
-# (BENCHMARKS.md), so a task of 654/8 images takes minutes; the weights are loaded once
+# A rerun skips the predictions that exist (a requeued task redoes only its rest). Two
+# NYU frames took 4.2 s on 2 cores of this project's machine (the weights' loading
+# included), so a task of 654/8 images takes minutes on CPU; the weights are loaded once
 # per task, and the prepared weights are cached under PREPARED (default: the user's
 # cache folder) for the next task on the node.
 #
