@@ -506,7 +506,10 @@ fn parquet_summary_holds_the_csv_summary() {
         .iter()
         .enumerate()
     {
-        write(&root.path().join(format!("gt/{scene}/sync_depth_{i:05}.png")), &ramp());
+        write(
+            &root.path().join(format!("gt/{scene}/sync_depth_{i:05}.png")),
+            &ramp(),
+        );
         let pred = scaled(&ramp(), *factor);
         write(&root.path().join(format!("pred/{scene}/rgb_{i:05}.png")), &pred);
     }
@@ -515,9 +518,18 @@ fn parquet_summary_holds_the_csv_summary() {
     let summary = |name: &str| {
         let path = out.path().join(name);
         let o = run(&[
-            "eval", "--quiet", "--dataset", "nyu", "--protocol", "all",
-            "--gt", p(&root.join("gt")), "--pred", p(&root.join("pred")),
-            "--summary", p(&path),
+            "eval",
+            "--quiet",
+            "--dataset",
+            "nyu",
+            "--protocol",
+            "all",
+            "--gt",
+            p(&root.join("gt")),
+            "--pred",
+            p(&root.join("pred")),
+            "--summary",
+            p(&path),
         ]);
         assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
         path

@@ -324,11 +324,17 @@ impl Lanes {
         let mut e = [0.0f64; LANES];
         // Four divisions a pixel, the slowest instruction here: p/g serves the
         // ratio and the log error (ln p - ln g = ln(p/g), equal to within an
-        // ulp of the logarithms), d/g both relative errors.
+        // ulp of the logarithms), d/g both relative errors. (Deciding g/p < t
+        // by a fused multiply-add instead, exactly, was slower: more registers
+        // live than the division saved.)
         let mut rel = [0.0f64; LANES];
         for i in 0..LANES {
             let q = p[i] / g[i];
-            ratio[i] = (g[i] / p[i]).max(q);
+            let r = g[i] / p[i];
+            // A plain select, not f64::max: the inputs are positive normal
+            // numbers here (the pass counts any other), so max's NaN rule is
+            // two instructions for nothing.
+            ratio[i] = if r > q { r } else { q };
             d[i] = g[i] - p[i];
             rel[i] = d[i] / g[i];
             e[i] = ln(q);

@@ -53,6 +53,7 @@ pub mod request;
 pub mod result;
 pub mod scaling;
 pub mod score;
+pub(crate) mod scratch;
 pub mod stacked;
 pub mod stats;
 

@@ -440,9 +440,8 @@ fn write_parquet(path: &Path, rows: &[SceneRow], names: [&str; 9]) -> Result<()>
         Count(Vec<i64>),
         Metric(Vec<f64>),
     }
-    let text = |f: &dyn Fn(&SceneRow) -> &str| {
-        Values::Text(rows.iter().map(|r| ByteArray::from(f(r))).collect())
-    };
+    let text =
+        |f: &dyn Fn(&SceneRow) -> &str| Values::Text(rows.iter().map(|r| ByteArray::from(f(r))).collect());
     let mut columns: Vec<(String, Values)> = Vec::new();
     if rows.iter().any(|r| r.set.is_some()) {
         columns.push(("set".into(), text(&|r| r.set.as_deref().unwrap_or(""))));

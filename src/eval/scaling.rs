@@ -80,7 +80,10 @@ impl Sample for f64 {
 
 /// numpy's median: the middle value, or the mean of the two middle values.
 pub fn median<T: Sample>(values: &[T]) -> Option<f64> {
-    if values.is_empty() || values.iter().any(|v| (*v).into().is_nan()) {
+    // A fold, not `any`: it has no early exit, so it vectorises (the short-circuit
+    // scan was an eighth of a median's time).
+    let has_nan = values.iter().fold(false, |nan, &v| nan | v.into().is_nan());
+    if values.is_empty() || has_nan {
         return None;
     }
     let n = values.len();
@@ -97,32 +100,75 @@ pub fn median<T: Sample>(values: &[T]) -> Option<f64> {
 /// copy is small; a constant image keeps everything in one, as a plain
 /// selection would).
 fn middle<T: Sample>(values: &[T], k: usize) -> (T, T) {
-    let (mut v, k) = if values.len() < 1 << 14 {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above).
+        return unsafe { middle_avx2(values, k) };
+    }
+    middle_body(values, k)
+}
+
+/// [`middle`] compiled for AVX2 (its scans vectorise 8 lanes wide), with the
+/// same results.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn middle_avx2<T: Sample>(values: &[T], k: usize) -> (T, T) {
+    middle_body(values, k)
+}
+
+#[inline(always)]
+fn middle_body<T: Sample>(values: &[T], k: usize) -> (T, T) {
+    let (mut v, k) = if values.len() < 1 << 14 || values.len() > u32::MAX as usize {
         (values.to_vec(), k)
     } else {
-        let mut counts = vec![0usize; 1 << 16];
-        for &x in values {
-            counts[x.bucket()] += 1;
+        // The histogram covers only the buckets the values span (a few hundred
+        // for depths), in four interleaved copies: quantised ground truth puts
+        // runs of equal values side by side, and each increment of one counter
+        // would wait for the one before.
+        let (first_b, last_b) = values.iter().fold((u32::MAX, 0u32), |(lo, hi), &x| {
+            let b = x.bucket() as u32;
+            (lo.min(b), hi.max(b))
+        });
+        let (base, width) = (first_b as usize, (last_b - first_b) as usize + 1);
+        let mut counts = vec![0u32; 4 * width];
+        let mut quads = values.chunks_exact(4);
+        for q in &mut quads {
+            for (lane, &x) in q.iter().enumerate() {
+                counts[(x.bucket() - base) * 4 + lane] += 1;
+            }
         }
+        for &x in quads.remainder() {
+            counts[(x.bucket() - base) * 4] += 1;
+        }
+        let count = |b: usize| counts[4 * b..4 * b + 4].iter().sum::<u32>() as usize;
         // The buckets of ranks k - 1 and k (adjacent ranks: the same bucket
-        // or two neighbours with nothing between them).
+        // or two neighbours with nothing between them), relative to `base`.
         let first = k.saturating_sub(1);
         let (mut below, mut from) = (0, 0);
-        while below + counts[from] <= first {
-            below += counts[from];
+        while below + count(from) <= first {
+            below += count(from);
             from += 1;
         }
         let mut to = from;
-        let mut through = below + counts[from];
+        let mut through = below + count(from);
         while through <= k {
             to += 1;
-            through += counts[to];
+            through += count(to);
         }
-        let inside: Vec<T> = values
-            .iter()
-            .copied()
-            .filter(|x| (from..=to).contains(&x.bucket()))
-            .collect();
+        // Exactly `through - below` values fall in those buckets, a few
+        // percent of them: each block of 16 is tested at once (vectorised)
+        // and only a block holding one is looked at value by value.
+        let (from, span) = (base + from, to - from);
+        let inside_of = |x: T| x.bucket().wrapping_sub(from) <= span;
+        let mut inside = Vec::with_capacity(through - below);
+        let mut blocks = values.chunks_exact(16);
+        for block in &mut blocks {
+            if block.iter().fold(false, |hit, &x| hit | inside_of(x)) {
+                inside.extend(block.iter().copied().filter(|&x| inside_of(x)));
+            }
+        }
+        inside.extend(blocks.remainder().iter().copied().filter(|&x| inside_of(x)));
+        debug_assert_eq!(inside.len(), through - below);
         (inside, k - below)
     };
     let (left, &mut hi, _) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));

@@ -20,6 +20,7 @@ use crate::eval::pairs::{Pair, Pairing};
 use crate::eval::protocol::{EvalConfig, GtWindow, ResizeRule};
 use crate::eval::result::{BandScore, Failure, ImageScore, ProtocolResult, ScoreError};
 use crate::eval::scaling::{alignment_columns, Scaling};
+use crate::eval::scratch;
 use crate::io::{read_depth, DepthScale};
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -219,25 +220,27 @@ pub fn score_views(
     // Branch-free compaction: every pixel is written at the next free slot,
     // which only advances for a valid one.
     let is_valid = |gv: f32| gv > gt_min && gv < gt_max;
+    // The two buffers are this thread's reused ones: every slot below `n` is
+    // written before it is read, so what a previous image left does not matter.
     let cap = crop.height() * crop.width();
-    let (mut g, mut pr) = (vec![0.0f32; cap + 1], vec![0.0f32; cap + 1]);
+    let (mut g, mut pr) = (scratch::uninit::<f32>(cap + 1), scratch::uninit::<f32>(cap + 1));
+    let gather = Gather {
+        gt_min,
+        gt_max,
+        min,
+        max,
+        clip_first: p.clip_before_scaling,
+        nan_to_min: p.nan_to_min,
+    };
     let (mut n, mut nan) = (0usize, 0usize);
-    let (clip_first, nan_to_min) = (p.clip_before_scaling, p.nan_to_min);
     for r in crop.top..crop.bottom {
         let grow = &fgt.row(r)[crop.left..crop.right];
         let prow = &fpred.row(r)[crop.left..crop.right];
-        for (&gv, &pv) in grow.iter().zip(prow) {
-            let valid = is_valid(gv);
-            let pv = if clip_first { clip(pv, min, max) } else { pv };
-            let pv = if nan_to_min && pv.is_nan() { min } else { pv };
-            nan += (valid && pv.is_nan()) as usize;
-            g[n] = gv;
-            pr[n] = pv;
-            n += valid as usize;
-        }
+        let (rn, rnan) = gather.row(grow, prow, &mut g[n..], &mut pr[n..]);
+        n += rn;
+        nan += rnan;
     }
-    g.truncate(n);
-    pr.truncate(n);
+    let (g, pr) = (&g[..n], &pr[..n]);
     if g.is_empty() {
         return Err(format!(
             "no valid pixels: no ground truth in ({}, {}) m inside the {} crop ({crop})",
@@ -264,7 +267,7 @@ pub fn score_views(
         _ => None,
     };
     let (fit_g, fit_p): (Cow<[f32]>, Cow<[f32]>) = match &fit_columns {
-        None => (Cow::Borrowed(&g[..]), Cow::Borrowed(&pr[..])),
+        None => (Cow::Borrowed(g), Cow::Borrowed(pr)),
         Some(cols) => {
             let (mut fg, mut fp) = (Vec::new(), Vec::new());
             let mut k = 0;
@@ -322,7 +325,7 @@ pub fn score_views(
         )
     };
     let as_reported = |m: Metrics| if p.float32_results { m.rounded_to_f32() } else { m };
-    let metrics = aligned(&g, &pr, &align, p.precision).map_err(undefined)?;
+    let metrics = aligned(g, pr, &align, p.precision).map_err(undefined)?;
     // Each band: the valid pixels whose ground truth lies in [a, b), scored
     // with the whole image's scale and shift (as the paper protocols scale).
     let mut bands = Vec::with_capacity(cfg.bands.len());
@@ -330,7 +333,7 @@ pub fn score_views(
         let (lo, hi) = (a as f32, b as f32);
         let (bg, bp): (Vec<f32>, Vec<f32>) = g
             .iter()
-            .zip(&pr)
+            .zip(pr)
             .filter(|(gv, _)| **gv >= lo && **gv < hi)
             .map(|(gv, pv)| (*gv, *pv))
             .unzip();
@@ -343,7 +346,11 @@ pub fn score_views(
             })
         });
     }
-    let mean_gt_depth = g.iter().map(|&v| v as f64).sum::<f64>() / g.len() as f64;
+    // Only `eval --report`'s scatter asks for it: a serial f64 sum is a tenth
+    // of a median-scaled image's time.
+    let mean_gt_depth = cfg
+        .scene_depth
+        .then(|| g.iter().map(|&v| v as f64).sum::<f64>() / g.len() as f64);
     Ok(ImageScore {
         valid_pixels: g.len(),
         metrics: as_reported(metrics),
@@ -351,7 +358,7 @@ pub fn score_views(
         crop_off_size,
         gt_size: (h, w),
         nan_reason: None,
-        mean_gt_depth: Some(mean_gt_depth),
+        mean_gt_depth,
         bands,
         scale: (p.scaling != Scaling::None).then_some(scale),
     })
@@ -478,6 +485,96 @@ pub fn score_sets(
 
 /// `pred[pred < min] = min; pred[pred > max] = max; pred[isinf] = max`, in
 /// that order, so -inf ends at min and +inf at max; NaN passes through.
+/// Gathers a row's valid pixels (ground truth in (gt_min, gt_max)), with the
+/// prediction as the protocol takes it before any fit (clipped first, NaN to
+/// the minimum, where the protocol says so).
+#[derive(Clone, Copy)]
+struct Gather {
+    gt_min: f32,
+    gt_max: f32,
+    min: f32,
+    max: f32,
+    clip_first: bool,
+    nan_to_min: bool,
+}
+
+impl Gather {
+    #[inline(always)]
+    fn pred(&self, pv: f32) -> f32 {
+        let pv = if self.clip_first {
+            clip(pv, self.min, self.max)
+        } else {
+            pv
+        };
+        if self.nan_to_min && pv.is_nan() {
+            self.min
+        } else {
+            pv
+        }
+    }
+
+    /// Writes the row's valid pixels to the front of `g` and `p` (which have
+    /// room for the row plus one); returns how many, and how many of their
+    /// predictions are NaN.
+    fn row(&self, grow: &[f32], prow: &[f32], g: &mut [f32], p: &mut [f32]) -> (usize, usize) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { self.row_avx2(grow, prow, g, p) };
+        }
+        self.row_body(grow, prow, g, p)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn row_avx2(&self, grow: &[f32], prow: &[f32], g: &mut [f32], p: &mut [f32]) -> (usize, usize) {
+        self.row_body(grow, prow, g, p)
+    }
+
+    /// Blocks of 16 pixels that are all valid (most: holes and the far range
+    /// cluster) are copied whole, which vectorises; the others go pixel by
+    /// pixel, branch-free: each pixel is written at the next free slot, which
+    /// only advances for a valid one.
+    #[inline(always)]
+    fn row_body(&self, grow: &[f32], prow: &[f32], g: &mut [f32], p: &mut [f32]) -> (usize, usize) {
+        const BLOCK: usize = 16;
+        let is_valid = |gv: f32| gv > self.gt_min && gv < self.gt_max;
+        let (mut n, mut nan) = (0usize, 0usize);
+        let (gb, pb) = (grow.chunks_exact(BLOCK), prow.chunks_exact(BLOCK));
+        let (gr, pr) = (gb.remainder(), pb.remainder());
+        for (gc, pc) in gb.zip(pb) {
+            if gc.iter().fold(true, |all, &gv| all & is_valid(gv)) {
+                g[n..n + BLOCK].copy_from_slice(gc);
+                let out = &mut p[n..n + BLOCK];
+                for (o, &pv) in out.iter_mut().zip(pc) {
+                    *o = self.pred(pv);
+                }
+                nan += out.iter().fold(0, |c, v| c + v.is_nan() as usize);
+                n += BLOCK;
+            } else {
+                for (&gv, &pv) in gc.iter().zip(pc) {
+                    let valid = is_valid(gv);
+                    let pv = self.pred(pv);
+                    nan += (valid && pv.is_nan()) as usize;
+                    g[n] = gv;
+                    p[n] = pv;
+                    n += valid as usize;
+                }
+            }
+        }
+        for (&gv, &pv) in gr.iter().zip(pr) {
+            let valid = is_valid(gv);
+            let pv = self.pred(pv);
+            nan += (valid && pv.is_nan()) as usize;
+            g[n] = gv;
+            p[n] = pv;
+            n += valid as usize;
+        }
+        (n, nan)
+    }
+}
+
+#[inline(always)]
 fn clip(v: f32, min: f32, max: f32) -> f32 {
     // Two selects in turn (min < max), which vectorise; see PixelRule::clip.
     let v = if v < min { min } else { v };
