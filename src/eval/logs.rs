@@ -44,8 +44,8 @@ pub fn ln_f32(x: f32) -> f32 {
 /// Natural logarithm of a positive, finite, normal f64, branch-free so that
 /// loops over it vectorize (libm's `ln` is a call per pixel and was half of
 /// the scoring time). x = 2^k * m with m in [sqrt(1/2), sqrt(2)); ln m =
-/// 2 atanh(s), s = (m-1)/(m+1), |s| < 0.172, summed to s^21: relative error
-/// below 1e-15, far inside what any metric can show. The polynomial's steps
+/// 2 atanh(s), s = (m-1)/(m+1), |s| < 0.172, by a minimax polynomial in s^2:
+/// relative error below 1e-15, far inside what any metric can show. The polynomial's steps
 /// are fused multiply-adds, as in [`ln_f32`] (and for the same reason, always
 /// inlined into the AVX2+FMA builds of the loops).
 #[inline(always)]
@@ -61,12 +61,23 @@ pub fn ln(x: f64) -> f64 {
     m = if big { m * 0.5 } else { m };
     let k = exp_field - 1023.0 + if big { 1.0 } else { 0.0 };
     let s = (m - 1.0) / (m + 1.0);
-    let s2 = s * s;
-    let mut poly: f64 = 1.0 / 21.0;
-    for c in [19.0, 17.0, 15.0, 13.0, 11.0, 9.0, 7.0, 5.0, 3.0, 1.0] {
-        poly = poly.mul_add(s2, 1.0 / c);
+    let z = s * s;
+    // 2 atanh(s) = 2s + s R(z), R(z) = 2z/3 + 2z^2/5 + ...: fdlibm's minimax
+    // fit of R on |s| < 0.1716 (e_log.c's Lg1..Lg7, error below 2^-58.45),
+    // seven terms where the plain series needs ten for the same precision.
+    let mut r: f64 = 1.479_819_860_511_658_591e-1;
+    for c in [
+        1.531_383_769_920_937_332e-1,
+        1.818_357_216_161_805_012e-1,
+        2.222_219_843_214_978_396e-1,
+        2.857_142_874_366_239_149e-1,
+        3.999_999_999_940_941_908e-1,
+        6.666_666_666_666_735_130e-1,
+    ] {
+        r = r.mul_add(z, c);
     }
-    2.0 * s * poly + k * std::f64::consts::LN_2
+    let two_s = s + s;
+    (s * z).mul_add(r, two_s) + k * std::f64::consts::LN_2
 }
 
 #[cfg(test)]
@@ -90,6 +101,22 @@ mod tests {
         }
         assert_eq!(ln(1.0), 0.0);
         assert!(worst < 1e-14);
+    }
+
+    #[test]
+    fn ln_is_within_two_ulps_of_std_over_the_depths_and_ratios() {
+        // A million points from 1e-3 to 1e3 (depths and p/g ratios); where
+        // |ln x| < 1e-3 the ulp shrinks without bound, and the absolute bound
+        // of the test above applies. (The earlier series reached 3 ulps.)
+        let (mut x, mut worst) = (1e-3f64, 0u64);
+        while x < 1e3 {
+            let (a, b) = (ln(x), x.ln());
+            if b.abs() > 1e-3 {
+                worst = worst.max((a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs());
+            }
+            x *= 1.000_013_7;
+        }
+        assert!(worst <= 2, "ln is off by {worst} ulp");
     }
 
     #[test]
