@@ -63,16 +63,17 @@ pub fn ln(x: f64) -> f64 {
     let s = (m - 1.0) / (m + 1.0);
     let z = s * s;
     // 2 atanh(s) = 2s + s R(z), R(z) = 2z/3 + 2z^2/5 + ...: fdlibm's minimax
-    // fit of R on |s| < 0.1716 (e_log.c's Lg1..Lg7, error below 2^-58.45),
+    // fit of R on |s| < 0.1716 (e_log.c's Lg1..Lg7, error below 2^-58.45; these literals are its
+    // bit patterns 0x3FE5555555555593 .. 0x3FC2F112DF3E5244 exactly),
     // seven terms where the plain series needs ten for the same precision.
-    let mut r: f64 = 1.479_819_860_511_658_591e-1;
+    let mut r: f64 = 0.147_981_986_051_165_86;
     for c in [
-        1.531_383_769_920_937_332e-1,
-        1.818_357_216_161_805_012e-1,
-        2.222_219_843_214_978_396e-1,
-        2.857_142_874_366_239_149e-1,
-        3.999_999_999_940_941_908e-1,
-        6.666_666_666_666_735_130e-1,
+        0.153_138_376_992_093_73,
+        0.181_835_721_616_180_5,
+        0.222_221_984_321_497_84,
+        0.285_714_287_436_623_9,
+        0.399_999_999_994_094_2,
+        0.666_666_666_666_673_5,
     ] {
         r = r.mul_add(z, c);
     }

@@ -552,25 +552,32 @@ impl Gather {
                 nan += out.iter().fold(0, |c, v| c + v.is_nan() as usize);
                 n += BLOCK;
             } else {
-                for (&gv, &pv) in gc.iter().zip(pc) {
-                    let valid = is_valid(gv);
-                    let pv = self.pred(pv);
-                    nan += (valid && pv.is_nan()) as usize;
-                    g[n] = gv;
-                    p[n] = pv;
-                    n += valid as usize;
-                }
+                self.pixel_by_pixel(gc, pc, g, p, &mut n, &mut nan);
             }
         }
-        for (&gv, &pv) in gr.iter().zip(pr) {
-            let valid = is_valid(gv);
-            let pv = self.pred(pv);
-            nan += (valid && pv.is_nan()) as usize;
-            g[n] = gv;
-            p[n] = pv;
-            n += valid as usize;
-        }
+        self.pixel_by_pixel(gr, pr, g, p, &mut n, &mut nan);
         (n, nan)
+    }
+
+    /// The branch-free gather of `row_body`'s mixed blocks and its remainder.
+    #[inline(always)]
+    fn pixel_by_pixel(
+        &self,
+        gs: &[f32],
+        ps: &[f32],
+        g: &mut [f32],
+        p: &mut [f32],
+        n: &mut usize,
+        nan: &mut usize,
+    ) {
+        for (&gv, &pv) in gs.iter().zip(ps) {
+            let valid = gv > self.gt_min && gv < self.gt_max;
+            let pv = self.pred(pv);
+            *nan += (valid && pv.is_nan()) as usize;
+            g[*n] = gv;
+            p[*n] = pv;
+            *n += valid as usize;
+        }
     }
 }
 
