@@ -223,7 +223,7 @@ pub fn score_views(
     // The two buffers are this thread's reused ones: every slot below `n` is
     // written before it is read, so what a previous image left does not matter.
     let cap = crop.height() * crop.width();
-    let (mut g, mut pr) = (scratch::uninit::<f32>(cap + 1), scratch::uninit::<f32>(cap + 1));
+    let (mut g, mut pr) = (scratch::uninit(cap + 1), scratch::uninit(cap + 1));
     let gather = Gather {
         gt_min,
         gt_max,

@@ -12,62 +12,51 @@
 use std::cell::RefCell;
 use std::ops::{Deref, DerefMut};
 
-/// How many buffers of each kind a thread keeps (one image needs two at a
-/// time), and the largest kept (64 MiB of f32:
-/// a 4K image's; a larger one is freed rather than held by an idle thread).
+/// How many buffers a thread keeps (one image needs two at a time), and the
+/// largest kept: 2^24 f32 (64 MiB, a 4K image's); a larger one is freed rather
+/// than held by an idle thread.
 const KEPT: usize = 4;
 const KEPT_LEN: usize = 1 << 24;
 
 thread_local! {
-    static F32: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
+    static POOL: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
 }
 
-/// A buffer on loan from this thread's pool; `Deref`s to its `Vec`.
-pub struct Pooled<T: Kept> {
-    buf: Vec<T>,
+/// An f32 buffer on loan from this thread's pool; `Deref`s to its `Vec`.
+pub struct Pooled {
+    buf: Vec<f32>,
 }
 
-/// The element types the pools keep.
-pub trait Kept: Copy + Default + 'static {
-    fn pool() -> &'static std::thread::LocalKey<RefCell<Vec<Vec<Self>>>>;
-}
-
-impl Kept for f32 {
-    fn pool() -> &'static std::thread::LocalKey<RefCell<Vec<Vec<f32>>>> {
-        &F32
-    }
-}
-
-/// A buffer of exactly `len` elements whose contents are unspecified (what a
+/// A buffer of exactly `len` f32 whose contents are unspecified (what a
 /// previous user left, or zeros): for callers that write before they read.
-pub fn uninit<T: Kept>(len: usize) -> Pooled<T> {
-    let mut buf = T::pool().with(|p| p.borrow_mut().pop()).unwrap_or_default();
+pub fn uninit(len: usize) -> Pooled {
+    let mut buf = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
     if buf.len() < len {
-        buf.resize(len, T::default());
+        buf.resize(len, 0.0);
     } else {
         buf.truncate(len);
     }
     Pooled { buf }
 }
 
-impl<T: Kept> Deref for Pooled<T> {
-    type Target = Vec<T>;
-    fn deref(&self) -> &Vec<T> {
+impl Deref for Pooled {
+    type Target = Vec<f32>;
+    fn deref(&self) -> &Vec<f32> {
         &self.buf
     }
 }
 
-impl<T: Kept> DerefMut for Pooled<T> {
-    fn deref_mut(&mut self) -> &mut Vec<T> {
+impl DerefMut for Pooled {
+    fn deref_mut(&mut self) -> &mut Vec<f32> {
         &mut self.buf
     }
 }
 
-impl<T: Kept> Drop for Pooled<T> {
+impl Drop for Pooled {
     fn drop(&mut self) {
         let buf = std::mem::take(&mut self.buf);
         // During thread teardown the pool may be gone: the buffer is then freed.
-        let _ = T::pool().try_with(|p| {
+        let _ = POOL.try_with(|p| {
             if let Ok(mut pool) = p.try_borrow_mut() {
                 if pool.len() < KEPT && buf.capacity() <= KEPT_LEN {
                     pool.push(buf);
@@ -83,24 +72,24 @@ mod tests {
 
     #[test]
     fn a_returned_buffer_is_reused_with_its_pages() {
-        let first = uninit::<f32>(1 << 20);
+        let first = uninit(1 << 20);
         let ptr = first.as_ptr();
         drop(first);
-        let again = uninit::<f32>(1000);
+        let again = uninit(1000);
         assert_eq!(again.as_ptr(), ptr, "same allocation");
         assert_eq!(again.len(), 1000);
     }
 
     #[test]
     fn a_buffer_grows_to_the_length_asked() {
-        drop(uninit::<f32>(64));
-        assert_eq!(uninit::<f32>(128).len(), 128);
+        drop(uninit(64));
+        assert_eq!(uninit(128).len(), 128);
     }
 
     #[test]
     fn two_at_once_are_distinct() {
-        let a = uninit::<f32>(10);
-        let b = uninit::<f32>(10);
+        let a = uninit(10);
+        let b = uninit(10);
         assert_ne!(a.as_ptr(), b.as_ptr());
     }
 }
