@@ -483,7 +483,7 @@ impl PixelRule {
     /// LLVM turns into two vector blends, where the else-if chain became a
     /// compare and branch per lane.
     #[inline(always)]
-    fn clip(&self, x: f32) -> f32 {
+    pub(crate) fn clip(&self, x: f32) -> f32 {
         let x = if x < self.min { self.min } else { x };
         if x > self.max {
             self.max

@@ -178,18 +178,20 @@ pub fn score_views(
     // in one pass over the crop. Anything unusual (no valid pixel, a NaN or
     // non-positive prediction, a subnormal) takes the general path below,
     // which names it.
+    // One rule for both paths: the one-pass scoring reads all of it, the
+    // gather below the part that applies before a fit.
+    let rule = PixelRule {
+        gt_min,
+        gt_max,
+        min,
+        max,
+        clip_first: p.clip_before_scaling,
+        nan_to_min: p.nan_to_min,
+        clip_after: p.clip_after_scaling,
+        floor: p.final_floor.map(|f| f as f32),
+    };
     if p.scaling == Scaling::None && p.precision == Precision::F32 && cfg.bands.is_empty() && !cfg.scene_depth
     {
-        let rule = PixelRule {
-            gt_min,
-            gt_max,
-            min,
-            max,
-            clip_first: p.clip_before_scaling,
-            nan_to_min: p.nan_to_min,
-            clip_after: p.clip_after_scaling,
-            floor: p.final_floor.map(|f| f as f32),
-        };
         let rows: Vec<(&[f32], &[f32])> = (crop.top..crop.bottom)
             .map(|r| {
                 (
@@ -224,14 +226,7 @@ pub fn score_views(
     // written before it is read, so what a previous image left does not matter.
     let cap = crop.height() * crop.width();
     let (mut g, mut pr) = (scratch::uninit(cap + 1), scratch::uninit(cap + 1));
-    let gather = Gather {
-        gt_min,
-        gt_max,
-        min,
-        max,
-        clip_first: p.clip_before_scaling,
-        nan_to_min: p.nan_to_min,
-    };
+    let gather = Gather(&rule);
     let (mut n, mut nan) = (0usize, 0usize);
     for r in crop.top..crop.bottom {
         let grow = &fgt.row(r)[crop.left..crop.right];
@@ -483,31 +478,19 @@ pub fn score_sets(
     (results, failed)
 }
 
-/// `pred[pred < min] = min; pred[pred > max] = max; pred[isinf] = max`, in
-/// that order, so -inf ends at min and +inf at max; NaN passes through.
 /// Gathers a row's valid pixels (ground truth in (gt_min, gt_max)), with the
 /// prediction as the protocol takes it before any fit (clipped first, NaN to
-/// the minimum, where the protocol says so).
-#[derive(Clone, Copy)]
-struct Gather {
-    gt_min: f32,
-    gt_max: f32,
-    min: f32,
-    max: f32,
-    clip_first: bool,
-    nan_to_min: bool,
-}
+/// the minimum, where `rule` says so): the fields of the one-pass rule that
+/// apply before a fit.
+struct Gather<'a>(&'a PixelRule);
 
-impl Gather {
+impl Gather<'_> {
     #[inline(always)]
     fn pred(&self, pv: f32) -> f32 {
-        let pv = if self.clip_first {
-            clip(pv, self.min, self.max)
-        } else {
-            pv
-        };
-        if self.nan_to_min && pv.is_nan() {
-            self.min
+        let rule = self.0;
+        let pv = if rule.clip_first { rule.clip(pv) } else { pv };
+        if rule.nan_to_min && pv.is_nan() {
+            rule.min
         } else {
             pv
         }
@@ -538,7 +521,7 @@ impl Gather {
     #[inline(always)]
     fn row_body(&self, grow: &[f32], prow: &[f32], g: &mut [f32], p: &mut [f32]) -> (usize, usize) {
         const BLOCK: usize = 16;
-        let is_valid = |gv: f32| gv > self.gt_min && gv < self.gt_max;
+        let is_valid = |gv: f32| gv > self.0.gt_min && gv < self.0.gt_max;
         let (mut n, mut nan) = (0usize, 0usize);
         let (gb, pb) = (grow.chunks_exact(BLOCK), prow.chunks_exact(BLOCK));
         let (gr, pr) = (gb.remainder(), pb.remainder());
@@ -571,23 +554,12 @@ impl Gather {
         nan: &mut usize,
     ) {
         for (&gv, &pv) in gs.iter().zip(ps) {
-            let valid = gv > self.gt_min && gv < self.gt_max;
+            let valid = gv > self.0.gt_min && gv < self.0.gt_max;
             let pv = self.pred(pv);
             *nan += (valid && pv.is_nan()) as usize;
             g[*n] = gv;
             p[*n] = pv;
             *n += valid as usize;
         }
-    }
-}
-
-#[inline(always)]
-fn clip(v: f32, min: f32, max: f32) -> f32 {
-    // Two selects in turn (min < max), which vectorise; see PixelRule::clip.
-    let v = if v < min { min } else { v };
-    if v > max {
-        max
-    } else {
-        v
     }
 }
