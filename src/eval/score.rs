@@ -226,7 +226,7 @@ pub fn score_views(
     // written before it is read, so what a previous image left does not matter.
     let cap = crop.height() * crop.width();
     let (mut g, mut pr) = (scratch::uninit(cap + 1), scratch::uninit(cap + 1));
-    let gather = Gather(&rule);
+    let gather = Gather(rule);
     let (mut n, mut nan) = (0usize, 0usize);
     for r in crop.top..crop.bottom {
         let grow = &fgt.row(r)[crop.left..crop.right];
@@ -482,12 +482,12 @@ pub fn score_sets(
 /// prediction as the protocol takes it before any fit (clipped first, NaN to
 /// the minimum, where `rule` says so): the fields of the one-pass rule that
 /// apply before a fit.
-struct Gather<'a>(&'a PixelRule);
+struct Gather(PixelRule);
 
-impl Gather<'_> {
+impl Gather {
     #[inline(always)]
     fn pred(&self, pv: f32) -> f32 {
-        let rule = self.0;
+        let rule = &self.0;
         let pv = if rule.clip_first { rule.clip(pv) } else { pv };
         if rule.nan_to_min && pv.is_nan() {
             rule.min
