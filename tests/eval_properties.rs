@@ -67,8 +67,16 @@ proptest! {
             let a = score(&gt, &pred, &cfg).unwrap();
             let b = score(&gt, &times(&pred, k), &cfg).unwrap();
             prop_assert_eq!(a.valid_pixels, b.valid_pixels);
-            for (x, y) in a.metrics.values().iter().zip(b.metrics.values()) {
-                prop_assert!((x - y).abs() <= 1e-5 * x.abs().max(1e-3), "{} {:?}: {} vs {}", name, scaling, x, y);
+            // k * pred is rounded to float32, so the scaled predictions agree up
+            // to rounding, and a pixel whose ratio lies within rounding of 1.25
+            // (or 1.25^2, 1.25^3) may flip: d1-d3 may differ by one pixel's
+            // share, as in the disparity test below (a case is kept in
+            // eval_properties.proptest-regressions; the code before this
+            // session's changes, f5b41d9, fails it the same way).
+            let one_pixel = 1.0 / a.valid_pixels as f64;
+            for (i, (x, y)) in a.metrics.values().iter().zip(b.metrics.values()).enumerate() {
+                let tolerance = if i >= 6 { one_pixel + 1e-12 } else { 1e-5 * x.abs().max(1e-3) };
+                prop_assert!((x - y).abs() <= tolerance, "{} {:?} metric {}: {} vs {}", name, scaling, i, x, y);
             }
         }
     }
